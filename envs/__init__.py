@@ -1,0 +1,59 @@
+"""THICK task suite as Gymnasium environments under the ``thick/`` namespace.
+
+Importing this package (or ``thick_agents``) registers every id. Entry points are
+strings, so MiniHack and Meta-World are imported only when such an env is made.
+
+Observation of every task: ``Box(0, 255, (S, S, 3), uint8)`` with S = ``image_size``
+(default 64). ``info["success"]`` is always present.
+"""
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+from envs.common import set_headless_rendering_default
+
+set_headless_rendering_default()
+
+# id -> (entry point, max_episode_steps, fixed kwargs). Steps are agent steps
+# (action repeat, where a task has one, happens inside the env).
+TASKS: dict[str, tuple[str, int, dict]] = {
+    "thick/EscapeRoom-v0": ("envs.minihack.escape_room:EscapeRoomEnv", 400, {}),
+    "thick/WandOfDeath-Advanced-v0": ("envs.minihack.wand_of_death:WandOfDeathAdvancedEnv", 400, {}),
+    "thick/WaterCrossing-Ring-v0": ("envs.minihack.water_crossing:WaterCrossingRingEnv", 200, {}),
+    "thick/KeyRoom-Fixed-S5-v0": ("envs.minihack.benchmark_tasks:KeyRoomFixedS5Env", 200, {}),
+    "thick/River-v0": ("envs.minihack.benchmark_tasks:RiverEnv", 400, {}),
+    "thick/PinPadThree-v0": ("envs.pinpad:PinPadEnv", 2000, {"n_pads": 3}),
+    "thick/PinPadFour-v0": ("envs.pinpad:PinPadEnv", 2000, {"n_pads": 4}),
+    "thick/PinPadFive-v0": ("envs.pinpad:PinPadEnv", 2000, {"n_pads": 5}),
+    "thick/Pusher-Dense-v0": ("envs.multiworld.pusher:SawyerPusherEnv", 50, {"reward_type": "dense"}),
+    "thick/Pusher-Sparse-v0": ("envs.multiworld.pusher:SawyerPusherEnv", 50, {"reward_type": "sparse"}),
+    "thick/Door-v0": ("envs.multiworld.door:SawyerDoorEnv", 50, {}),
+    "thick/PickUp-v0": ("envs.multiworld.pickup:SawyerPickUpEnv", 50, {}),
+}
+
+ENV_IDS: tuple[str, ...] = tuple(TASKS)
+MINIHACK_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith("envs.minihack"))
+PINPAD_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith("envs.pinpad"))
+SAWYER_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith("envs.multiworld"))
+
+
+def _register_all() -> None:
+    for env_id, (entry_point, max_steps, kwargs) in TASKS.items():
+        if env_id not in registry:
+            register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps, kwargs=dict(kwargs))
+
+
+def make_raw_backend(env_id: str, **kwargs):
+    """The backend a registered task wraps (raw MiniHack / Meta-World env, or the bare
+    PinPad env), for measuring wrapper overhead side by side (``thick bench env``)."""
+    import importlib
+
+    entry_point, _, fixed = TASKS[env_id]
+    module, cls_name = entry_point.split(":")
+    cls = getattr(importlib.import_module(module), cls_name)
+    return cls.raw_backend(**{**fixed, **kwargs})
+
+
+_register_all()
+
+__all__ = ["ENV_IDS", "MINIHACK_IDS", "PINPAD_IDS", "SAWYER_IDS", "TASKS", "make_raw_backend"]

@@ -1,0 +1,3 @@
+from thick_agents.cli import main
+
+raise SystemExit(main())
