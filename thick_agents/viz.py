@@ -1,0 +1,62 @@
+"""Pictures people would rather look at than read: contact sheets of episodes.
+
+All images are RGB uint8 ``(H, W, 3)``; OpenCV does the drawing and the PNG writing.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+LABEL_PX = 18
+
+
+def _label(width: int, text: str) -> np.ndarray:
+    import cv2
+
+    strip = np.full((LABEL_PX, width, 3), 255, np.uint8)
+    cv2.putText(strip, text, (4, LABEL_PX - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    return strip
+
+
+def contact_sheet(rows: Sequence[tuple[str, Sequence[np.ndarray]]], tile: int = 96, gap: int = 2) -> np.ndarray:
+    """One labelled row of frames per entry: ``[(title, [frame, ...]), ...] -> (H, W, 3)``.
+
+    Frames are scaled to ``tile`` x ``tile`` with nearest-neighbour (pixel art stays
+    crisp); rows with fewer frames are padded white.
+    """
+    import cv2
+
+    if not rows:
+        raise ValueError("contact_sheet needs at least one row")
+    n_cols = max(len(frames) for _, frames in rows)
+    width = n_cols * (tile + gap) - gap
+    blocks = []
+    for title, frames in rows:
+        row = np.full((tile, width, 3), 255, np.uint8)
+        for i, frame in enumerate(frames):
+            row[:, i * (tile + gap) : i * (tile + gap) + tile] = cv2.resize(
+                np.asarray(frame, np.uint8), (tile, tile), interpolation=cv2.INTER_NEAREST
+            )
+        blocks += [_label(width, title), row, np.full((gap * 2, width, 3), 255, np.uint8)]
+    return np.concatenate(blocks, axis=0)
+
+
+def pick_frames(frames: Sequence[np.ndarray], n: int) -> list[np.ndarray]:
+    """``n`` frames evenly spaced over an episode, first and last included."""
+    if len(frames) <= n:
+        return list(frames)
+    idx = np.linspace(0, len(frames) - 1, n).round().astype(int)
+    return [frames[i] for i in idx]
+
+
+def save_png(path: str | Path, rgb: np.ndarray) -> Path:
+    """Write an RGB image as PNG (creating parent folders); returns the path."""
+    import cv2
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), np.ascontiguousarray(rgb[..., ::-1])):
+        raise OSError(f"could not write {path}")
+    return path
