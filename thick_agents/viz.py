@@ -60,3 +60,13 @@ def save_png(path: str | Path, rgb: np.ndarray) -> Path:
     if not cv2.imwrite(str(path), np.ascontiguousarray(rgb[..., ::-1])):
         raise OSError(f"could not write {path}")
     return path
+
+
+def to_png_bytes(rgb: np.ndarray) -> bytes:
+    """PNG-encode an RGB image (for ``IPython.display.Image`` or TensorBoard)."""
+    import cv2
+
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(np.asarray(rgb, np.uint8)[..., ::-1]))
+    if not ok:
+        raise ValueError("could not PNG-encode the image")
+    return buf.tobytes()
