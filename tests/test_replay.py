@@ -1,0 +1,122 @@
+"""Sequence replay: windows across episode boundaries, prioritised ends, capacity, disk."""
+import numpy as np
+import pytest
+
+from thick_agents.replay import SequenceReplay, load_episode
+
+
+def make_episode(length, start_value=0, terminal=True, size=4):
+    """An episode whose reward is a running counter, so windows can be checked for order."""
+    image = np.zeros((length, size, size, 3), np.uint8)
+    image[:, 0, 0, 0] = np.arange(length) % 256
+    return {
+        "image": image,
+        "action": np.eye(3, dtype=np.float32)[np.arange(length) % 3],
+        "reward": np.arange(start_value, start_value + length, dtype=np.float32),
+        "is_first": np.arange(length) == 0,
+        "is_terminal": (np.arange(length) == length - 1) & terminal,
+    }
+
+
+def test_batch_shapes_and_dtypes():
+    replay = SequenceReplay(seq_len=50, batch_size=16, seed=0)
+    replay.add_episode(make_episode(120))
+    batch = replay.sample()
+    assert batch["image"].shape == (16, 50, 4, 4, 3) and batch["image"].dtype == np.uint8
+    assert batch["action"].shape == (16, 50, 3) and batch["action"].dtype == np.float32
+    for key in ("reward", "is_first", "is_terminal"):
+        assert batch[key].shape == (16, 50)
+    assert batch["is_first"].dtype == bool
+
+
+def test_windows_are_contiguous_and_cross_episode_boundaries_with_is_first():
+    replay = SequenceReplay(seq_len=30, batch_size=64, seed=1)
+    replay.add_episode(make_episode(10, start_value=0))
+    replay.add_episode(make_episode(10, start_value=1000))
+    batch = replay.sample()
+    for rewards, firsts in zip(batch["reward"], batch["is_first"]):
+        steps = np.diff(rewards)
+        # inside an episode the counter advances by one; it jumps only where is_first is set
+        assert np.all((steps == 1) | firsts[1:])
+        assert firsts[1:].sum() >= 2  # 30 steps of 10-step episodes cross at least twice
+        np.testing.assert_array_equal(firsts, np.isin(rewards, [0, 1000]))
+
+
+def test_prioritize_ends_samples_the_last_steps_more_often():
+    def windows_with_last_step(prioritize):
+        replay = SequenceReplay(seq_len=10, batch_size=2000, prioritize_ends=prioritize, seed=2)
+        replay.add_episode(make_episode(200))
+        return (replay.sample()["reward"] == 199).any(axis=1).mean()
+
+    # uniform starts: 10 of 200 start steps reach step 199 (0.05); DreamerV2's
+    # min(randint(200 + 10), 190) clips the top 20 of 210 draws onto start 190 (~0.095)
+    uniform, prioritised = windows_with_last_step(False), windows_with_last_step(True)
+    assert abs(uniform - 10 / 200) < 0.02
+    assert abs(prioritised - 20 / 210) < 0.02
+
+
+def test_capacity_drops_the_oldest_episodes():
+    replay = SequenceReplay(capacity=25, seq_len=5, seed=0)
+    for i in range(4):
+        replay.add_episode(make_episode(10, start_value=100 * i))
+    assert replay.num_steps <= 25 and replay.num_episodes == 2
+    assert replay.episodes[0]["reward"][0] == 200  # episodes 0 and 1 are gone
+
+
+def test_streaming_steps_from_two_workers():
+    replay = SequenceReplay(seq_len=4, seed=0)
+    eps = [make_episode(6, 0), make_episode(6, 100)]
+    for t in range(6):
+        for w, ep in enumerate(eps):
+            replay.add_step({k: v[t] for k, v in ep.items()}, worker=w, last=(t == 5))
+    assert replay.num_episodes == 2
+    np.testing.assert_array_equal(replay.episodes[0]["reward"], eps[0]["reward"])
+    np.testing.assert_array_equal(replay.episodes[1]["reward"], eps[1]["reward"])
+
+
+def test_unfinished_episodes_can_be_sampled_and_survive_save_and_load(tmp_path):
+    replay = SequenceReplay(seq_len=3, seed=0)
+    ep = make_episode(8, terminal=False)
+    for t in range(5):
+        replay.add_step({k: v[t] for k, v in ep.items()})
+    assert replay.num_episodes == 0 and len(replay) == 5
+    assert replay.sample(2)["reward"].shape == (2, 3)
+    replay.save(tmp_path)
+    resumed = SequenceReplay.from_directory(tmp_path, seq_len=3)
+    for t in range(5, 8):
+        resumed.add_step({k: v[t] for k, v in ep.items()}, last=(t == 7))
+    np.testing.assert_array_equal(resumed.episodes[0]["reward"], ep["reward"])
+
+
+def test_save_load_round_trip_and_incremental_saving(tmp_path):
+    replay = SequenceReplay(seq_len=8, seed=3)
+    replay.add_episode(make_episode(20))
+    replay.save(tmp_path)
+    replay.add_episode(make_episode(15, start_value=50))
+    replay.save(tmp_path)  # writes only the new episode
+    assert sorted(p.name for p in tmp_path.glob("*.npz")) == ["0000000-20.npz", "0000001-15.npz"]
+    loaded = SequenceReplay.from_directory(tmp_path, seq_len=8, seed=3)
+    for original, restored in zip(replay.episodes, loaded.episodes):
+        for key in original:
+            np.testing.assert_array_equal(original[key], restored[key])
+    again = SequenceReplay.from_directory(tmp_path, seq_len=8, seed=3)
+    np.testing.assert_array_equal(loaded.sample()["image"], again.sample()["image"])  # same seed, same batch
+    loaded.add_episode(make_episode(5))
+    loaded.save(tmp_path)  # resumed numbering, nothing overwritten
+    assert sorted(p.name for p in tmp_path.glob("*.npz"))[-1] == "0000002-5.npz"
+    assert len(list(tmp_path.glob("*.npz"))) == 3
+
+
+def test_corrupt_or_foreign_files_give_clear_errors(tmp_path):
+    bad = tmp_path / "0000000-10.npz"
+    bad.write_bytes(b"not a zip at all")
+    with pytest.raises(ValueError, match="not a readable episode file"):
+        load_episode(bad)
+    foreign = tmp_path / "foreign.npz"
+    np.savez(foreign, obs=np.zeros(3))
+    with pytest.raises(ValueError, match="missing key"):
+        load_episode(foreign)
+    with pytest.raises(FileNotFoundError, match="no replay"):
+        SequenceReplay.from_directory(tmp_path / "nope")
+    with pytest.raises(ValueError, match="empty"):
+        SequenceReplay().sample()

@@ -1,0 +1,199 @@
+"""Sequence replay: whole episodes in, fixed-length training windows out.
+
+Step convention (DreamerV2's): step ``t`` of an episode holds the observation ``image_t``,
+the action ``a_{t-1}`` that led to it (zeros on the first step), the reward ``r_t`` that
+came with it, ``is_first`` (True on step 0) and ``is_terminal`` (the episode ended by
+termination at this step, not by truncation).
+
+Windows of ``seq_len`` steps start at a random step of a random episode and, where they
+run past its end, continue at the start of another random episode — ``is_first`` marks
+the boundary, and the world model resets its state there (Dreamer's way of sampling
+across episode boundaries). With ``prioritize_ends`` the start is drawn as in DreamerV2,
+``min(randint(len + seq_len), len - seq_len)``, which over-samples episode ends (Table 1:
+on for MiniHack, whose rewards come at the end).
+
+Episodes are stored whole, oldest dropped first beyond ``capacity`` steps; ``save`` writes
+each episode once as ``<index>-<length>.npz`` (plus the unfinished ones), so a run that
+is interrupted and resumed from the folder loses nothing.
+"""
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import numpy as np
+
+KEYS = ("image", "action", "reward", "is_first", "is_terminal")
+DTYPES = {"image": np.uint8, "action": np.float32, "reward": np.float32, "is_first": bool, "is_terminal": bool}
+
+
+def _as_episode(episode: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    missing = [k for k in KEYS if k not in episode]
+    if missing:
+        raise ValueError(f"episode is missing key(s) {missing}; an episode needs {list(KEYS)}")
+    ep = {k: np.asarray(episode[k], dtype=DTYPES[k]) for k in KEYS}
+    length = len(ep["image"])
+    if length == 0:
+        raise ValueError("episode has no steps")
+    bad = {k: len(v) for k, v in ep.items() if len(v) != length}
+    if bad:
+        raise ValueError(f"episode arrays differ in length: image has {length} steps, but {bad}")
+    if ep["image"].ndim != 4 or ep["image"].shape[-1] != 3:
+        raise ValueError(f"episode images must be (T, H, W, 3) uint8, got shape {ep['image'].shape}")
+    if ep["action"].ndim != 2:
+        raise ValueError(f"episode actions must be (T, action_dim), got shape {ep['action'].shape}")
+    ep["is_first"] = ep["is_first"].copy()
+    ep["is_first"][0] = True
+    return ep
+
+
+def load_episode(path: str | Path) -> dict[str, np.ndarray]:
+    """Read one ``.npz`` episode, with a clear error for a truncated or foreign file."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            episode = {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise ValueError(f"{path} is not a readable episode file (truncated or not an .npz): {exc}") from exc
+    try:
+        return _as_episode(episode)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+
+
+class SequenceReplay:
+    """Episode store with Dreamer-style window sampling. See the module docstring."""
+
+    def __init__(self, capacity: int = 1_000_000, seq_len: int = 50, batch_size: int = 16,
+                 prioritize_ends: bool = False, seed: int | None = None):
+        if seq_len < 1 or batch_size < 1 or capacity < 1:
+            raise ValueError("capacity, seq_len and batch_size must be positive")
+        self.capacity = int(capacity)
+        self.seq_len = int(seq_len)
+        self.batch_size = int(batch_size)
+        self.prioritize_ends = bool(prioritize_ends)
+        self.rng = np.random.default_rng(seed)
+        self.episodes: list[dict[str, np.ndarray]] = []
+        self._first_index = 0  # running index of self.episodes[0] (for file names)
+        self._saved_upto = 0  # running index below which episodes are on disk
+        self._ongoing: dict[int, dict[str, list]] = {}
+
+    # ---- filling ---------------------------------------------------------------------
+    def add_episode(self, episode: Mapping[str, np.ndarray]) -> None:
+        self.episodes.append(_as_episode(episode))
+        self._enforce_capacity()
+
+    def add_step(self, step: Mapping[str, np.ndarray], worker: int = 0, last: bool = False) -> None:
+        """Stream one step of worker ``worker``; a step with ``is_first`` starts a new
+        episode, ``last=True`` (termination or truncation) completes it."""
+        if step["is_first"] and self._ongoing.get(worker):
+            self._finish(worker)
+        buf = self._ongoing.setdefault(worker, {k: [] for k in KEYS})
+        for k in KEYS:
+            buf[k].append(np.asarray(step[k], dtype=DTYPES[k]))
+        if last or step["is_terminal"]:
+            self._finish(worker)
+
+    def _finish(self, worker: int) -> None:
+        buf = self._ongoing.pop(worker, None)
+        if buf and buf["image"]:
+            self.add_episode({k: np.stack(v) for k, v in buf.items()})
+
+    def _ongoing_episodes(self) -> list[dict[str, np.ndarray]]:
+        return [{k: np.stack(v) for k, v in buf.items()} for buf in self._ongoing.values() if buf["image"]]
+
+    def _enforce_capacity(self) -> None:
+        while len(self.episodes) > 1 and self.num_steps > self.capacity:
+            self.episodes.pop(0)
+            self._first_index += 1
+
+    @property
+    def num_steps(self) -> int:
+        return sum(len(e["image"]) for e in self.episodes)
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self.episodes)
+
+    def __len__(self) -> int:
+        return self.num_steps + sum(len(b["image"]) for b in self._ongoing.values())
+
+    # ---- sampling --------------------------------------------------------------------
+    def _start(self, length: int) -> int:
+        if self.prioritize_ends:
+            return int(min(self.rng.integers(length + self.seq_len), max(length - self.seq_len, 0)))
+        return int(self.rng.integers(length))
+
+    def sample_window(self, pool: list[dict[str, np.ndarray]] | None = None) -> dict[str, np.ndarray]:
+        """One ``seq_len`` window, ``{key: (T, ...)}``, crossing episodes where needed."""
+        pool = pool if pool is not None else self.episodes + self._ongoing_episodes()
+        if not pool:
+            raise ValueError("the replay is empty: add episodes (or steps) before sampling")
+        pieces = {k: [] for k in KEYS}
+        need = self.seq_len
+        ep = pool[self.rng.integers(len(pool))]
+        start = self._start(len(ep["image"]))
+        while need > 0:
+            stop = min(len(ep["image"]), start + need)
+            for k in KEYS:
+                pieces[k].append(ep[k][start:stop])
+            need -= stop - start
+            ep, start = pool[self.rng.integers(len(pool))], 0
+        return {k: np.concatenate(v) for k, v in pieces.items()}
+
+    def sample(self, batch_size: int | None = None) -> dict[str, np.ndarray]:
+        """A batch ``{key: (B, T, ...)}``: image uint8 (B,T,H,W,3), action (B,T,A),
+        reward (B,T), is_first (B,T), is_terminal (B,T)."""
+        pool = self.episodes + self._ongoing_episodes()
+        windows = [self.sample_window(pool) for _ in range(batch_size or self.batch_size)]
+        return {k: np.stack([w[k] for w in windows]) for k in KEYS}
+
+    # ---- disk ------------------------------------------------------------------------
+    def save(self, directory: str | Path) -> Path:
+        """Write episodes not yet on disk (and the unfinished ones) to ``directory``."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        for offset, ep in enumerate(self.episodes):
+            index = self._first_index + offset
+            if index < self._saved_upto:
+                continue
+            tmp = directory / f".{index:07d}.tmp.npz"
+            np.savez_compressed(tmp, **ep)
+            tmp.replace(directory / f"{index:07d}-{len(ep['image'])}.npz")  # atomic: no half files
+        self._saved_upto = self._first_index + len(self.episodes)
+        for old in directory.glob("ongoing-*.npz"):
+            old.unlink()
+        for worker, ep in zip(self._ongoing, self._ongoing_episodes()):
+            np.savez_compressed(directory / f"ongoing-{worker}.npz", **ep)
+        return directory
+
+    def load(self, directory: str | Path) -> "SequenceReplay":
+        """Add every episode of a folder saved by ``save`` (or any folder of ``.npz``
+        episodes with the keys in ``KEYS``); unfinished ones continue streaming."""
+        directory = Path(directory)
+        if not directory.is_dir():
+            raise FileNotFoundError(f"no replay/dataset folder at {directory}")
+        files = sorted(p for p in directory.glob("*.npz") if not p.name.startswith(("ongoing-", ".")))
+        was_empty = not self.episodes
+        for path in files:
+            self.add_episode(load_episode(path))
+        saved = [int(p.name.split("-")[0]) for p in files if p.name.split("-")[0].isdigit()]
+        if was_empty and saved and len(saved) == len(files):  # our own folder: resume its numbering
+            self._first_index = max(saved) + 1 - len(self.episodes)
+            self._saved_upto = max(saved) + 1
+        for path in sorted(directory.glob("ongoing-*.npz")):
+            worker = int(path.stem.split("-")[1])
+            ep = load_episode(path)
+            self._ongoing[worker] = {k: list(ep[k]) for k in KEYS}
+        return self
+
+    @classmethod
+    def from_directory(cls, directory: str | Path, **kwargs) -> "SequenceReplay":
+        return cls(**kwargs).load(directory)
+
+    def add_episodes(self, episodes: Iterable[Mapping[str, np.ndarray]]) -> None:
+        for ep in episodes:
+            self.add_episode(ep)
