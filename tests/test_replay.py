@@ -120,3 +120,19 @@ def test_corrupt_or_foreign_files_give_clear_errors(tmp_path):
         SequenceReplay.from_directory(tmp_path / "nope")
     with pytest.raises(ValueError, match="empty"):
         SequenceReplay().sample()
+
+
+def test_collect_follows_the_step_convention():
+    import gymnasium as gym
+
+    from thick_agents.collect import collect
+
+    env = gym.make("thick/PinPadThree-v0", max_episode_steps=30)
+    replay = collect(env, steps=70, seed=0)
+    assert replay.num_episodes == 2 and len(replay) == 2 * 31 + 11
+    ep = replay.episodes[0]
+    assert ep["image"].shape == (31, 64, 64, 3)
+    np.testing.assert_array_equal(ep["action"][0], np.zeros(5))  # no action before the first frame
+    assert (ep["action"][1:].sum(axis=1) == 1).all()  # one-hot afterwards
+    assert ep["is_first"][0] and not ep["is_first"][1:].any()
+    assert not ep["is_terminal"].any()  # truncated, not terminated
