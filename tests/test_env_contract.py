@@ -147,19 +147,28 @@ def test_sb3_ppo_cnn_policy_trains_on_the_task(env_id):
     model.get_env().close()
 
 
-def test_missing_optional_dependency_names_the_extra(monkeypatch):
-    import builtins
+MISSING_DEPENDENCY_SCRIPT = """
+import sys
+sys.modules["minihack"] = None   # as if not installed: importing it raises ImportError
+sys.modules["metaworld"] = None
+import gymnasium as gym
+import envs
+for env_id in ("thick/KeyRoom-Fixed-S5-v0", "thick/Door-v0"):
+    try:
+        gym.make(env_id)
+    except ImportError as exc:
+        print(env_id, "->", exc)
+gym.make("thick/PinPadThree-v0")  # the pure-numpy task needs neither
+print("pinpad ok")
+"""
 
-    from envs.common import require
 
-    real_import = builtins.__import__
+def test_missing_optional_dependency_names_the_extra():
+    import subprocess
+    import sys
 
-    def fake_import(name, *args, **kwargs):
-        if name.startswith("minihack"):
-            raise ModuleNotFoundError("No module named 'minihack'")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", fake_import)
-    monkeypatch.delitem(__import__("sys").modules, "minihack", raising=False)
-    with pytest.raises(ImportError, match=r"thick-toolkit\[minihack\]"):
-        require("minihack", "minihack")
+    out = subprocess.run([sys.executable, "-c", MISSING_DEPENDENCY_SCRIPT], capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    assert "thick/KeyRoom-Fixed-S5-v0 -> " in out and "thick-toolkit[minihack]" in out
+    assert "thick/Door-v0 -> " in out and "thick-toolkit[metaworld]" in out
+    assert "pinpad ok" in out
