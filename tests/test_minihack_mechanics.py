@@ -1,9 +1,10 @@
 """Mechanics of the thick/ MiniHack tasks: exits reachable, item logic, prompts,
-seeding, spaces. Scripted policies read ``env.unwrapped.privileged_state()``."""
+``info["item_picked_up"]``, seeding, spaces; and the scripted policies of
+``envs.minihack.scripted`` (they read ``env.unwrapped.privileged_state()``): solved
+without noise, mostly solved with noise."""
 from __future__ import annotations
 
 import warnings
-from collections import deque
 
 import numpy as np
 import pytest
@@ -15,18 +16,24 @@ import gymnasium as gym  # noqa: E402
 
 import envs  # noqa: E402,F401  (registers thick/*)
 
+from envs.minihack.scripted import (  # noqa: E402
+    ESCAPE_ROOM_SOLUTION,
+    SUPPORTED_IDS,
+    make_scripted_policy,
+    step_towards,
+)
+
 N, E, S, W, PICKUP, APPLY = range(6)
 ZAP = 5
-MOVES = {N: (0, -1), E: (1, 0), S: (0, 1), W: (-1, 0)}
-
-ESCAPE_SOLUTION = (
-    [W] * 4 + [PICKUP]  # ring at (3,7), worn at once
-    + [E] * 4 + [N] * 6  # float north over the water at x = 7
-    + [W, W, PICKUP]  # (5,1): ring -> key
-    + [W, W, S]  # push the boulder (3,2) into the pool (3,3)
-    + [S] * 4  # down to (3,6), next to the door (2,6)
-    + [APPLY, W, W]  # unlock + open, walk out onto the stairs (1,6)
-)
+ESCAPE_SOLUTION = list(ESCAPE_ROOM_SOLUTION)
+# id -> steps the noise-free scripted policy needs at most (the registered limit is
+# what the noisy runs get).
+SOLVE_STEPS = {
+    "thick/EscapeRoom-v0": 60,
+    "thick/WaterCrossing-Ring-v0": 60,
+    "thick/KeyRoom-Fixed-S5-v0": 80,
+    "thick/WandOfDeath-Advanced-v0": 60,
+}
 
 
 def make(env_id, **kw):
@@ -49,82 +56,39 @@ def run(env, actions):
     return out
 
 
-# ------------------------------------------------------------------ planning helper
-def _walkable(ps, levitating):
-    grid = ps["map"]
-    open_doors = set(ps["open_doors"])
-    mons = {p for _, p in ps["monsters"]}
-    items = {p for d, p in ps["items"] if "boulder" in d}
-
-    def ok(p):
-        x, y = p
-        if y < 0 or y >= len(grid) or x < 0 or x >= len(grid[y]):
-            return False
-        if p in mons or p in items:
-            return False
-        c = grid[y][x]
-        if p in open_doors:
-            return True
-        if c == "}":
-            return levitating
-        return c in ".<>{#@=(/%`" and c != "`"
-
-    return ok
-
-
-def step_towards(ps, targets):
-    """First action of a shortest 4-connected path to any target, None if unreachable."""
-    targets = set(targets)
-    ok = _walkable(ps, ps["levitating"])
-    start = ps["agent"]
-    if start in targets:
-        return None
-    prev = {start: None}
-    q = deque([start])
-    while q:
-        p = q.popleft()
-        for a, (dx, dy) in MOVES.items():
-            n = (p[0] + dx, p[1] + dy)
-            if n in prev or not ok(n):
-                continue
-            prev[n] = (p, a)
-            if n in targets:
-                while prev[n][0] != start:
-                    n = prev[n][0]
-                return prev[n][1]
-            q.append(n)
-    return None
-
-
-def explore(ps):
-    """Step towards the nearest known walkable cell next to a cell not yet seen."""
-    ok, grid = _walkable(ps, ps["levitating"]), ps["map"]
-
-    def unseen(x, y):
-        return 0 <= y < len(grid) and 0 <= x < len(grid[y]) and grid[y][x] == " "
-
-    frontier = [
-        (x, y) for y, row in enumerate(grid) for x in range(len(row))
-        if ok((x, y)) and (x, y) != ps["agent"]
-        and any(unseen(x + i, y + j) for i in (-1, 0, 1) for j in (-1, 0, 1))
-    ]
-    return step_towards(ps, frontier) if frontier else N
-
-
-def finish(env, policy, max_steps):
-    total, info, terminated = 0.0, {}, False
+def finish(env, policy, max_steps, obs=None):
+    """Run ``policy(obs, env)`` for at most ``max_steps`` steps (or to the end)."""
+    total, r, info, terminated = 0.0, 0.0, {}, False
     for _ in range(max_steps):
-        a = policy(env.unwrapped.privileged_state())
-        _, r, terminated, truncated, info = env.step(a)
+        obs, r, terminated, truncated, info = env.step(policy(obs, env))
         total += r
         if terminated or truncated:
             break
     return total, r, terminated, info
 
 
+def episode(env, policy, seed):
+    """A whole episode (to termination or the TimeLimit) from ``reset(seed=seed)``:
+    list of (action, info, inventory before, inventory after, action was random)."""
+    u = env.unwrapped
+    obs, info = env.reset(seed=seed)
+    assert info["item_picked_up"] is False
+    policy.reset()
+    out, inv = [], u.privileged_state()["inventory"]
+    while True:
+        a = policy(obs, env)
+        obs, r, terminated, truncated, info = env.step(a)
+        new_inv = [] if info["death"] else u.privileged_state()["inventory"]
+        out.append((a, info, inv, new_inv, policy.last_random))
+        inv = new_inv
+        if terminated or truncated:
+            return out
+
+
 # ------------------------------------------------------------------ EscapeRoom
 def test_escape_room_solution_reaches_exit(escape):
-    escape.reset(seed=0)
+    _, info = escape.reset(seed=0)
+    assert info == {"success": False, "death": False, "item_picked_up": False}
     out = run(escape, ESCAPE_SOLUTION)
     assert len(out) == len(ESCAPE_SOLUTION)
     obs, r, terminated, truncated, info = out[-1]
@@ -132,21 +96,28 @@ def test_escape_room_solution_reaches_exit(escape):
     assert r == pytest.approx(1.0)
     assert sum(o[1] for o in out) == pytest.approx(1.0)  # every step had an effect
     assert not any(o[4]["success"] for o in out[:-1])
+    # item_picked_up exactly on the two pickups: ring, then (exchange) key
+    picked = [i for i, o in enumerate(out) if o[4]["item_picked_up"]]
+    assert picked == [i for i, a in enumerate(ESCAPE_SOLUTION) if a == PICKUP] == [4, 17]
 
 
 def test_escape_room_exchange_and_auto_wear(escape):
     escape.reset(seed=0)
     u = escape.unwrapped
-    run(escape, [W] * 4 + [PICKUP])
+    out = run(escape, [W] * 4 + [PICKUP])
+    assert [o[4]["item_picked_up"] for o in out] == [False] * 4 + [True]
     ps = u.privileged_state()
     assert ps["levitating"] and len(ps["inventory"]) == 1 and "(on right hand)" in ps["inventory"][0]
-    run(escape, [E] * 4 + [N] * 6 + [W, W])
+    out = run(escape, [PICKUP] + [E] * 4 + [N] * 6 + [W, W])  # PICKUP: nothing here now
+    assert not any(o[4]["item_picked_up"] for o in out)
     assert u.privileged_state()["agent"] == (5, 1)  # floated over the water at x = 7
-    _, r, *_ = escape.step(PICKUP)  # ring -> key
+    _, r, _, _, info = escape.step(PICKUP)  # ring -> key: the exchange is a pickup
+    assert info["item_picked_up"]
     ps = u.privileged_state()
     assert ps["inventory"] == ["a key"] and not ps["levitating"]
     assert "ring" in ps["here"]
-    escape.step(PICKUP)  # key -> ring again
+    _, _, _, _, info = escape.step(PICKUP)  # key -> ring again
+    assert info["item_picked_up"]
     ps = u.privileged_state()
     assert len(ps["inventory"]) == 1 and "ring" in ps["inventory"][0] and ps["levitating"]
     assert "key" in ps["here"]
@@ -194,23 +165,6 @@ def test_escape_room_apply_diagonal(escape):
 
 
 # ------------------------------------------------------------------ WaterCrossing
-def water_policy(ps):
-    if not ps["inventory"]:
-        if "ring" in ps["here"]:
-            return PICKUP
-        return step_towards(ps, [p for d, p in ps["items"] if "ring" in d])
-    return step_towards(ps, ps["stairs_down"])
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_water_crossing_scripted_policy(seed):
-    env = make("thick/WaterCrossing-Ring-v0")
-    env.reset(seed=seed)
-    total, r, terminated, info = finish(env, water_policy, 60)
-    env.close()
-    assert terminated and info["success"] and r == pytest.approx(1.0)
-
-
 def test_water_crossing_ring_worn_lets_agent_cross():
     env = make("thick/WaterCrossing-Ring-v0")
     u = env.unwrapped
@@ -219,8 +173,11 @@ def test_water_crossing_ring_worn_lets_agent_cross():
     for _ in range(8):
         env.step(E)
     assert u.privileged_state()["agent"][0] <= 5
-    while not u.privileged_state()["inventory"]:
-        env.step(water_policy(u.privileged_state()))
+    policy = make_scripted_policy("thick/WaterCrossing-Ring-v0")
+    for _ in range(30):
+        if u.privileged_state()["inventory"]:
+            break
+        env.step(policy(None, env))
     ps = u.privileged_state()
     assert ps["levitating"] and "(on right hand)" in ps["inventory"][0]
     seen_water = False
@@ -234,52 +191,14 @@ def test_water_crossing_ring_worn_lets_agent_cross():
 
 
 # ------------------------------------------------------------------ KeyRoom
-def keyroom_policy(prefer_diagonal=False):
-    def policy(ps):
-        if not ps["inventory"]:
-            if "key" in ps["here"]:
-                return PICKUP
-            keys = [p for d, p in ps["items"] if "key" in d]
-            return step_towards(ps, keys) if keys else explore(ps)
-        if ps["closed_doors"]:
-            dx, dy = ps["closed_doors"][0]
-            ax, ay = ps["agent"]
-            diag = max(abs(ax - dx), abs(ay - dy)) == 1 and ax != dx and ay != dy
-            if max(abs(ax - dx), abs(ay - dy)) == 1 and (diag or not prefer_diagonal):
-                return APPLY
-            cells = [(dx + i, dy + j) for i in (-1, 0, 1) for j in (-1, 0, 1) if (i, j) != (0, 0)]
-            if prefer_diagonal:
-                cells = [c for c in cells if c[0] != dx and c[1] != dy]
-            a = step_towards(ps, cells)
-            if a is not None:
-                return a
-        if ps["stairs_down"]:
-            return step_towards(ps, ps["stairs_down"])
-        if ps["open_doors"]:
-            a = step_towards(ps, ps["open_doors"])
-            return N if a is None else a
-        return explore(ps)
-
-    return policy
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_keyroom_scripted_policy(seed):
-    env = make("thick/KeyRoom-Fixed-S5-v0")
-    env.reset(seed=seed)
-    total, r, terminated, info = finish(env, keyroom_policy(), 80)
-    env.close()
-    assert terminated and info["success"] and r == pytest.approx(1.0)
-
-
 def test_keyroom_apply_opens_door_diagonally():
     env = make("thick/KeyRoom-Fixed-S5-v0")
     u = env.unwrapped
     env.reset(seed=1)
-    policy = keyroom_policy(prefer_diagonal=True)
+    policy = make_scripted_policy("thick/KeyRoom-Fixed-S5-v0", prefer_diagonal=True)
     for _ in range(60):
         ps = u.privileged_state()
-        a = policy(ps)
+        a = policy.act(ps)
         if a == APPLY:
             (dx, dy), (ax, ay) = ps["closed_doors"][0], ps["agent"]
             assert abs(ax - dx) == 1 and abs(ay - dy) == 1  # diagonal neighbour
@@ -294,36 +213,13 @@ def test_keyroom_apply_opens_door_diagonally():
 
 
 # ------------------------------------------------------------------ WandOfDeath
-def wod_policy(ps):
-    if ps["zap_pending"]:
-        return E
-    if not ps["inventory"]:
-        if "wand" in ps["here"]:
-            return PICKUP
-        return step_towards(ps, [p for d, p in ps["items"] if "wand" in d])
-    if any("minotaur" in m for m, _ in ps["monsters"]):
-        if ps["agent"][1] == 1 and 2 <= ps["agent"][0] <= 7:
-            return ZAP
-        return step_towards(ps, [(x, 1) for x in range(2, 8)])
-    return step_towards(ps, ps["stairs_down"])
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_wand_of_death_scripted_policy(seed):
-    env = make("thick/WandOfDeath-Advanced-v0")
-    env.reset(seed=seed)
-    total, r, terminated, info = finish(env, wod_policy, 60)
-    env.close()
-    assert terminated and info["success"] and r == pytest.approx(1.0)
-
-
 def _get_wand(env):
     u = env.unwrapped
+    policy = make_scripted_policy("thick/WandOfDeath-Advanced-v0")
     for _ in range(20):
-        ps = u.privileged_state()
-        if ps["inventory"]:
+        if u.privileged_state()["inventory"]:
             return
-        env.step(wod_policy(ps))
+        env.step(policy(None, env))
     pytest.fail("no wand")
 
 
@@ -355,7 +251,7 @@ def test_wand_of_death_zap_east_kills_minotaur():
     _, r, terminated, _, info = env.step(E)
     assert not terminated
     assert not any("minotaur" in m for m, _ in u.privileged_state()["monsters"])
-    total, r, terminated, info = finish(env, wod_policy, 20)
+    total, r, terminated, info = finish(env, make_scripted_policy("thick/WandOfDeath-Advanced-v0"), 20)
     assert terminated and info["success"] and r == pytest.approx(1.0)
     env.close()
 
@@ -386,6 +282,107 @@ def test_walking_into_minotaur_is_deadly():
             break
     assert terminated and info["death"] and not info["success"]
     env.close()
+
+
+# ------------------------------------------------------------------ scripted policies
+@pytest.mark.parametrize("env_id", SUPPORTED_IDS)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_scripted_policy_solves_task(env_id, seed):
+    env = make(env_id)
+    env.reset(seed=seed)
+    policy = make_scripted_policy(env_id)
+    total, r, terminated, info = finish(env, policy, SOLVE_STEPS[env_id])
+    env.close()
+    assert terminated and info["success"] and r == pytest.approx(1.0)
+    assert not policy.last_random
+
+
+@pytest.mark.parametrize("env_id", SUPPORTED_IDS)
+def test_scripted_policy_recovers_from_noise(env_id):
+    """noise=0.2: random actions the policy must recover from (re-planning); most
+    episodes are still solved within the registered time limit."""
+    env = make(env_id)
+    solved, n_random = 0, 0
+    for seed in range(5):
+        policy = make_scripted_policy(env_id, noise=0.2, seed=seed)
+        steps = episode(env, policy, seed)
+        solved += steps[-1][1]["success"]
+        n_random += sum(step[4] for step in steps)
+    env.close()
+    assert n_random > 0
+    assert solved >= 3, f"{env_id}: solved {solved}/5 with noise 0.2"
+
+
+def test_scripted_noise_injects_random_actions():
+    env = make("thick/KeyRoom-Fixed-S5-v0")
+    env.reset(seed=0)
+    policy = make_scripted_policy("thick/KeyRoom-Fixed-S5-v0", noise=0.5, seed=0)
+    flags = []
+    for _ in range(40):
+        _, _, terminated, truncated, _ = env.step(policy(None, env))
+        flags.append(policy.last_random)
+        if terminated or truncated:
+            break
+    assert 0 < sum(flags) < len(flags)
+    never = make_scripted_policy("thick/KeyRoom-Fixed-S5-v0", noise=0.0)
+    env.reset(seed=0)
+    env.step(never(None, env))
+    assert not never.last_random
+    env.close()
+
+
+def _kinds(inventory):
+    return {k for k in ("ring", "wand", "key") for d in inventory if k in d}
+
+
+@pytest.mark.parametrize("env_id,noise", [(i, n) for i in SUPPORTED_IDS for n in (0.0, 0.2)])
+def test_item_picked_up_exactly_on_pickup_steps(env_id, noise):
+    """The flag is True exactly when a task item entered the inventory (an exchange
+    included) — only ever on a PICKUP step; noise-free: ring then key in EscapeRoom
+    (2 events), one item in the other tasks."""
+    env = make(env_id)
+    pickup = env.unwrapped.ACTIONS.index("PICKUP")
+    for seed in range(2):
+        policy = make_scripted_policy(env_id, noise=noise, seed=seed)
+        steps = episode(env, policy, seed)
+        for a, info, inv0, inv1, _ in steps:
+            # descriptions change (a zapped wand gets identified): compare item kinds
+            gained = bool(_kinds(inv1) - _kinds(inv0)) and not info["death"]
+            assert info["item_picked_up"] is gained  # also type bool
+            assert not info["item_picked_up"] or a == pickup
+        if noise == 0.0:
+            events = [step[3] for step in steps if step[1]["item_picked_up"]]
+            assert steps[-1][1]["success"]
+            if env_id == "thick/EscapeRoom-v0":
+                assert len(events) == 2 and "ring" in events[0][0] and "key" in events[1][0]
+            else:
+                assert len(events) == 1 and len(events[0]) == 1
+    env.close()
+
+
+def test_unknown_id_raises_listing_supported():
+    for bad in ("thick/River-v0", "thick/PinPadThree-v0", "nope"):
+        with pytest.raises(ValueError, match="supported") as exc:
+            make_scripted_policy(bad)
+        assert all(i in str(exc.value) for i in SUPPORTED_IDS)
+    with pytest.raises(ValueError, match="noise"):
+        make_scripted_policy("thick/EscapeRoom-v0", noise=1.5)
+
+
+def test_policy_for_other_task_refuses_env():
+    env = make("thick/WaterCrossing-Ring-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="expects actions"):
+        make_scripted_policy("thick/EscapeRoom-v0")(None, env)
+    env.close()
+
+
+def test_step_towards_helper(escape):
+    escape.reset(seed=0)
+    ps = escape.unwrapped.privileged_state()
+    assert step_towards(ps, [(3, 7)]) == W and step_towards(ps, [(7, 7)]) is None
+    assert step_towards(ps, [(5, 1)]) is None  # over the water: only when levitating
+    assert step_towards(ps, [(5, 1)], levitating=True) == N
 
 
 # ------------------------------------------------------------------ River

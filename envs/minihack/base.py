@@ -12,6 +12,7 @@ One class, :class:`MiniHackTaskEnv`, does everything the five tasks have in comm
   to ``image_size`` with OpenCV INTER_AREA,
 * MiniHack's default staircase reward (+1 on the staircase down, -0.01 when the
   step did not advance the game clock), termination and ``info["success"]``,
+* ``info["item_picked_up"]``: whether the step took a task item into the inventory,
 * seeding through NLE's ``seed(core, disp, reseed=False)`` drawn from gymnasium's
   ``np_random``.
 
@@ -100,8 +101,11 @@ class MiniHackTaskEnv(gym.Env):
     the ZAP key press that only opens the direction prompt); 0 on death.
     Terminated: staircase reached or agent dead. Truncated: only gym's TimeLimit (the
     registered ``max_episode_steps``); NLE's own step limit is never consulted.
-    Info: ``success`` (bool, True only on the step the exit is reached) and
-    ``death`` (bool).
+    Info: ``success`` (bool, True only on the step the exit is reached),
+    ``death`` (bool) and ``item_picked_up`` (bool, True exactly on the steps where a
+    task item — ring, wand, key; not the starting kit — entered the inventory, derived
+    from the inventory before/after the step; an exchange step counts as a pickup).
+    ``reset()`` returns the same keys, all False.
     After termination by death the NetHack game is over: call ``reset()`` (``step``
     raises RuntimeError); the last frame before death is returned as observation.
     ``privileged_state()`` exposes ground truth for scripted policies and tests.
@@ -266,6 +270,11 @@ class MiniHackTaskEnv(gym.Env):
             out.append((int(letter), bytes(line).split(b"\0", 1)[0].decode("latin-1")))
         return out
 
+    def _task_letters(self) -> frozenset[int]:
+        """Inventory letters of the carried task items (cheap: no string decoding)."""
+        letters = self._o(self._i_inv_letters).tobytes().split(b"\0", 1)[0]  # as _inventory
+        return frozenset(letters) - self._start_letters
+
     def _task_items(self) -> list[tuple[int, str]]:
         """Inventory entries that are task items (anything not in the starting kit)."""
         return [(l, s) for l, s in self._inventory() if l not in self._start_letters]
@@ -296,7 +305,7 @@ class MiniHackTaskEnv(gym.Env):
         ys, xs = np.nonzero(chars != ord(" "))
         self._origin = (int(xs.min()), int(ys.min())) if (len(xs) and self.ORIGIN_FROM_BBOX) else (0, 0)
         self._on_reset()
-        return self._observe(), {"success": False, "death": False}
+        return self._observe(), {"success": False, "death": False, "item_picked_up": False}
 
     def _on_reset(self) -> None:
         """Hook for subclasses (per-episode state)."""
@@ -307,6 +316,7 @@ class MiniHackTaskEnv(gym.Env):
             raise RuntimeError("step() called on a finished game; call reset() first")
         name = self.ACTIONS[a]
         t0 = self._time()
+        items0 = self._task_letters()
         self._messages = []
         if self._zap_pending:
             self._zap_pending = False
@@ -325,12 +335,17 @@ class MiniHackTaskEnv(gym.Env):
         if not self._zap_pending:
             self._settle()
         dead = self._done
+        # A new task-item letter = an item taken (an exchange takes the new item before
+        # dropping the old one, so its letter is always new). After death NetHack's
+        # buffers are cleared: no pickup then.
+        picked = (not dead) and bool(self._task_letters() - items0)
         success = (not dead) and self._on_stairs()
         reward = 1.0 if success else 0.0
         if not dead and self._time() == t0:
             reward += -0.01  # NetHackStaircase/MiniHack default constant penalty
         obs = self._observe()
-        return obs, reward, bool(dead or success), False, {"success": bool(success), "death": bool(dead)}
+        info = {"success": bool(success), "death": bool(dead), "item_picked_up": picked}
+        return obs, reward, bool(dead or success), False, info
 
     def render(self):
         if self.render_mode == "rgb_array":

@@ -22,7 +22,7 @@ class KeyRoomFixedS5Env(MiniHackTaskEnv):
     * Reward: +1 on reaching the staircase down; -0.01 for a step that does not advance
       the game clock; 0 on death.
     * Terminated: exit reached or agent dead. Truncated: TimeLimit at 200 steps.
-    * Info: ``success``, ``death``.
+    * Info: ``success``, ``death``, ``item_picked_up``.
     * Character: chaotic human Rogue, as in MiniHack: the key is the Rogue's artifact,
       which blasts and evades a hero of another role/alignment. Its starting kit
       (incl. a lock pick and a sack) is never selected: APPLY only uses the key.
@@ -55,7 +55,7 @@ class RiverEnv(MiniHackTaskEnv):
       the game clock; 0 on death (e.g. drowning).
     * Terminated: exit reached or agent dead. Truncated: TimeLimit at 400 steps
       (MiniHack's own River limit is 350; ours never cuts first).
-    * Info: ``success``, ``death``.
+    * Info: ``success``, ``death``, ``item_picked_up``.
     * Character: chaotic human Rogue, MiniHack's navigation default.
     """
 

@@ -38,7 +38,8 @@ class EscapeRoomEnv(MiniHackTaskEnv):
       the game clock (MiniHack's default penalty); 0 on death.
     * Terminated: exit reached or agent dead (e.g. drowning without a cell to crawl to).
       Truncated: gym's TimeLimit at 400 steps (registered).
-    * Info: ``success`` (True only on the step the exit is reached), ``death``.
+    * Info: ``success`` (True only on the step the exit is reached), ``death``,
+      ``item_picked_up`` (a task item entered the inventory this step).
     * Character: neutral human Valkyrie (no intrinsic speed, so every move is one game
       turn; starting kit: sword, dagger, shield, food ration — never selected by
       APPLY/PICKUP, which only act on task items).

@@ -30,7 +30,7 @@ class WandOfDeathAdvancedEnv(MiniHackTaskEnv):
     * Reward: +1 on reaching the staircase down; -0.01 for a step that does not advance
       the game clock; 0 on death (no reward for killing the minotaur).
     * Terminated: exit reached or agent dead. Truncated: TimeLimit at 400 steps.
-    * Info: ``success``, ``death``.
+    * Info: ``success``, ``death``, ``item_picked_up``.
     """
 
     ACTIONS = ("N", "E", "S", "W", "PICKUP", "ZAP")

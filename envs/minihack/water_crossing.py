@@ -20,7 +20,7 @@ class WaterCrossingRingEnv(MiniHackTaskEnv):
     * Reward: +1 on reaching the staircase down; -0.01 for a step that does not advance
       the game clock; 0 on death.
     * Terminated: exit reached or agent dead. Truncated: TimeLimit at 200 steps.
-    * Info: ``success``, ``death``.
+    * Info: ``success``, ``death``, ``item_picked_up``.
     """
 
     ACTIONS = ("N", "E", "S", "W", "PICKUP")

@@ -1,0 +1,416 @@
+"""Scripted (privileged) policies for the ``thick/`` MiniHack tasks.
+
+For benchmarks (a reference success rate), dataset collection (expert / noisy-expert
+trajectories) and tests. Each policy reads the ground truth of
+``env.unwrapped.privileged_state()`` (never the observation) and re-plans from it at
+every step, so it recovers from any deviation, e.g. the random actions injected by
+``noise``::
+
+    from envs.minihack.scripted import make_scripted_policy
+
+    env = gym.make("thick/EscapeRoom-v0")
+    policy = make_scripted_policy("thick/EscapeRoom-v0", noise=0.1, seed=0)
+    obs, info = env.reset(seed=0)
+    policy.reset()
+    while True:
+        action = policy(obs, env)          # an int of env.action_space
+        obs, r, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+
+Supported ids (:data:`SUPPORTED_IDS`): ``thick/KeyRoom-Fixed-S5-v0``,
+``thick/WaterCrossing-Ring-v0``, ``thick/WandOfDeath-Advanced-v0``,
+``thick/EscapeRoom-v0``. (``thick/River-v0`` is not supported.)
+
+API
+---
+* :func:`make_scripted_policy` ``(env_id, noise=0.0, seed=None, **options)`` ->
+  a :class:`ScriptedPolicy`; an unknown id raises ``ValueError`` listing the
+  supported ones. ``options`` go to the task's policy (KeyRoom: ``prefer_diagonal``).
+* ``policy(obs, env) -> int``: with probability ``noise`` a uniformly random action of
+  ``env.action_space`` (drawn from the policy's own ``numpy`` generator seeded with
+  ``seed``), else the scripted one; ``policy.last_random`` tells which it was.
+* ``policy.act(ps) -> int``: the scripted action for a privileged state (no noise).
+* ``policy.reset()``: call at the start of an episode (clears per-episode state;
+  the random generator is not reseeded).
+
+Scripts (each step, from the current privileged state):
+
+* KeyRoom-Fixed-S5: take the key (explore until it is seen), go next to the locked
+  door (any of its 8 neighbours; ``prefer_diagonal=True`` only diagonal ones), APPLY,
+  go through the door to the staircase (exploring where needed).
+* WaterCrossing-Ring: take the ring (it is worn at once), float over the river to the
+  staircase. Without the ring and with the ring out of reach (noise can make the
+  agent fall into the river and crawl out on the far bank) it walks into the water.
+* WandOfDeath-Advanced: take the wand, go to a cell in line with the minotaur at
+  least 3 cells away (the corridor row, x <= 7: far enough that the ray does not
+  bounce back onto the agent), ZAP and answer the direction prompt towards it, then
+  walk to the staircase. A direction prompt opened by a random ZAP is cancelled
+  (PICKUP) unless the minotaur is in line.
+* EscapeRoom: with the door closed: with the key, go next to the door and APPLY; if
+  the door cannot be reached, push a boulder into the water from a reachable cell
+  (levitation off); without the key, take the key if reachable (with the current
+  levitation; where it was last seen, or its start cell (5,1) while unseen), else
+  take the ring. With the door open: go to the staircase.
+  :data:`ESCAPE_ROOM_SOLUTION` is the fixed 28-action solution from ``reset``.
+
+When no plan applies (e.g. an unsolvable state), the policies step through water
+(falling in and crawling out somewhere near) or, at last, take a random move.
+
+Helpers used by the scripts and tests: :func:`step_towards` (first move of a shortest
+4-connected path on the privileged map) and :func:`explore` (towards the nearest cell
+next to unseen space). Moves are ``N, E, S, W = 0, 1, 2, 3`` in every task.
+"""
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+
+N, E, S, W = 0, 1, 2, 3  # the first four actions of every thick/ MiniHack task
+MOVES: dict[int, tuple[int, int]] = {N: (0, -1), E: (1, 0), S: (0, 1), W: (-1, 0)}
+_NEIGHBOURS8 = [(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1) if (i, j) != (0, 0)]
+# Map characters an agent can walk on (floor, stairs, fountain, corridor, the agent
+# itself, objects other than boulders). '}' (water) is handled separately.
+_FLOOR_CHARS = frozenset(".<>{#@=(/%)[?!*\"$")
+
+# thick/EscapeRoom-v0 action indices: N, E, S, W, PICKUP, APPLY.
+ESCAPE_ROOM_SOLUTION: tuple[int, ...] = tuple(
+    [W] * 4 + [4]  # ring at (3,7), worn at once
+    + [E] * 4 + [N] * 6  # float north over the water at x = 7
+    + [W, W, 4]  # (5,1): ring -> key
+    + [W, W, S]  # push the boulder (3,2) into the pool (3,3)
+    + [S] * 4  # down to (3,6), next to the door (2,6)
+    + [5, W, W]  # unlock + open, walk out onto the stairs (1,6)
+)
+"""Fixed action sequence solving ``thick/EscapeRoom-v0`` from ``reset`` (any seed, as
+long as the boulder fills the pool — NetHack's 0.9 chance)."""
+
+
+# ------------------------------------------------------------------ planning helpers
+def walkable(
+    ps: dict[str, Any], levitating: bool | None = None, water: bool = False
+) -> Callable[[tuple[int, int]], bool]:
+    """Predicate ``ok((x, y))``: can the agent step onto that cell of ``ps["map"]``?
+
+    Monsters, boulders, walls, closed doors and unseen cells block; water is allowed
+    when ``levitating`` (default: ``ps["levitating"]``) or ``water=True`` (walking in
+    means falling in and crawling out onto a random neighbouring cell)."""
+    if levitating is None:
+        levitating = bool(ps["levitating"])
+    grid = ps["map"]
+    open_doors = set(ps["open_doors"])
+    blocked = {p for _, p in ps["monsters"]} | {p for d, p in ps["items"] if "boulder" in d}
+    water_ok = levitating or water
+
+    def ok(p: tuple[int, int]) -> bool:
+        x, y = p
+        if y < 0 or y >= len(grid) or x < 0 or x >= len(grid[y]) or p in blocked:
+            return False
+        if p in open_doors:
+            return True
+        c = grid[y][x]
+        if c == "}":
+            return water_ok
+        return c in _FLOOR_CHARS
+
+    return ok
+
+
+def _bfs_first_move(ps, targets, ok) -> int | None:
+    targets = set(targets)
+    start = tuple(ps["agent"])
+    if not targets or start in targets:
+        return None
+    prev: dict[tuple[int, int], tuple[tuple[int, int], int] | None] = {start: None}
+    q = deque([start])
+    while q:
+        p = q.popleft()
+        for a, (dx, dy) in MOVES.items():
+            n = (p[0] + dx, p[1] + dy)
+            if n in prev or not ok(n):
+                continue
+            prev[n] = (p, a)
+            if n in targets:
+                while prev[n][0] != start:
+                    n = prev[n][0]
+                return prev[n][1]
+            q.append(n)
+    return None
+
+
+def step_towards(ps: dict[str, Any], targets: Iterable[tuple[int, int]], levitating: bool | None = None,
+                 water: bool = False) -> int | None:
+    """First move (N/E/S/W index) of a shortest 4-connected path from ``ps["agent"]``
+    to any of ``targets`` (walkable cells); None if the agent is on a target or none
+    is reachable.
+    ``levitating``/``water``: see :func:`walkable`."""
+    return _bfs_first_move(ps, targets, walkable(ps, levitating, water))
+
+
+def explore(ps: dict[str, Any]) -> int | None:
+    """First move towards the nearest known walkable cell next to unseen space
+    (' ' in the map); None if there is none reachable."""
+    ok, grid = walkable(ps), ps["map"]
+
+    def unseen(x, y):
+        return 0 <= y < len(grid) and 0 <= x < len(grid[y]) and grid[y][x] == " "
+
+    frontier = [
+        (x, y) for y, row in enumerate(grid) for x in range(len(row))
+        if ok((x, y)) and (x, y) != tuple(ps["agent"])
+        and any(unseen(x + i, y + j) for i, j in _NEIGHBOURS8)
+    ]
+    return step_towards(ps, frontier) if frontier else None
+
+
+def _cells_with(ps, word: str) -> list[tuple[int, int]]:
+    return [tuple(p) for d, p in ps["items"] if word in d]
+
+
+def _carries(ps, word: str) -> bool:
+    return any(word in s for s in ps["inventory"])
+
+
+def _go(ps, targets, water_fallback: bool = True) -> int | None:
+    """Move towards targets with the current levitation; if unreachable and not
+    levitating, through water (fall in, crawl out)."""
+    a = step_towards(ps, targets)
+    if a is None and water_fallback and not ps["levitating"] and tuple(ps["agent"]) not in set(targets):
+        a = step_towards(ps, targets, water=True)
+    return a
+
+
+# ------------------------------------------------------------------ policies
+class ScriptedPolicy:
+    """Base class: ``policy(obs, env)`` with epsilon-random noise around :meth:`act`."""
+
+    ENV_ID: str = ""
+    ACTIONS: tuple[str, ...] = ("N", "E", "S", "W")
+
+    def __init__(self, noise: float = 0.0, seed: int | None = None):
+        noise = float(noise)
+        if not 0.0 <= noise <= 1.0:
+            raise ValueError(f"noise must be a probability in [0, 1], got {noise}")
+        self.noise = noise
+        self.rng = np.random.default_rng(seed)
+        self.last_random = False
+        self.reset()
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(env_id={self.ENV_ID!r}, noise={self.noise})"
+
+    def reset(self) -> None:
+        """Start of a new episode (the scripts are stateless re-planners; subclasses
+        with per-episode state override this)."""
+        self.last_random = False
+
+    def __call__(self, obs: Any, env: Any) -> int:
+        u = env.unwrapped
+        acts = tuple(getattr(u, "ACTIONS", self.ACTIONS))
+        if acts != self.ACTIONS:
+            raise ValueError(f"{self!r} expects actions {self.ACTIONS}, env has {acts}")
+        if self.noise > 0.0 and self.rng.random() < self.noise:
+            self.last_random = True
+            return int(self.rng.integers(env.action_space.n))
+        self.last_random = False
+        return int(self.act(u.privileged_state()))
+
+    def act(self, ps: dict[str, Any]) -> int:
+        """The scripted action for privileged state ``ps`` (no noise)."""
+        a = self._act(ps)
+        if a is None:  # nothing planned applies: a random move
+            a = int(self.rng.integers(4))
+        return int(a)
+
+    def _act(self, ps: dict[str, Any]) -> int | None:
+        raise NotImplementedError
+
+    def _index(self, name: str) -> int:
+        return self.ACTIONS.index(name)
+
+
+class KeyRoomPolicy(ScriptedPolicy):
+    """thick/KeyRoom-Fixed-S5-v0: key -> APPLY next to the door -> staircase."""
+
+    ENV_ID = "thick/KeyRoom-Fixed-S5-v0"
+    ACTIONS = ("N", "E", "S", "W", "PICKUP", "APPLY")
+
+    def __init__(self, noise: float = 0.0, seed: int | None = None, prefer_diagonal: bool = False):
+        self.prefer_diagonal = bool(prefer_diagonal)
+        super().__init__(noise, seed)
+
+    def _act(self, ps):
+        ax, ay = ps["agent"]
+        if not _carries(ps, "key"):
+            if "key" in ps["here"]:
+                return self._index("PICKUP")
+            keys = _cells_with(ps, "key")
+            a = step_towards(ps, keys) if keys else None
+            return a if a is not None else explore(ps)
+        if ps["closed_doors"]:
+            dx, dy = ps["closed_doors"][0]
+            adjacent = max(abs(ax - dx), abs(ay - dy)) == 1
+            diagonal = adjacent and ax != dx and ay != dy
+            if adjacent and (diagonal or not self.prefer_diagonal):
+                return self._index("APPLY")
+            cells = [(dx + i, dy + j) for i, j in _NEIGHBOURS8]
+            if self.prefer_diagonal:
+                cells = [c for c in cells if c[0] != dx and c[1] != dy]
+            a = step_towards(ps, cells)
+            if a is not None:
+                return a
+            if adjacent:  # no diagonal neighbour reachable: any neighbour will do
+                return self._index("APPLY")
+        if ps["stairs_down"]:
+            a = step_towards(ps, ps["stairs_down"])
+            if a is not None:
+                return a
+        a = explore(ps)
+        if a is None and ps["open_doors"]:
+            a = step_towards(ps, ps["open_doors"])
+        return a
+
+
+class WaterCrossingPolicy(ScriptedPolicy):
+    """thick/WaterCrossing-Ring-v0: ring (worn at once) -> float to the staircase."""
+
+    ENV_ID = "thick/WaterCrossing-Ring-v0"
+    ACTIONS = ("N", "E", "S", "W", "PICKUP")
+
+    def _act(self, ps):
+        if not _carries(ps, "ring"):
+            if "ring" in ps["here"]:
+                return self._index("PICKUP")
+            rings = _cells_with(ps, "ring")
+            if rings:
+                return _go(ps, rings)
+        return _go(ps, ps["stairs_down"])
+
+
+class WandOfDeathPolicy(ScriptedPolicy):
+    """thick/WandOfDeath-Advanced-v0: wand -> zap the minotaur from afar -> staircase."""
+
+    ENV_ID = "thick/WandOfDeath-Advanced-v0"
+    ACTIONS = ("N", "E", "S", "W", "PICKUP", "ZAP")
+    MIN_ZAP_DIST = 3  # from the sleeping minotaur at (10,1): zap from x <= 7
+
+    def _in_line(self, ps, target) -> int | None:
+        """Move index d such that ``target`` lies MIN_ZAP_DIST+ cells from the agent in
+        direction d with only walkable cells in between; else None."""
+        ok = walkable(ps, levitating=True)
+        ax, ay = ps["agent"]
+        for a, (dx, dy) in MOVES.items():
+            x, y, k = ax + dx, ay + dy, 1
+            while (x, y) != tuple(target) and ok((x, y)):
+                x, y, k = x + dx, y + dy, k + 1
+            if (x, y) == tuple(target) and k >= self.MIN_ZAP_DIST:
+                return a
+        return None
+
+    def _act(self, ps):
+        minotaurs = [tuple(p) for m, p in ps["monsters"] if "minotaur" in m]
+        if ps["zap_pending"]:
+            for m in minotaurs:
+                d = self._in_line(ps, m)
+                if d is not None:
+                    return d
+            return self._index("PICKUP")  # cancels the zap (costs a charge, no harm)
+        if not _carries(ps, "wand"):
+            if "wand" in ps["here"]:
+                return self._index("PICKUP")
+            return step_towards(ps, _cells_with(ps, "wand"))
+        if minotaurs:
+            if any(self._in_line(ps, m) is not None for m in minotaurs):
+                return self._index("ZAP")
+            ok = walkable(ps)
+            grid = ps["map"]
+            cells = [(x, y) for y in range(len(grid)) for x in range(len(grid[y])) if ok((x, y))]
+            spots = []
+            for c in cells:
+                probe = dict(ps, agent=c)
+                if any(self._in_line(probe, m) is not None for m in minotaurs):
+                    spots.append(c)
+            return step_towards(ps, spots)
+        return step_towards(ps, ps["stairs_down"])
+
+
+class EscapeRoomPolicy(ScriptedPolicy):
+    """thick/EscapeRoom-v0: ring -> float to the key (exchange) -> push the boulder
+    into the pool -> APPLY the key at the door -> staircase; re-planned every step."""
+
+    ENV_ID = "thick/EscapeRoom-v0"
+    ACTIONS = ("N", "E", "S", "W", "PICKUP", "APPLY")
+    # The key's cell in levels/escape_room.des. Premapping shows terrain and boulders
+    # but no objects: the key is unseen until the agent is in the top corridor. Once
+    # seen, NetHack's map memory (hence ``ps["items"]``) tracks it.
+    KEY_START = (5, 1)
+
+    def _push_plan(self, ps) -> int | None:
+        """Push a boulder into adjacent water: go to the cell behind it, then move."""
+        water = set(map(tuple, ps["water"]))
+        ok = walkable(ps, levitating=False)
+        agent = tuple(ps["agent"])
+        behind: dict[tuple[int, int], int] = {}
+        for bx, by in _cells_with(ps, "boulder"):
+            for a, (dx, dy) in MOVES.items():
+                if (bx + dx, by + dy) in water and ok((bx - dx, by - dy)):
+                    behind[(bx - dx, by - dy)] = a
+        if agent in behind:
+            return behind[agent]
+        return step_towards(ps, behind, levitating=False) if behind else None
+
+    def _act(self, ps):
+        agent = tuple(ps["agent"])
+        if not ps["closed_doors"]:
+            return _go(ps, ps["stairs_down"])
+        door = tuple(ps["closed_doors"][0])
+        if _carries(ps, "key"):
+            cells = [(door[0] + i, door[1] + j) for i, j in _NEIGHBOURS8]
+            if agent in cells:
+                return self._index("APPLY")
+            a = step_towards(ps, cells)
+            if a is None and not ps["levitating"]:
+                a = self._push_plan(ps)
+            return a if a is not None else _go(ps, cells)
+        if "key" in ps["here"]:
+            return self._index("PICKUP")
+        keys = _cells_with(ps, "key")
+        if not keys and agent != self.KEY_START:
+            keys = [self.KEY_START]
+        a = step_towards(ps, keys) if keys else None
+        if a is not None:
+            return a
+        if not _carries(ps, "ring"):
+            if "ring" in ps["here"]:
+                return self._index("PICKUP")
+            a = _go(ps, _cells_with(ps, "ring"))
+        return a if a is not None else _go(ps, keys)
+
+
+_POLICIES: dict[str, type[ScriptedPolicy]] = {
+    cls.ENV_ID: cls for cls in (KeyRoomPolicy, WaterCrossingPolicy, WandOfDeathPolicy, EscapeRoomPolicy)
+}
+SUPPORTED_IDS: tuple[str, ...] = tuple(_POLICIES)
+
+
+def make_scripted_policy(env_id: str, noise: float = 0.0, seed: int | None = None, **options) -> ScriptedPolicy:
+    """The scripted policy of ``env_id`` (see the module docstring).
+
+    ``noise``: probability of a uniformly random action instead of the scripted one at
+    each call; ``seed``: seed of the policy's random generator (noise and tie-breaking
+    fallbacks); ``options``: task-specific (KeyRoom: ``prefer_diagonal``).
+    Raises ValueError for an id without a scripted policy."""
+    cls = _POLICIES.get(env_id)
+    if cls is None:
+        raise ValueError(f"no scripted policy for {env_id!r}; supported: {', '.join(SUPPORTED_IDS)}")
+    return cls(noise=noise, seed=seed, **options)
+
+
+__all__ = [
+    "ESCAPE_ROOM_SOLUTION", "MOVES", "N", "E", "S", "W", "SUPPORTED_IDS", "EscapeRoomPolicy", "KeyRoomPolicy",
+    "ScriptedPolicy", "WandOfDeathPolicy", "WaterCrossingPolicy", "explore", "make_scripted_policy",
+    "step_towards", "walkable",
+]
