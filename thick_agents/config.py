@@ -1,0 +1,128 @@
+"""Hyper-parameter presets (Table 1 + DreamerV2 defaults) as one flat dataclass.
+
+Presets are YAML files in ``thick_agents/presets/``; ``load_preset(name, **overrides)``
+reads one and overrides any field by keyword::
+
+    cfg = load_preset("cpu-small", sparsity_scale=5.0)
+
+An unknown preset or field raises a ``KeyError``/``TypeError`` that lists the valid ones.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+PRESET_DIR = Path(__file__).with_name("presets")
+
+
+@dataclass
+class ThickConfig:
+    """All hyper-parameters of the THICK world model (and of the behaviour parts, for later)."""
+
+    name: str = "custom"
+    # --- data ------------------------------------------------------------------------
+    image_size: int = 64
+    batch_size: int = 16
+    seq_len: int = 50
+    prioritize_ends: bool = False
+    # --- low level: C-RSSM ------------------------------------------------------------
+    use_context: bool = True          # False: flat DreamerV2 RSSM (no c, no coarse heads)
+    context_dim: int = 16             # dim c_t
+    deter_dim: int = 256              # dim h_t
+    stoch_categoricals: int = 32      # z_t: n_cat x n_cls
+    stoch_classes: int = 32
+    hidden_dim: int = 256             # RSSM MLP features per layer
+    gate_noise: float = 0.1           # std of the Gaussian before ReTanh (training)
+    gate_layers: int = 0              # hidden layers inside g^p and g^g (0 = one linear layer)
+    cnn_depth: int = 48
+    head_layers: int = 4              # reward / discount heads (DreamerV2: 4 x 400)
+    head_units: int = 400
+    predict_discount: bool = True     # discount head (only where episodes terminate)
+    sparsity_scale: float = 10.0      # beta^sparse
+    pred_scale: float = 1.0           # beta^pred
+    kl_scale: float = 1.0             # beta^KL
+    kl_balance: float = 0.8           # beta^bal
+    kl_free: float = 0.0              # DreamerV2 free nats (free_avg)
+    image_scale: float = 1.0          # per-head scales inside L^pred (DreamerV2 loss_scales)
+    reward_scale: float = 1.0
+    discount_scale: float = 1.0
+    lr: float = 1e-4
+    adam_eps: float = 1e-5
+    weight_decay: float = 1e-6
+    grad_clip: float = 100.0
+    # --- high level ---------------------------------------------------------------
+    hl_actions: int = 5               # number of one-hot high-level actions A_t
+    hl_ap_layers: int = 3             # Q_theta & P_theta layers x features
+    hl_ap_units: int = 200
+    hl_f_layers: int = 5              # F_theta layers x features
+    hl_f_units: int = 1024
+    use_terminations: bool = False    # d_t in the segmentation (Eq. 10)
+    hl_action_loss: str = "cce"       # "cce" (discrete) or "nll" (Gaussian, continuous)
+    alpha_action: float = 1.0
+    alpha_state: float = 1.0
+    alpha_time: float = 1.0
+    alpha_reward: float = 1.0
+    alpha_kl: float = 1.0
+    hl_kl_balance: float = 0.8        # alpha^bal
+    hl_lr: float = 1e-4
+    discount: float = 0.99            # gamma
+    # --- behaviour (used by THICK Dreamer / THICK PlaNet) --------------------------------
+    imag_horizon: int = 15
+    value_balance: float = 0.9        # psi
+    lambda_: float = 0.95
+    lh_critic_layers: int = 4
+    lh_critic_units: int = 400
+    lh_critic_lr: float = 2e-4
+    actor_lr: float = 8e-5            # DreamerV2 defaults
+    critic_lr: float = 2e-4
+    cem_horizon: int = 12
+    long_horizon_scale: float = 0.025  # kappa
+    mcts_simulations: int = 100
+    mcts_discount: float = 0.997
+
+    def replace(self, **overrides: Any) -> "ThickConfig":
+        """A copy with some fields changed (unknown names raise TypeError)."""
+        _check_keys(overrides, "override")
+        return dataclasses.replace(self, **overrides)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _valid_keys() -> list[str]:
+    return [f.name for f in fields(ThickConfig)]
+
+
+def _check_keys(d: dict, what: str) -> None:
+    bad = sorted(set(d) - set(_valid_keys()))
+    if bad:
+        raise TypeError(f"unknown {what} key(s) {bad}; valid keys: {', '.join(_valid_keys())}")
+
+
+def available_presets() -> list[str]:
+    return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
+
+
+def load_preset(name: str = "cpu-small", **overrides: Any) -> ThickConfig:
+    """Load preset ``name`` (``minihack``, ``pinpad``, ``multiworld``, ``cpu-small``) and apply
+    keyword ``overrides``. Raises ``KeyError`` for an unknown preset and ``TypeError`` for an
+    unknown field, each listing the valid choices."""
+    path = PRESET_DIR / f"{name}.yaml"
+    if not path.is_file():
+        raise KeyError(f"unknown preset {name!r}; available presets: {', '.join(available_presets())}")
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"preset file {path} must hold a mapping, got {type(data).__name__}")
+    _check_keys(data, f"preset {name!r}")
+    _check_keys(overrides, "override")
+    data.setdefault("name", name)
+    cfg = ThickConfig(**{**data, **overrides})
+    if cfg.hl_action_loss not in ("cce", "nll"):
+        raise ValueError(f"hl_action_loss must be 'cce' or 'nll', got {cfg.hl_action_loss!r}")
+    if cfg.image_size not in (32, 64):
+        raise ValueError(f"image_size must be 32 or 64, got {cfg.image_size}")
+    return cfg

@@ -1,0 +1,52 @@
+# A small model for CPU work: tests, benchmarks and the demo. Same method, smaller sizes:
+# 32x32 images, CNN depth 16, h = 128, z = 16 categoricals x 16 classes (fewer and smaller
+# than the paper's 32 x 32), context 8, MLPs of 128, high level 2 x 128 / 3 x 256.
+# Loss scales follow the MiniHack column of Table 1.
+name: cpu-small
+image_size: 32
+batch_size: 16
+seq_len: 50
+prioritize_ends: true
+use_context: true
+context_dim: 8
+deter_dim: 128
+stoch_categoricals: 16
+stoch_classes: 16
+hidden_dim: 128
+gate_noise: 0.1
+cnn_depth: 16
+head_layers: 2
+head_units: 128
+predict_discount: true
+sparsity_scale: 10.0
+pred_scale: 1.0
+kl_scale: 1.0
+kl_balance: 0.8
+kl_free: 0.0
+lr: 3.0e-4                   # faster learning for short CPU runs
+adam_eps: 1.0e-5
+weight_decay: 1.0e-6
+grad_clip: 100.0
+hl_actions: 3
+hl_ap_layers: 2
+hl_ap_units: 128
+hl_f_layers: 3
+hl_f_units: 256
+use_terminations: true
+hl_action_loss: cce
+alpha_action: 1.0
+alpha_state: 1.0
+alpha_time: 1.0
+alpha_reward: 1.0
+hl_kl_balance: 0.8
+hl_lr: 3.0e-4
+discount: 0.99
+imag_horizon: 15
+value_balance: 0.9
+lambda_: 0.95
+lh_critic_layers: 2
+lh_critic_units: 128
+lh_critic_lr: 2.0e-4
+long_horizon_scale: 0.025
+mcts_simulations: 100
+mcts_discount: 0.997

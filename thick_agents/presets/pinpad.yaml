@@ -1,0 +1,49 @@
+# Table 1, VisualPinPad (VPP) column; DreamerV2 defaults where Table 1 is silent.
+name: pinpad
+image_size: 64
+batch_size: 16
+seq_len: 50
+prioritize_ends: false       # Table 1
+use_context: true
+context_dim: 16              # Table 1
+deter_dim: 256               # Table 1
+stoch_categoricals: 32       # Table 1: 32 x 32
+stoch_classes: 32
+hidden_dim: 256              # Table 1: MLP features per layer
+gate_noise: 0.1              # GateL0RD default
+cnn_depth: 48                # DreamerV2
+head_layers: 4               # DreamerV2 reward/discount heads 4 x 400
+head_units: 400
+predict_discount: false      # output heads i, r (no termination)
+sparsity_scale: 1.0          # Table 1 (VPP)
+pred_scale: 1.0
+kl_scale: 1.0
+kl_balance: 0.8
+kl_free: 0.0                 # DreamerV2 default
+lr: 1.0e-4
+adam_eps: 1.0e-5             # DreamerV2
+weight_decay: 1.0e-6         # DreamerV2
+grad_clip: 100.0             # DreamerV2
+hl_actions: 5                # Table 1 (VPP)
+hl_ap_layers: 3
+hl_ap_units: 200
+hl_f_layers: 5
+hl_f_units: 1024
+use_terminations: false      # Table 1 (VPP)
+hl_action_loss: cce
+alpha_action: 1.0
+alpha_state: 1.0
+alpha_time: 1.0
+alpha_reward: 1.0
+hl_kl_balance: 0.8
+hl_lr: 1.0e-4
+discount: 0.99
+imag_horizon: 15
+value_balance: 0.9
+lambda_: 0.95
+lh_critic_layers: 4
+lh_critic_units: 400
+lh_critic_lr: 2.0e-4
+long_horizon_scale: 0.025
+mcts_simulations: 100
+mcts_discount: 0.997

@@ -1,0 +1,204 @@
+"""ThickWorldModel: encoder + C-RSSM + heads (low level) and the high level, with optimisers,
+one ``train_step`` and checkpoints loadable with ``torch.load(weights_only=True)``."""
+from __future__ import annotations
+
+import pickle
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from thick_agents.config import ThickConfig, load_preset
+from thick_agents.nn.conv import ConvEncoder, preprocess_image
+from thick_agents.nn.distributions import balanced_kl
+from thick_agents.world_model.crssm import CRSSM, State
+from thick_agents.world_model.gatel0rd import context_changed, sparsity_loss
+from thick_agents.world_model.heads import Heads
+from thick_agents.world_model.high_level import HighLevel
+
+CHECKPOINT_FORMAT = "thick-world-model"
+CHECKPOINT_VERSION = 1
+
+
+class ThickWorldModel(nn.Module):
+    """Both levels of a THICK world model (``cfg.use_context=False``: DreamerV2's flat RSSM with
+    no high level).
+
+    Batches are dicts of ``(B, T, ...)`` arrays or tensors:
+    ``image`` uint8 ``(B, T, S, S, 3)``, ``action`` float ``(B, T, A)`` (one-hot if discrete;
+    ``action[:, t]`` is a_{t-1}, zeros at episode starts), ``reward`` ``(B, T)`` (r_t, received on
+    arriving at step t), ``is_first`` and ``is_terminal`` bool ``(B, T)``.
+    """
+
+    def __init__(self, cfg: ThickConfig | str, action_dim: int, discrete: bool = True, device="cpu"):
+        super().__init__()
+        if isinstance(cfg, str):
+            cfg = load_preset(cfg)
+        self.cfg, self.action_dim, self.discrete = cfg, action_dim, discrete
+        self.encoder = ConvEncoder(cfg.cnn_depth, cfg.image_size)
+        self.rssm = CRSSM(self.encoder.out_dim, action_dim, cfg.context_dim, cfg.deter_dim,
+                          cfg.stoch_categoricals, cfg.stoch_classes, cfg.hidden_dim, cfg.gate_noise,
+                          cfg.gate_layers, cfg.use_context)
+        hk = dict(depth=cfg.cnn_depth, image_size=cfg.image_size, layers=cfg.head_layers,
+                  units=cfg.head_units, predict_discount=cfg.predict_discount)
+        self.heads = Heads(self.rssm.feat_dim, **hk)                          # o (Eq. 7)
+        self.coarse_heads = Heads(self.rssm.coarse_feat_dim, **hk) if cfg.use_context else None  # o^c (Eq. 8)
+        self.high_level = (HighLevel(self.rssm.C, cfg.stoch_categoricals, cfg.stoch_classes, action_dim,
+                                     discrete, cfg.hl_actions, cfg.hl_ap_layers, cfg.hl_ap_units,
+                                     cfg.hl_f_layers, cfg.hl_f_units) if cfg.use_context else None)
+        self.to(device)
+        low = [p for n, p in self.named_parameters() if not n.startswith("high_level.")]
+        self.opt_low = torch.optim.AdamW(low, lr=cfg.lr, eps=cfg.adam_eps, weight_decay=cfg.weight_decay)
+        self.opt_high = (torch.optim.AdamW(self.high_level.parameters(), lr=cfg.hl_lr, eps=cfg.adam_eps,
+                                           weight_decay=cfg.weight_decay) if self.high_level else None)
+        self._low_params = low
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.parameters()).device
+
+    # ------------------------------------------------------------------------ data
+    def to_tensors(self, batch: dict) -> dict[str, torch.Tensor]:
+        """Batch of numpy arrays / tensors -> tensors on the model's device with fixed dtypes."""
+        dev = self.device
+        out = {}
+        for k, dt in (("image", torch.uint8), ("action", torch.float32), ("reward", torch.float32),
+                      ("is_first", torch.bool), ("is_terminal", torch.bool)):
+            if k not in batch:
+                if k == "is_terminal":
+                    out[k] = torch.zeros(out["reward"].shape, dtype=torch.bool, device=dev)
+                    continue
+                raise KeyError(f"batch lacks {k!r}; needs image, action, reward, is_first[, is_terminal]")
+            v = batch[k]
+            v = torch.from_numpy(np.asarray(v)) if not torch.is_tensor(v) else v
+            out[k] = v.to(device=dev, dtype=dt)
+        B, T = out["reward"].shape
+        S = self.cfg.image_size
+        if out["image"].shape != (B, T, S, S, 3):
+            raise ValueError(f"image must be (B, T, {S}, {S}, 3) uint8, got {tuple(out['image'].shape)}")
+        if out["action"].shape != (B, T, self.action_dim):
+            raise ValueError(f"action must be (B, T, {self.action_dim}), got {tuple(out['action'].shape)}")
+        return out
+
+    # ------------------------------------------------------------------- forward
+    def observe(self, batch: dict, state: State | None = None, sample: bool = True,
+                noise: bool | None = None) -> tuple[State, State]:
+        """Encode and filter a batch: ``(posts, priors)`` dicts of ``(B, T, ...)`` (see CRSSM)."""
+        data = self.to_tensors(batch)
+        embed = self.encoder(preprocess_image(data["image"]))
+        return self.rssm.observe(embed, data["action"], data["is_first"], state, sample, noise)
+
+    def low_level_loss(self, data: dict[str, torch.Tensor], state: State | None = None):
+        """Eq. 9 on one batch of tensors. Returns ``(loss, metrics, posts)``."""
+        cfg = self.cfg
+        image = preprocess_image(data["image"])
+        embed = self.encoder(image)
+        posts, priors = self.rssm.observe(embed, data["action"], data["is_first"], state)
+        disc = (~data["is_terminal"]).float()
+        nll = self.heads.nll(self.rssm.features(posts), image, data["reward"], disc)
+        scale = {"image": cfg.image_scale, "reward": cfg.reward_scale, "discount": cfg.discount_scale}
+        terms: dict[str, torch.Tensor] = {f"pred_{k}": v.mean() for k, v in nll.items()}
+        pred = sum(scale[k] * v.mean() for k, v in nll.items())                        # Eq. 28
+        kl_h = balanced_kl(posts["logits"], priors["logits"], cfg.kl_balance).mean()   # Eq. 29
+        terms["kl_precise"] = kl_h
+        kl = kl_h.clamp(min=cfg.kl_free)
+        sparse = torch.zeros((), device=image.device)
+        if cfg.use_context:
+            cnll = self.coarse_heads.nll(self.rssm.coarse_features(posts), image, data["reward"], disc)
+            terms.update({f"pred_coarse_{k}": v.mean() for k, v in cnll.items()})
+            pred = pred + sum(scale[k] * v.mean() for k, v in cnll.items())             # Eq. 28
+            kl_c = balanced_kl(posts["logits"], posts["coarse_logits"], cfg.kl_balance).mean()  # Eq. 29
+            terms["kl_coarse"] = kl_c
+            kl = kl + kl_c.clamp(min=cfg.kl_free)
+            sparse = sparsity_loss(posts["gate"]).mean()                                # Eq. 30
+            terms["sparsity"] = sparse
+        loss = cfg.pred_scale * pred + cfg.kl_scale * kl + cfg.sparsity_scale * sparse  # Eq. 9
+        metrics = {f"wm/{k}": float(v.detach()) for k, v in terms.items()}
+        metrics["wm/pred"], metrics["wm/kl"], metrics["wm/loss"] = float(pred.detach()), float(kl.detach()), float(loss.detach())
+        if cfg.use_context:
+            metrics["wm/change_rate"] = float(context_changed(posts["gate"]).float().mean())
+            metrics["wm/gate_mean"] = float(posts["gate"].detach().mean())
+        return loss, metrics, posts
+
+    def high_level_loss(self, data: dict[str, torch.Tensor], posts: State):
+        """Eq. 18 on detached low-level posteriors. Returns ``(loss, metrics, segments)``."""
+        cfg = self.cfg
+        changes = context_changed(posts["gate"])
+        scales = {k: getattr(cfg, k) for k in ("alpha_action", "alpha_state", "alpha_time", "alpha_reward", "alpha_kl")}
+        return self.high_level.loss(posts["c"], posts["z"], data["action"], changes, data["reward"],
+                                    data["is_first"], data["is_terminal"] if cfg.use_terminations else None,
+                                    cfg.discount, scales, cfg.hl_kl_balance)
+
+    def train_step(self, batch: dict, state: State | None = None) -> dict[str, float]:
+        """One update of both levels on a batch (see class docstring). Returns logging metrics:
+        every loss term, the change rate, gradient norms."""
+        self.train()
+        data = self.to_tensors(batch)
+        loss, metrics, posts = self.low_level_loss(data, state)
+        self.opt_low.zero_grad(set_to_none=True)
+        loss.backward()
+        gn = nn.utils.clip_grad_norm_(self._low_params, self.cfg.grad_clip)
+        self.opt_low.step()
+        metrics["wm/grad_norm"] = float(gn)
+        if self.high_level is not None:
+            hl_loss, hl_metrics, _ = self.high_level_loss(data, {k: v.detach() for k, v in posts.items()})
+            self.opt_high.zero_grad(set_to_none=True)
+            hl_loss.backward()
+            metrics["hl/grad_norm"] = float(nn.utils.clip_grad_norm_(self.high_level.parameters(), self.cfg.grad_clip))
+            self.opt_high.step()
+            metrics.update(hl_metrics)
+        return metrics
+
+    # -------------------------------------------------------------- checkpoints
+    def save(self, path: str | Path) -> None:
+        """Write weights, optimiser states and config (plain tensors/containers only)."""
+        ckpt = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "config": self.cfg.to_dict(),
+                "action_dim": self.action_dim, "discrete": self.discrete, "model": self.state_dict(),
+                "opt_low": self.opt_low.state_dict(),
+                "opt_high": self.opt_high.state_dict() if self.opt_high else None}
+        torch.save(ckpt, str(path))
+
+    @staticmethod
+    def read_checkpoint(path: str | Path, map_location="cpu") -> dict:
+        """Load and validate a checkpoint dict with ``weights_only=True``; a missing, truncated,
+        corrupt or foreign file raises ``ValueError`` saying what is wrong."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no world-model checkpoint at {path}")
+        try:
+            ckpt = torch.load(str(path), map_location=map_location, weights_only=True)
+        except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError, OSError) as e:
+            raise ValueError(f"{path} is not a readable THICK world-model checkpoint "
+                             f"(truncated, corrupt or not a torch file): {e}") from e
+        if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{path} is a torch file but not a THICK world-model checkpoint "
+                             f"(expected format={CHECKPOINT_FORMAT!r})")
+        if ckpt.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"{path}: checkpoint version {ckpt.get('version')} unsupported "
+                             f"(this code reads version {CHECKPOINT_VERSION})")
+        return ckpt
+
+    def load_checkpoint(self, path: str | Path) -> None:
+        """Load weights and optimiser states into this model (shapes must match)."""
+        ckpt = self.read_checkpoint(path, self.device)
+        try:
+            self.load_state_dict(ckpt["model"])
+        except RuntimeError as e:
+            raise ValueError(f"{path}: weights do not fit this model's configuration: {e}") from e
+        self.opt_low.load_state_dict(ckpt["opt_low"])
+        if self.opt_high is not None and ckpt.get("opt_high") is not None:
+            self.opt_high.load_state_dict(ckpt["opt_high"])
+
+    @classmethod
+    def load(cls, path: str | Path, device="cpu") -> "ThickWorldModel":
+        """Build a model from a checkpoint's config and load its weights."""
+        ckpt = cls.read_checkpoint(path, device)
+        try:
+            cfg = ThickConfig(**ckpt["config"])
+        except TypeError as e:
+            raise ValueError(f"{path}: checkpoint config does not match this version: {e}") from e
+        model = cls(cfg, ckpt["action_dim"], ckpt["discrete"], device)
+        model.load_checkpoint(path)
+        return model
