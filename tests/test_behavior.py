@@ -1,0 +1,226 @@
+"""Tests of behaviour learning: λ-returns (Eq. 33), V^long and mixing (Eqs. 19-20), the
+actor-critic update in imagination (Eq. 21), slow critics and the THICK long-horizon critic."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from thick_agents.behavior import ActorCritic, BehaviorConfig, lambda_return, long_horizon_value, mix_values
+from thick_agents.behavior.actor_critic import TruncNormalDist
+from thick_agents.config import load_preset
+from thick_agents.world_model import ThickWorldModel
+
+TINY = dict(context_dim=4, deter_dim=32, stoch_categoricals=4, stoch_classes=4, hidden_dim=32, cnn_depth=4,
+            head_layers=1, head_units=32, hl_ap_layers=1, hl_ap_units=32, hl_f_layers=1, hl_f_units=32)
+TINY_AC = dict(imag_horizon=3, actor_layers=1, actor_units=16, critic_layers=1, critic_units=16,
+               lh_critic_layers=1, lh_critic_units=16, actor_lr=1e-3, critic_lr=1e-3, lh_critic_lr=1e-3)
+
+
+# --------------------------------------------------------------------------- pure returns
+def test_lambda_return_hand_computed():
+    r = torch.tensor([[1.0, 2.0, 3.0]])
+    v = torch.tensor([[0.5, 1.0, 2.0, 4.0]])           # v(s_0) .. v(s_3), v(s_3) bootstraps
+    d = torch.tensor([[0.9, 0.8, 0.5]])
+    # V_2 = 3 + 0.5*4 = 5; V_1 = 2 + 0.8*(0.5*2 + 0.5*5) = 4.8; V_0 = 1 + 0.9*(0.5*1 + 0.5*4.8) = 3.61
+    out = lambda_return(r, v, d, lam=0.5)
+    assert out.shape == (1, 3)
+    torch.testing.assert_close(out, torch.tensor([[3.61, 4.8, 5.0]]))
+    # terminal at s_1 (γ̂_1 = 0) cuts the bootstrap: V_1 = 2, V_0 = 1 + 0.9*(0.5*1 + 0.5*2) = 2.35
+    d0 = torch.tensor([[0.9, 0.0, 0.5]])
+    torch.testing.assert_close(lambda_return(r, v, d0, 0.5), torch.tensor([[2.35, 2.0, 5.0]]))
+    # λ = 1: discounted return with bootstrap; λ = 0: one-step TD targets
+    torch.testing.assert_close(lambda_return(r, v, d, 1.0),
+                               torch.tensor([[1 + 0.9 * (2 + 0.8 * 5), 2 + 0.8 * 5, 5.0]]))
+    torch.testing.assert_close(lambda_return(r, v, d, 0.0), torch.tensor([[1 + 0.9 * 1.0, 2 + 0.8 * 2.0, 5.0]]))
+    # batch rows are independent
+    out2 = lambda_return(torch.cat([r, r]), torch.cat([v, v]), torch.cat([d, d0]), 0.5)
+    torch.testing.assert_close(out2, torch.tensor([[3.61, 4.8, 5.0], [2.35, 2.0, 5.0]]))
+    with pytest.raises(ValueError, match="H\\+1"):
+        lambda_return(r, v[:, :3], d, 0.5)
+
+
+def test_long_horizon_value_and_mixing_hand_computed():
+    # V^long = 0.5 + 0.9^3 * (1 + 0.9 * 2) = 0.5 + 0.729 * 2.8 = 2.5412; a terminal coarse
+    # outcome (γ̂^c = 0) keeps only r̂^γ + γ^Δτ r̂^c; fractional Δτ̂ works too
+    out = long_horizon_value(torch.tensor([0.5, 0.2, 0.0]), torch.tensor([3.0, 2.0, 1.5]),
+                             torch.tensor([1.0, 1.0, 2.0]), torch.tensor([0.9, 0.0, 0.5]),
+                             torch.tensor([2.0, 10.0, 4.0]), gamma=0.9)
+    torch.testing.assert_close(out, torch.tensor([2.5412, 0.2 + 0.81, 0.9 ** 1.5 * 4.0]))
+    v = mix_values(torch.tensor([3.61, 1.0]), torch.tensor([2.5412, 11.0]), psi=0.9)  # Eq. 20
+    torch.testing.assert_close(v, torch.tensor([0.9 * 3.61 + 0.1 * 2.5412, 0.9 + 1.1]))
+    torch.testing.assert_close(mix_values(torch.tensor(1.0), torch.tensor(5.0), 1.0), torch.tensor(1.0))
+
+
+def test_trunc_normal_moments():
+    torch.manual_seed(0)
+    mu, sd = 0.7, 0.3
+    xs = torch.linspace(-1, 1, 20001)
+    dist = TruncNormalDist(torch.tensor([mu]), torch.tensor([sd]))
+    logp = dist.log_prob(xs[:, None])
+    dx = xs[1] - xs[0]
+    assert abs(float((logp.exp() * dx).sum()) - 1) < 2e-3
+    assert abs(float(-(logp.exp() * logp * dx).sum()) - float(dist.entropy())) < 2e-3
+    s = TruncNormalDist(torch.full((20000, 1), mu), torch.full((20000, 1), sd)).sample()
+    assert s.min() >= -1 and s.max() <= 1
+    assert abs(float(s.mean()) - float((xs * logp.exp() * dx).sum())) < 0.01
+
+
+def test_config():
+    cfg = BehaviorConfig.from_thick(load_preset("minihack"))
+    assert (cfg.imag_horizon, cfg.value_balance, cfg.lambda_, cfg.discount) == (15, 0.9, 0.95, 0.99)
+    assert (cfg.lh_critic_layers, cfg.lh_critic_units, cfg.lh_critic_lr) == (4, 400, 2e-4)
+    assert (cfg.slow_target_update, cfg.actor_grad, cfg.max_delta) == (100, "auto", 50.0)
+    assert BehaviorConfig.from_thick(load_preset("minihack"), imag_horizon=5).imag_horizon == 5
+    assert BehaviorConfig.from_dict({"actor_ent": 1e-3}).actor_ent == 1e-3
+    with pytest.raises(TypeError, match="actor_ent"):
+        BehaviorConfig.from_dict({"actor_entropy": 1e-3})
+
+
+# ----------------------------------------------------------------- actor-critic on a tiny WM
+def _setup(discrete=True, thick=True, predict_discount=True, seed=0, **ac_kw):
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    cfg = load_preset("cpu-small", use_context=thick, predict_discount=predict_discount, **TINY)
+    A, B, T = 3, 2, 4
+    wm = ThickWorldModel(cfg, action_dim=A, discrete=discrete)
+    act = (np.eye(A, dtype=np.float32)[rng.integers(0, A, (B, T))] if discrete
+           else rng.uniform(-1, 1, (B, T, A)).astype(np.float32))
+    first = np.zeros((B, T), bool)
+    first[:, 0] = True
+    batch = dict(image=rng.integers(0, 256, (B, T, 32, 32, 3), dtype=np.uint8), action=act,
+                 reward=rng.normal(size=(B, T)).astype(np.float32), is_first=first,
+                 is_terminal=np.zeros((B, T), bool))
+    with torch.no_grad():
+        posts, _ = wm.observe(batch)
+    ac = ActorCritic.for_world_model(wm, thick=thick, **{**TINY_AC, **ac_kw})
+    return wm, ac, posts
+
+
+def _snap(module):
+    return {n: p.detach().clone() for n, p in module.named_parameters()}
+
+
+def _changed(module, before):
+    return any(not torch.equal(p, before[n]) for n, p in module.named_parameters())
+
+
+@pytest.mark.parametrize("discrete", [True, False])
+@pytest.mark.parametrize("thick", [True, False])
+def test_train_step_updates_behaviour_only(discrete, thick):
+    wm, ac, posts = _setup(discrete, thick)
+    assert ac.actor_grad == ("reinforce" if discrete else "dynamics")
+    wm_before, actor_before, critic_before = _snap(wm), _snap(ac.actor), _snap(ac.critic)
+    for _ in range(2):
+        mets = ac.train_step(wm, posts)
+    assert all(math.isfinite(v) for v in mets.values()), mets
+    for k in ("ac/actor_loss", "ac/critic_loss", "ac/actor_ent", "ac/v_lambda", "ac/target"):
+        assert k in mets
+    assert _changed(ac.actor, actor_before) and _changed(ac.critic, critic_before)
+    assert not _changed(wm, wm_before), "world model parameters must not change"
+    assert all(p.grad is None for p in wm.parameters()), "world model must get no gradient"
+    if thick:
+        assert ac.long_critic is not None and "ac/long_critic_loss" in mets and "ac/v_long" in mets
+        assert mets["ac/target"] != mets["ac/v_lambda"]           # V^long is mixed in (Eq. 20)
+    else:
+        assert ac.long_critic is None and ac.slow_long_critic is None
+        assert not any("long" in n for n, _ in ac.named_parameters())
+        assert "ac/long_critic_loss" not in mets
+
+
+def test_thick_mode_trains_long_critic():
+    wm, ac, posts = _setup(thick=True)
+    before = _snap(ac.long_critic)
+    slow_before = _snap(ac.slow_long_critic)
+    ac.train_step(wm, posts)
+    assert _changed(ac.long_critic, before)
+    assert not _changed(ac.slow_long_critic, slow_before)          # slow copy waits for N updates
+
+
+def test_dynamics_backprop_reaches_actor():
+    wm, ac, posts = _setup(discrete=False, thick=True, actor_ent=0.0)
+    traj = ac.imagine(wm, posts, grad=True)
+    assert traj["feat"].requires_grad and traj["action"].requires_grad
+    v = ac.slow_critic(traj["feat"]).squeeze(-1)
+    ret = lambda_return(traj["reward"][:, :-1], v, traj["discount"][:, :-1], 0.95)
+    g = torch.autograd.grad(ret[:, 1:].mean(), list(ac.actor.parameters()), allow_unused=True)
+    assert any(x is not None and x.abs().sum() > 0 for x in g)
+    assert all(p.grad is None for p in wm.parameters())
+
+
+@pytest.mark.parametrize("thick", [True, False])
+def test_slow_critics_update_every_n(thick):
+    wm, ac, posts = _setup(thick=thick, slow_target_update=3)
+    pairs = [(ac.critic, ac.slow_critic)] + ([(ac.long_critic, ac.slow_long_critic)] if thick else [])
+    init = [_snap(slow) for _, slow in pairs]
+    for net, slow in pairs:
+        assert all(torch.equal(p, q) for p, q in zip(net.parameters(), slow.parameters()))
+    for step in range(1, 4):
+        ac.train_step(wm, posts)
+        for (net, slow), s0 in zip(pairs, init):
+            if step < 3:
+                assert not _changed(slow, s0), f"slow copy changed after {step} updates"
+                assert _changed(net, s0)
+            else:
+                assert all(torch.equal(p, q) for p, q in zip(net.parameters(), slow.parameters()))
+    assert int(ac.updates) == 3
+
+
+def test_imagine_shapes_discounts_and_weights():
+    wm, ac, posts = _setup(thick=True)
+    B, T = posts["z"].shape[:2]
+    N, H = B * T, ac.cfg.imag_horizon
+    term = torch.zeros(B, T, dtype=torch.bool)
+    term[0, 1] = True
+    traj = ac.imagine(wm, posts, is_terminal=term)
+    assert traj["feat"].shape == (N, H + 1, wm.rssm.feat_dim)
+    assert traj["coarse_feat"].shape == (N, H + 1, wm.rssm.coarse_feat_dim)
+    assert traj["action"].shape == (N, H, 3) and torch.all(traj["action"].sum(-1) == 1)
+    assert traj["reward"].shape == traj["discount"].shape == traj["weight"].shape == (N, H + 1)
+    assert not traj["feat"].requires_grad                        # reinforce: no graph kept
+    d, w = traj["discount"], traj["weight"]
+    assert float(d[1, 0]) == 0.0 and torch.all(w[1, 1:] == 0)   # start 1 = (b 0, t 1) is terminal
+    assert torch.allclose(d[0, 0], torch.tensor(0.99)) and torch.all((d > 0) & (d < 1) | (d == 0))
+    torch.testing.assert_close(w[:, 1:], torch.cumprod(d[:, :-1], 1))
+    # without a discount head the discount is the constant γ
+    wm2, ac2, posts2 = _setup(thick=False, predict_discount=False)
+    torch.testing.assert_close(ac2.imagine(wm2, posts2)["discount"], torch.full((N, H + 1), 0.99))
+
+
+def test_long_value_matches_eq19_with_constant_critic():
+    wm, ac, posts = _setup(thick=True, abstract_sample=False)
+    traj = ac.imagine(wm, posts)
+    with torch.no_grad():
+        for p in ac.slow_long_critic.parameters():
+            p.zero_()
+        ac.slow_long_critic.net[-1].bias.fill_(2.0)             # v_χ ≡ 2
+    torch.manual_seed(1)
+    v_long, _ = ac.long_value(wm, traj)
+    N, H = traj["c"].shape[0], ac.cfg.imag_horizon
+    assert v_long.shape == (N, H) and torch.isfinite(v_long).all()
+    # recompute by hand from one abstract prediction with the same prior sample
+    from thick_agents.nn.distributions import onehot_st
+    from thick_agents.world_model import abstract_predict
+    c = traj["c"][:, :-1].reshape(N * H, -1)
+    z = traj["z"][:, :-1].reshape(N * H, *traj["z"].shape[2:])
+    torch.manual_seed(1)
+    with torch.no_grad():
+        A = onehot_st(wm.high_level.prior_logits(c, z).unsqueeze(-2), True).squeeze(-2)
+        out = abstract_predict(wm, c, z, A, sample=False)
+    dt = out["delta"].clamp(1, ac.cfg.max_delta)
+    ref = out["reward_gamma"] + 0.99 ** dt * (out["reward"] + 0.99 * out["discount"] * 2.0)
+    torch.testing.assert_close(v_long, ref.reshape(N, H))
+
+
+def test_act():
+    wm, ac, posts = _setup(discrete=True, thick=False)
+    feat = wm.rssm.features({k: v[:, -1] for k, v in posts.items()})
+    a = ac.act(feat)
+    assert a.shape == (2, 3) and torch.all(a.sum(-1) == 1)
+    torch.testing.assert_close(ac.act(feat, deterministic=True), ac.act(feat, deterministic=True))
+    wm, ac, posts = _setup(discrete=False, thick=False)
+    feat = wm.rssm.features({k: v[:, -1] for k, v in posts.items()})
+    a = ac.act(feat)
+    assert a.shape == (2, 3) and a.abs().max() <= 1 and not a.requires_grad

@@ -1,0 +1,354 @@
+"""Actor-critic learning in imagination: DreamerV2 behaviour and THICK Dreamer (Sec. 2.3.1).
+
+``ActorCritic.train_step(wm, posts)`` imagines H steps with the actor from every posterior
+state of a batch, computes V^λ (Eq. 33) with the slow critic v_ξ and, with ``thick=True``, a
+temporal abstract prediction from every imagined state (Alg. 1) for V^long (Eq. 19) with the slow
+long-horizon critic v_χ, mixes both (Eq. 20) and regresses both critics on sg(V) (Eq. 21).
+Trajectories are dicts of ``(N, H+1, ...)`` tensors, N = B·T starts; index 0 is the start state,
+``action[:, t]`` is the action taken *at* s_t (``(N, H, A)``). See ``returns.py`` for the index
+conventions of the targets. World-model parameters are never updated here and get no ``.grad``.
+
+Choices where the paper is silent (all as DreamerV2 / the authors' TF code): V^λ and V^long of
+the same state s_t are mixed, for t = 0..H-1; V^long is not fed back into the λ recursion;
+v_χ is regressed on [c_t, z_t] of the imagined states (z_t from the precise prior, the posterior
+at t = 0) and evaluated on (c_τ, ẑ^c_τ); Eq. 21 is a cumulative-discount-weighted *mean* over
+states; the actor maximises V^λ (``actor_target="mixed"``: V of Eq. 20 instead).
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import asdict, dataclass, fields
+
+import torch
+from torch import nn
+
+from thick_agents.behavior.returns import lambda_return, long_horizon_value, mix_values
+from thick_agents.nn.distributions import onehot_st
+from thick_agents.nn.mlp import MLP
+from thick_agents.world_model.abstract import abstract_predict
+
+
+@dataclass
+class BehaviorConfig:
+    """Behaviour hyper-parameters: Table 1 (THICK Dreamer) and DreamerV2 defaults
+    (danijar/dreamerv2 ``configs.yaml``) where Table 1 is silent."""
+
+    imag_horizon: int = 15            # H (Table 1)
+    lambda_: float = 0.95             # λ of V^λ (Table 1)
+    value_balance: float = 0.9        # ψ (Table 1)
+    discount: float = 0.99            # γ (Table 1)
+    actor_layers: int = 4             # DreamerV2 actor 4 x 400, ELU
+    actor_units: int = 400
+    actor_dist: str = "auto"          # "onehot" | "trunc_normal"; auto: by action space (DreamerV2)
+    actor_min_std: float = 0.1        # DreamerV2
+    actor_lr: float = 8e-5            # DreamerV2 actor_opt
+    actor_ent: float = 2e-3           # DreamerV2 entropy scale
+    actor_grad: str = "auto"          # "reinforce" | "dynamics" | "both"; auto: reinforce if discrete
+    actor_grad_mix: float = 0.1       # DreamerV2, only for "both"
+    actor_target: str = "lambda"      # actor maximises V^λ ("lambda", as the authors' code) or V ("mixed")
+    critic_layers: int = 4            # DreamerV2 critic v_ξ 4 x 400
+    critic_units: int = 400
+    critic_lr: float = 2e-4           # DreamerV2 critic_opt
+    lh_critic_layers: int = 4         # v_χ 4 x 400 (Table 1)
+    lh_critic_units: int = 400
+    lh_critic_lr: float = 2e-4        # Table 1
+    slow_target_update: int = 100     # copy critics every 100 updates (Suppl. D.4, DreamerV2)
+    slow_target_fraction: float = 1.0  # DreamerV2 (1 = hard copy)
+    adam_eps: float = 1e-5            # DreamerV2 actor/critic optimisers
+    weight_decay: float = 1e-6
+    grad_clip: float = 100.0
+    abstract_sample: bool = True      # Alg. 1 samples ẑ_{τ-1}, â_{τ-1}, ẑ^c_τ (False: modes)
+    max_delta: float = 50.0           # Δτ̂ clamped to [1, max_delta] (the replay window length)
+
+    @classmethod
+    def from_dict(cls, d: dict | None = None, **overrides) -> "BehaviorConfig":
+        """Build from a dict (unknown keys raise ``TypeError`` listing the valid ones)."""
+        d = {**(d or {}), **overrides}
+        valid = [f.name for f in fields(cls)]
+        bad = sorted(set(d) - set(valid))
+        if bad:
+            raise TypeError(f"unknown behaviour key(s) {bad}; valid keys: {', '.join(valid)}")
+        cfg = cls(**d)
+        if cfg.actor_dist not in ("auto", "onehot", "trunc_normal"):
+            raise ValueError(f"actor_dist must be auto, onehot or trunc_normal, got {cfg.actor_dist!r}")
+        if cfg.actor_grad not in ("auto", "reinforce", "dynamics", "both"):
+            raise ValueError(f"actor_grad must be auto, reinforce, dynamics or both, got {cfg.actor_grad!r}")
+        if cfg.actor_target not in ("lambda", "mixed"):
+            raise ValueError(f"actor_target must be lambda or mixed, got {cfg.actor_target!r}")
+        return cfg
+
+    @classmethod
+    def from_thick(cls, thick_cfg, **overrides) -> "BehaviorConfig":
+        """Take every field that a ``ThickConfig`` also has (H, λ, ψ, γ, lrs, v_χ size, ...;
+        ``max_delta`` from ``seq_len``), then ``overrides``."""
+        names = {f.name for f in fields(cls)}
+        d = {k: v for k, v in asdict(thick_cfg).items() if k in names}
+        if hasattr(thick_cfg, "seq_len") and "max_delta" not in d:
+            d["max_delta"] = float(thick_cfg.seq_len)
+        return cls.from_dict(d, **overrides)
+
+
+# ------------------------------------------------------------------------------ policies
+class OneHotDist:
+    """Categorical over ``A`` actions from logits ``(..., A)``; samples are straight-through
+    one-hots ``(..., A)``."""
+
+    def __init__(self, logits: torch.Tensor):
+        self.logits = logits.log_softmax(-1)
+
+    def sample(self) -> torch.Tensor:
+        return onehot_st(self.logits.unsqueeze(-2), True).squeeze(-2)
+
+    def mode(self) -> torch.Tensor:
+        return onehot_st(self.logits.unsqueeze(-2), False).squeeze(-2)
+
+    def log_prob(self, action: torch.Tensor) -> torch.Tensor:
+        return (action * self.logits).sum(-1)
+
+    def entropy(self) -> torch.Tensor:
+        return -(self.logits.exp() * self.logits).sum(-1)
+
+
+class TruncNormalDist:
+    """Normal(mean, std) truncated to [-1, 1] per action dimension (DreamerV2 ``trunc_normal``),
+    reparameterised by the inverse CDF; log-prob and entropy summed over the action dims."""
+
+    def __init__(self, mean: torch.Tensor, std: torch.Tensor, low: float = -1.0, high: float = 1.0):
+        self.mean, self.std, self.low, self.high = mean, std, low, high
+        self.alpha = (low - mean) / std
+        self.beta = (high - mean) / std
+        self.cdf_a = torch.special.ndtr(self.alpha)
+        self.Z = (torch.special.ndtr(self.beta) - self.cdf_a).clamp(min=1e-8)
+
+    def sample(self) -> torch.Tensor:
+        u = torch.rand_like(self.mean)
+        p = (self.cdf_a + u * self.Z).clamp(1e-6, 1 - 1e-6)
+        x = self.mean + self.std * torch.special.ndtri(p)
+        return x.clamp(self.low + 1e-6, self.high - 1e-6)
+
+    def mode(self) -> torch.Tensor:
+        return self.mean.clamp(self.low, self.high)
+
+    def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        y = (x - self.mean) / self.std
+        lp = -0.5 * y ** 2 - 0.5 * math.log(2 * math.pi) - self.std.log() - self.Z.log()
+        return lp.sum(-1)
+
+    def entropy(self) -> torch.Tensor:
+        phi = lambda v: torch.exp(-0.5 * v ** 2) / math.sqrt(2 * math.pi)  # noqa: E731
+        h = (0.5 * math.log(2 * math.pi * math.e) + self.std.log() + self.Z.log()
+             + (self.alpha * phi(self.alpha) - self.beta * phi(self.beta)) / (2 * self.Z))
+        return h.sum(-1)
+
+
+class Actor(nn.Module):
+    """π(a | s) on features ``(..., F)`` -> a ``OneHotDist`` or ``TruncNormalDist`` over ``(..., A)``."""
+
+    def __init__(self, feat_dim: int, action_dim: int, dist: str, layers: int, units: int, min_std: float):
+        super().__init__()
+        self.dist, self.min_std = dist, min_std
+        self.net = MLP(feat_dim, action_dim if dist == "onehot" else 2 * action_dim, layers, units)
+
+    def forward(self, feat: torch.Tensor):
+        out = self.net(feat)
+        if self.dist == "onehot":
+            return OneHotDist(out)
+        mean, std = out.chunk(2, -1)
+        return TruncNormalDist(torch.tanh(mean), 2 * torch.sigmoid((std + 2.0) / 2) + self.min_std)  # DreamerV2
+
+
+def _critic(in_dim: int, layers: int, units: int) -> tuple[nn.Module, nn.Module]:
+    net = MLP(in_dim, 1, layers, units)
+    slow = copy.deepcopy(net).requires_grad_(False)
+    return net, slow
+
+
+def _flatten_starts(posts: dict, is_terminal: torch.Tensor | None):
+    start = {k: v.detach().flatten(0, 1) for k, v in posts.items()}
+    term = None if is_terminal is None else torch.as_tensor(is_terminal).reshape(-1)
+    return start, term
+
+
+# --------------------------------------------------------------------------- actor-critic
+class ActorCritic(nn.Module):
+    """Actor π, critic v_ξ (+ slow copy) and, if ``thick``, the long-horizon critic v_χ on coarse
+    features [c, z] (+ slow copy), each with its own Adam optimiser.
+
+    feat_dim: size of s = [c, h, z]; coarse_feat_dim: size of [c, z] (needed when ``thick``).
+    """
+
+    def __init__(self, feat_dim: int, action_dim: int, discrete: bool, cfg: BehaviorConfig | dict | None = None,
+                 thick: bool = False, coarse_feat_dim: int | None = None):
+        super().__init__()
+        cfg = cfg if isinstance(cfg, BehaviorConfig) else BehaviorConfig.from_dict(cfg)
+        self.cfg, self.action_dim, self.discrete, self.thick = cfg, action_dim, discrete, thick
+        dist = cfg.actor_dist if cfg.actor_dist != "auto" else ("onehot" if discrete else "trunc_normal")
+        self.actor_grad = cfg.actor_grad if cfg.actor_grad != "auto" else ("reinforce" if discrete else "dynamics")
+        if discrete and dist != "onehot":
+            raise ValueError("a discrete action space needs actor_dist='onehot'")
+        self.actor = Actor(feat_dim, action_dim, dist, cfg.actor_layers, cfg.actor_units, cfg.actor_min_std)
+        self.critic, self.slow_critic = _critic(feat_dim, cfg.critic_layers, cfg.critic_units)
+        opt = lambda params, lr: torch.optim.AdamW(params, lr=lr, eps=cfg.adam_eps, weight_decay=cfg.weight_decay)  # noqa: E731
+        self.actor_opt = opt(self.actor.parameters(), cfg.actor_lr)
+        self.critic_opt = opt(self.critic.parameters(), cfg.critic_lr)
+        self.long_critic = self.slow_long_critic = self.long_critic_opt = None
+        if thick:
+            if coarse_feat_dim is None:
+                raise ValueError("thick=True needs coarse_feat_dim (size of [c, z])")
+            self.long_critic, self.slow_long_critic = _critic(coarse_feat_dim, cfg.lh_critic_layers, cfg.lh_critic_units)
+            self.long_critic_opt = opt(self.long_critic.parameters(), cfg.lh_critic_lr)
+        self.register_buffer("updates", torch.zeros((), dtype=torch.long))
+
+    @classmethod
+    def for_world_model(cls, wm, thick: bool | None = None, cfg: BehaviorConfig | dict | None = None,
+                        **overrides) -> "ActorCritic":
+        """Sizes from a ``ThickWorldModel``; ``thick`` defaults to whether it has a high level;
+        ``cfg`` defaults to ``BehaviorConfig.from_thick(wm.cfg, **overrides)``."""
+        thick = (wm.high_level is not None) if thick is None else thick
+        if thick and wm.high_level is None:
+            raise ValueError("thick=True needs a world model with a high level (use_context=True)")
+        if cfg is None:
+            cfg = BehaviorConfig.from_thick(wm.cfg, **overrides)
+        elif isinstance(cfg, dict):
+            cfg = BehaviorConfig.from_dict(cfg, **overrides)
+        ac = cls(wm.rssm.feat_dim, wm.action_dim, wm.discrete, cfg, thick, wm.rssm.coarse_feat_dim)
+        return ac.to(wm.device)
+
+    # ---------------------------------------------------------------------------- policy
+    @torch.no_grad()
+    def act(self, feat: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        """Action ``(..., A)`` for features ``(..., F)``: one-hot (discrete) or in [-1, 1]."""
+        dist = self.actor(feat)
+        return dist.mode() if deterministic else dist.sample()
+
+    # ------------------------------------------------------------------------ imagination
+    def imagine(self, wm, start_posts: dict, is_terminal: torch.Tensor | None = None,
+                grad: bool = False) -> dict[str, torch.Tensor]:
+        """Roll out H = ``cfg.imag_horizon`` prior steps with the actor from every state of
+        ``start_posts`` (dict of ``(B, T, ...)``, detached here). ``is_terminal (B, T)`` replaces
+        the predicted discount of the starts (DreamerV2). ``grad=True`` keeps the graph through
+        the dynamics (for dynamics backprop); the actor's input is always detached.
+
+        Returns ``feat (N, H+1, F)``, ``coarse_feat (N, H+1, C+Z)``, ``c``, ``z``, ``action (N, H, A)``,
+        ``reward``, ``discount`` (γ̂_t = γ · P(continue), or γ without a discount head) and
+        ``weight`` (Π_{k<t} γ̂_k) ``(N, H+1)``; N = B·T.
+        """
+        cfg, rssm = self.cfg, wm.rssm
+        with torch.set_grad_enabled(grad):
+            state, term = _flatten_starts(start_posts, is_terminal)
+            states, actions = [state], []
+            for _ in range(cfg.imag_horizon):  # the imagination recurrence
+                a = self.actor(rssm.features(state).detach()).sample()
+                state = rssm.img_step(state, a)
+                states.append(state)
+                actions.append(a)
+            seq = {k: torch.stack([s[k] for s in states], 1) for k in states[0]}
+            feat = rssm.features(seq)
+            out = wm.heads.scalars(feat)                                                  # Eq. 7
+            disc = cfg.discount * out["discount"] if "discount" in out else torch.full_like(out["reward"], cfg.discount)
+            if term is not None:
+                first = cfg.discount * (1.0 - term.to(disc.dtype, copy=False).to(disc.device))
+                disc = torch.cat([first[:, None], disc[:, 1:]], 1)
+            weight = torch.cumprod(torch.cat([torch.ones_like(disc[:, :1]), disc[:, :-1]], 1), 1).detach()
+            return {"feat": feat, "coarse_feat": rssm.coarse_features(seq), "c": seq["c"], "z": seq["z"],
+                    "action": torch.stack(actions, 1), "reward": out["reward"], "discount": disc, "weight": weight}
+
+    @torch.no_grad()
+    def long_value(self, wm, traj: dict) -> tuple[torch.Tensor, dict]:
+        """V^long (Eq. 19) for the imagined states s_0..s_{H-1} of ``traj`` -> ``(N, H)``, with one
+        temporal abstract prediction each (Alg. 1, Â sampled from the prior P_θ) and the slow v_χ."""
+        cfg = self.cfg
+        c, z = traj["c"][:, :-1].detach(), traj["z"][:, :-1].detach()
+        N, H = c.shape[:2]
+        c, z = c.flatten(0, 1), z.flatten(0, 1)
+        A = onehot_st(wm.high_level.prior_logits(c, z).unsqueeze(-2), True).squeeze(-2)  # Alg. 1 line 2
+        out = abstract_predict(wm, c, z, A, sample=cfg.abstract_sample)                 # Alg. 1 lines 3-9
+        dt = out["delta"].clamp(1.0, cfg.max_delta)
+        disc = cfg.discount * out["discount"] if "discount" in out else torch.full_like(out["reward"], cfg.discount)
+        v = self.slow_long_critic(torch.cat([out["c"], out["z"].flatten(-2)], -1)).squeeze(-1)
+        v_long = long_horizon_value(out["reward_gamma"], dt, out["reward"], disc, v, cfg.discount)  # Eq. 19
+        mets = {"delta_mean": float(dt.mean()), "long_value_slow": float(v.mean()),
+                "hl_reward_gamma": float(out["reward_gamma"].mean())}
+        return v_long.reshape(N, H), mets
+
+    # --------------------------------------------------------------------------- training
+    def train_step(self, wm, posts: dict, is_terminal: torch.Tensor | None = None) -> dict[str, float]:
+        """One actor and critic update from the posteriors ``posts`` (dict of ``(B, T, ...)``, e.g.
+        from ``wm.observe``). Returns logging metrics (``ac/...``)."""
+        cfg = self.cfg
+        dyn = self.actor_grad in ("dynamics", "both")
+        traj = self.imagine(wm, posts, is_terminal, grad=dyn)
+        feat, weight = traj["feat"], traj["weight"]
+        with torch.set_grad_enabled(dyn):
+            v_slow = self.slow_critic(feat).squeeze(-1)                                        # (N, H+1)
+            v_lam = lambda_return(traj["reward"][:, :-1], v_slow, traj["discount"][:, :-1], cfg.lambda_)  # Eq. 33
+        mets: dict[str, float] = {}
+        if self.thick:
+            v_long, lmets = self.long_value(wm, traj)                                          # Eq. 19
+            target = mix_values(v_lam.detach(), v_long, cfg.value_balance)                     # Eq. 20
+            mets.update({f"ac/{k}": val for k, val in lmets.items()})
+            mets["ac/v_long"] = float(v_long.mean())
+            actor_target = mix_values(v_lam, v_long, cfg.value_balance) if cfg.actor_target == "mixed" else v_lam
+        else:
+            target, actor_target = v_lam.detach(), v_lam
+
+        # actor: DreamerV2 objective on s_0..s_{H-2}, advantage V(s_{t+1}) - v_slow(s_t)
+        dist = self.actor(feat[:, :-2].detach())
+        if self.actor_grad == "dynamics":
+            objective = actor_target[:, 1:]
+        else:
+            adv = (actor_target[:, 1:] - v_slow[:, :-2]).detach()
+            objective = dist.log_prob(traj["action"][:, :-1].detach()) * adv
+            if self.actor_grad == "both":
+                objective = cfg.actor_grad_mix * actor_target[:, 1:] + (1 - cfg.actor_grad_mix) * objective
+        ent = dist.entropy()
+        actor_loss = -(weight[:, :-2] * (objective + cfg.actor_ent * ent)).mean()
+        params = list(self.actor.parameters())
+        grads = torch.autograd.grad(actor_loss, params)  # only the actor: no .grad on the world model
+        for p, g in zip(params, grads):
+            p.grad = g
+        mets["ac/actor_grad_norm"] = float(nn.utils.clip_grad_norm_(params, cfg.grad_clip))
+        self.actor_opt.step()
+        self.actor_opt.zero_grad(set_to_none=True)
+
+        # critics: Eq. 21 for v_ξ on s and v_χ on [c, z], targets sg(V), cumulative-discount weights
+        w, tgt = weight[:, :-1], target.detach()
+        mets["ac/critic_loss"] = self._regress(self.critic, self.critic_opt, feat[:, :-1], tgt, w, "critic", mets)
+        if self.thick:
+            mets["ac/long_critic_loss"] = self._regress(self.long_critic, self.long_critic_opt,
+                                                        traj["coarse_feat"][:, :-1], tgt, w, "long_critic", mets)
+        self._update_slow()
+        mets.update({"ac/actor_loss": float(actor_loss.detach()), "ac/actor_ent": float(ent.detach().mean()),
+                     "ac/v_lambda": float(v_lam.detach().mean()), "ac/target": float(tgt.mean()),
+                     "ac/critic_slow": float(v_slow.detach().mean()),
+                     "ac/imag_reward": float(traj["reward"].detach().mean()),
+                     "ac/imag_discount": float(traj["discount"].detach().mean()),
+                     "ac/updates": float(self.updates)})
+        return mets
+
+    def _regress(self, net, opt, x, target, w, name, mets) -> float:
+        v = net(x.detach()).squeeze(-1)
+        loss = (w * 0.5 * (v - target) ** 2).mean()                                            # Eq. 21
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        mets[f"ac/{name}_grad_norm"] = float(nn.utils.clip_grad_norm_(net.parameters(), self.cfg.grad_clip))
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+        mets[f"ac/{name}"] = float(v.detach().mean())
+        return float(loss.detach())
+
+    @torch.no_grad()
+    def _update_slow(self) -> None:
+        """Slow copies ← fraction · critic + (1 - fraction) · slow, after every
+        ``slow_target_update``-th update (Suppl. D.4); they start as exact copies."""
+        self.updates += 1
+        if int(self.updates) % self.cfg.slow_target_update:
+            return
+        mix = self.cfg.slow_target_fraction
+        pairs = [(self.critic, self.slow_critic)]
+        if self.thick:
+            pairs.append((self.long_critic, self.slow_long_critic))
+        for src, dst in pairs:
+            for s, d in zip(src.parameters(), dst.parameters()):
+                d.mul_(1 - mix).add_(mix * s)
