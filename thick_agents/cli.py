@@ -1,7 +1,10 @@
 """The ``thick`` command (also ``python -m thick_agents``).
 
     thick demo  [--out DIR] [--env ID ...]          random episodes -> contact sheet + step rates
+    thick train-world-model --env ID (--dataset PATH | --collect N) --preset P --updates U
     thick bench env [--env ID ...] [--steps N] [--json]
+    thick bench world-model [--preset P ...] [--updates N] [--json]
+    thick bench contexts --env ID [--steps N] [--updates U] [--noise P] [--json]
 """
 from __future__ import annotations
 
@@ -20,6 +23,19 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--max-steps", type=int, default=None, help="cap each episode at N steps")
 
+    twm = sub.add_parser("train-world-model", help="train both levels of a THICK world model from replay")
+    twm.add_argument("--env", required=True, metavar="ID", help="task id, e.g. thick/KeyRoom-Fixed-S5-v0")
+    data = twm.add_mutually_exclusive_group(required=True)
+    data.add_argument("--dataset", metavar="PATH", help="folder of .npz episodes (image, action, reward, is_first, is_terminal)")
+    data.add_argument("--collect", type=int, metavar="N", help="first collect N steps with a random policy")
+    twm.add_argument("--preset", default="cpu-small", help="hyper-parameter preset (default cpu-small)")
+    twm.add_argument("--updates", type=int, default=1000, help="training updates (default 1000)")
+    twm.add_argument("--logdir", default="runs/world_model", help="logs, checkpoint and replay (default runs/world_model)")
+    twm.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
+    twm.add_argument("--seed", type=int, default=0)
+    twm.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, ...")
+    twm.add_argument("--checkpoint-every", type=int, default=500)
+
     bench = sub.add_parser("bench", help="benchmarks; each prints one JSON object with --json")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
     benv = bench_sub.add_parser("env", help="steps/s of each task next to its raw backend")
@@ -27,7 +43,28 @@ def _build_parser() -> argparse.ArgumentParser:
     benv.add_argument("--steps", type=int, default=300, help="steps per round (default 300)")
     benv.add_argument("--rounds", type=int, default=3, help="alternating raw/wrapped rounds; best kept (default 3)")
     benv.add_argument("--json", action="store_true", help="print one JSON object (no progress bar)")
+    bwm = bench_sub.add_parser("world-model", help="seconds per update, THICK vs flat RSSM, per preset")
+    bwm.add_argument("--preset", action="append", dest="presets", metavar="P", help="preset (repeatable; default cpu-small and minihack)")
+    bwm.add_argument("--updates", type=int, default=3, help="timed updates per model (default 3)")
+    bwm.add_argument("--device", default="auto")
+    bwm.add_argument("--json", action="store_true", help="print one JSON object")
+    bctx = bench_sub.add_parser("contexts", help="context changes at item pickups (paper Table 2)")
+    bctx.add_argument("--env", default="thick/KeyRoom-Fixed-S5-v0", metavar="ID",
+                      help="a MiniHack task with a scripted policy (default KeyRoom-Fixed-S5)")
+    bctx.add_argument("--steps", type=int, default=3000, help="dataset size in env steps (default 3000)")
+    bctx.add_argument("--updates", type=int, default=300, help="world-model updates (default 300)")
+    bctx.add_argument("--noise", type=float, default=0.2, help="random-action probability of the scripted policy")
+    bctx.add_argument("--preset", default="cpu-small")
+    bctx.add_argument("--seed", type=int, default=0)
+    bctx.add_argument("--device", default="auto")
+    bctx.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
+    bctx.add_argument("--json", action="store_true", help="print one JSON object (no progress bar)")
     return parser
+
+
+def _fail(command: str, exc: Exception) -> int:
+    print(f"thick {command}: {exc}", file=sys.stderr)
+    return 2
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -37,14 +74,52 @@ def main(argv: list[str] | None = None) -> int:
 
         run_demo(out=args.out, env_ids=args.env_ids, seed=args.seed, max_steps=args.max_steps)
         return 0
+    if args.command == "train-world-model":
+        from thick_agents.train_world_model import parse_overrides, train_world_model
+
+        try:
+            result = train_world_model(args.env, args.preset, args.updates, args.logdir, args.dataset,
+                                       args.collect or 0, args.seed, args.device, parse_overrides(args.overrides),
+                                       checkpoint_every=args.checkpoint_every)
+        except (KeyError, TypeError, ValueError, FileNotFoundError) as exc:
+            return _fail("train-world-model", exc)
+        print(f"world model: {result['checkpoint']}  (updates {result['updates']}, logs in {result['logdir']})")
+        return 0
+    if args.command == "bench" and args.bench == "world-model":
+        from benchmarks.world_model_bench import run as run_wm
+
+        try:
+            result = run_wm(args.presets, args.updates, args.device)
+        except (KeyError, TypeError, ValueError) as exc:
+            return _fail("bench world-model", exc)
+        if args.json:
+            print(json.dumps(result))
+        else:
+            for row in result["results"]:
+                print(f"{row['preset']:10s} THICK {row['thick_s_per_update']:.3f} s/update  flat "
+                      f"{row['flat_s_per_update']:.3f} s/update  ratio {row['ratio']:.2f}")
+        return 0
+    if args.command == "bench" and args.bench == "contexts":
+        from benchmarks.contexts_bench import run as run_ctx
+        from thick_agents.train_world_model import parse_overrides
+
+        try:
+            result = run_ctx(args.env, args.steps, args.updates, args.noise, args.preset, args.seed, args.device,
+                             progress=not args.json, **parse_overrides(args.overrides))
+        except (KeyError, TypeError, ValueError) as exc:
+            return _fail("bench contexts", exc)
+        print(json.dumps(result) if args.json else
+              f"{result['env']}: {result['pickup_change_pct']:.1f} % of {result['pickups']} pickups with a context "
+              f"change within ±1 step; change rate {result['change_rate']:.3f} ({result['updates']} updates, "
+              f"{result['dataset_steps']} steps)")
+        return 0
     if args.command == "bench" and args.bench == "env":
         from benchmarks.env_bench import run
 
         try:
             result = run(args.env_ids, steps=args.steps, rounds=args.rounds, progress=not args.json)
         except ValueError as exc:
-            print(f"thick bench env: {exc}", file=sys.stderr)
-            return 2
+            return _fail("bench env", exc)
         if args.json:
             print(json.dumps(result))
         else:

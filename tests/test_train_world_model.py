@@ -1,0 +1,61 @@
+"""`thick train-world-model`: data in, checkpoint + logs out, resumable, clear errors."""
+import json
+
+import pytest
+
+from thick_agents.cli import main
+
+SMALL = ["--set", "batch_size=4", "--set", "seq_len=10", "--preset", "cpu-small", "--seed", "0"]
+
+
+def test_collect_train_checkpoint_and_resume(tmp_path, capsys):
+    logdir = tmp_path / "wm"
+    args = ["train-world-model", "--env", "thick/PinPadThree-v0", "--collect", "60", "--logdir", str(logdir)] + SMALL
+    assert main(args + ["--updates", "2"]) == 0
+    assert (logdir / "world_model.pt").is_file() and (logdir / "progress.csv").is_file()
+    assert list(logdir.glob("events.out.tfevents*"))
+    assert len(list((logdir / "replay").glob("*.npz"))) >= 1
+    assert json.loads((logdir / "progress.json").read_text())["updates"] == 2
+    header = (logdir / "progress.csv").read_text().splitlines()[0].split(",")
+    for term in ("wm/pred_image", "wm/kl_precise", "wm/kl_coarse", "wm/sparsity", "wm/change_rate"):
+        assert term in header
+    # resume: the same command with more updates continues from 2, on the same replay
+    assert main(args + ["--updates", "4"]) == 0
+    assert json.loads((logdir / "progress.json").read_text())["updates"] == 4
+    assert "updates 4" in capsys.readouterr().out
+
+
+def test_train_from_a_saved_dataset(tmp_path):
+    from thick_agents.collect import collect
+
+    collect("thick/PinPadFour-v0", 50, seed=1, image_size=32).save(tmp_path / "data")
+    logdir = tmp_path / "wm"
+    assert main(["train-world-model", "--env", "thick/PinPadFour-v0", "--dataset", str(tmp_path / "data"),
+                 "--updates", "1", "--logdir", str(logdir)] + SMALL) == 0
+    assert (logdir / "world_model.pt").is_file()
+
+
+def test_clear_errors(tmp_path, capsys):
+    base = ["train-world-model", "--env", "thick/PinPadThree-v0", "--updates", "1", "--logdir", str(tmp_path / "x")]
+    assert main(base + ["--dataset", str(tmp_path / "missing")]) == 2
+    assert "no replay/dataset folder" in capsys.readouterr().err
+    assert main(base + ["--collect", "10", "--preset", "nope"]) == 2
+    assert "available presets" in capsys.readouterr().err
+    assert main(base + ["--collect", "10", "--set", "not_a_field=1"]) == 2
+    assert "unknown override" in capsys.readouterr().err
+    corrupt = tmp_path / "c"
+    corrupt.mkdir()
+    (corrupt / "world_model.pt").write_bytes(b"garbage")
+    args = ["train-world-model", "--env", "thick/PinPadThree-v0", "--collect", "20", "--updates", "1",
+            "--logdir", str(corrupt)] + SMALL
+    assert main(args) == 2
+    assert "not a readable THICK world-model checkpoint" in capsys.readouterr().err
+
+
+def test_bench_world_model_json_contract(capsys):
+    assert main(["bench", "world-model", "--preset", "cpu-small", "--updates", "1", "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)["results"]
+    for key in ("preset", "thick_s_per_update", "flat_s_per_update", "ratio"):
+        assert key in row
+    assert row["thick_s_per_update"] > 0 and row["flat_s_per_update"] > 0
+    assert row["ratio"] == pytest.approx(row["thick_s_per_update"] / row["flat_s_per_update"], rel=0.01)
