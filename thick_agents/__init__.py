@@ -7,4 +7,16 @@ from __future__ import annotations
 import envs as _envs  # noqa: F401  (registers thick/* ids)
 
 __version__ = "0.1.0"
-__all__ = ["__version__"]
+__all__ = ["__version__", "DreamerV2", "ThickDreamer", "ThickPolicy"]
+
+
+def __getattr__(name):  # lazy: `import thick_agents` only registers envs, torch loads on use
+    if name in ("DreamerV2", "ThickDreamer"):
+        from thick_agents import algorithms
+
+        return getattr(algorithms, name)
+    if name == "ThickPolicy":
+        from thick_agents.sb3 import ThickPolicy
+
+        return ThickPolicy
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

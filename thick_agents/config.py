@@ -77,8 +77,26 @@ class ThickConfig:
     lh_critic_layers: int = 4
     lh_critic_units: int = 400
     lh_critic_lr: float = 2e-4
-    actor_lr: float = 8e-5            # DreamerV2 defaults
+    actor_lr: float = 8e-5            # DreamerV2 defaults (configs.yaml) where Table 1 is silent
     critic_lr: float = 2e-4
+    actor_layers: int = 4             # actor and critic v_xi: 4 x 400 ELU MLPs
+    actor_units: int = 400
+    critic_layers: int = 4
+    critic_units: int = 400
+    actor_dist: str = "auto"          # onehot (discrete) / trunc_normal (continuous)
+    actor_min_std: float = 0.1
+    actor_ent: float = 2e-3           # entropy scale
+    actor_grad: str = "auto"          # reinforce (discrete) / dynamics backprop (continuous)
+    actor_grad_mix: float = 0.1
+    actor_target: str = "lambda"      # the actor maximises V^lambda (as the authors' code)
+    slow_target_update: int = 100     # slow critics copied every 100 updates
+    slow_target_fraction: float = 1.0
+    abstract_sample: bool = True      # Alg. 1 samples (False: modes)
+    # --- agent loop (Alg. 3) ---------------------------------------------------------
+    train_every: int = 5              # env steps between updates (Suppl. B: 5 for all agents)
+    train_steps: int = 1              # updates each time
+    prefill: int = 5000               # random-policy env steps before the first update
+    replay_capacity: int = 2_000_000  # env steps kept
     cem_horizon: int = 12
     long_horizon_scale: float = 0.025  # kappa
     mcts_simulations: int = 100

@@ -50,3 +50,13 @@ lh_critic_lr: 2.0e-4
 long_horizon_scale: 0.025
 mcts_simulations: 100
 mcts_discount: 0.997
+# behaviour and agent loop (DreamerV2 defaults otherwise)
+actor_layers: 2
+actor_units: 128
+critic_layers: 2
+critic_units: 128
+actor_lr: 3.0e-4
+critic_lr: 3.0e-4
+train_every: 5
+prefill: 500
+replay_capacity: 200000

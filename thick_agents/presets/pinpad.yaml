@@ -47,3 +47,6 @@ lh_critic_lr: 2.0e-4
 long_horizon_scale: 0.025
 mcts_simulations: 100
 mcts_discount: 0.997
+# agent loop (Table 1 is silent: DreamerV2-like)
+train_every: 5
+prefill: 5000

@@ -131,9 +131,10 @@ class ThickWorldModel(nn.Module):
                                     data["is_first"], data["is_terminal"] if cfg.use_terminations else None,
                                     cfg.discount, scales, cfg.hl_kl_balance)
 
-    def train_step(self, batch: dict, state: State | None = None) -> dict[str, float]:
+    def train_step(self, batch: dict, state: State | None = None, return_posts: bool = False):
         """One update of both levels on a batch (see class docstring). Returns logging metrics:
-        every loss term, the change rate, gradient norms."""
+        every loss term, the change rate, gradient norms; with ``return_posts`` also the
+        (detached) posterior states ``(B, T, ...)``, the starts of behaviour learning."""
         self.train()
         data = self.to_tensors(batch)
         loss, metrics, posts = self.low_level_loss(data, state)
@@ -149,6 +150,8 @@ class ThickWorldModel(nn.Module):
             metrics["hl/grad_norm"] = float(nn.utils.clip_grad_norm_(self.high_level.parameters(), self.cfg.grad_clip))
             self.opt_high.step()
             metrics.update(hl_metrics)
+        if return_posts:
+            return metrics, {k: v.detach() for k, v in posts.items()}
         return metrics
 
     # -------------------------------------------------------------- checkpoints

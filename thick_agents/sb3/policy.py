@@ -1,0 +1,184 @@
+"""``ThickPolicy``: the SB3-compatible policy of the world-model agents.
+
+A ``stable_baselines3.common.policies.BasePolicy`` holding the world model (encoder +
+C-RSSM filter; the flat RSSM for DreamerV2) and the actor. ``predict`` follows SB3's
+recurrent convention::
+
+    actions, state = policy.predict(obs, state=state, episode_start=starts, deterministic=True)
+
+``state`` is a tuple ``(h, c, z, prev_action)`` of float32 arrays batched over envs
+(``c`` has width 0 for the flat RSSM; ``z`` is ``(n_envs, n_cat, n_cls)``); ``None``
+starts every env afresh, and ``episode_start[i]`` resets env ``i`` (as the world model's
+``is_first`` does). Observations whose size differs from the model's image size are
+resized with OpenCV (INTER_AREA), so an agent trained at 32x32 runs on a 64x64 env.
+
+The policy saves and loads alone (``policy.save(path)``, ``ThickPolicy.load(path)``) as a
+plain torch file read with ``weights_only=True``.
+"""
+from __future__ import annotations
+
+import pickle
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+
+from thick_agents.behavior.actor_critic import ActorCritic
+from thick_agents.config import ThickConfig
+from thick_agents.nn.conv import preprocess_image
+from thick_agents.sb3.spaces import space_from_json, space_to_json
+from thick_agents.world_model.thick_world_model import ThickWorldModel
+
+POLICY_FORMAT = "thick-policy"
+POLICY_VERSION = 1
+State = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def model_action_dim(space: spaces.Space) -> int:
+    from thick_agents.collect import action_dim
+
+    return action_dim(space)
+
+
+class ThickPolicy(BasePolicy):
+    """World-model filter + actor as an SB3 policy (see the module docstring)."""
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, config: dict,
+                 thick: bool = True, lr_schedule: Any = None, **_ignored):
+        super().__init__(observation_space, action_space, normalize_images=False)
+        if not isinstance(observation_space, spaces.Box) or observation_space.dtype != np.uint8 \
+                or len(observation_space.shape) != 3 or observation_space.shape[-1] != 3:
+            raise ValueError(f"ThickPolicy needs (H, W, 3) uint8 image observations, got {observation_space}")
+        if not isinstance(action_space, (spaces.Discrete, spaces.Box)):
+            raise ValueError(f"ThickPolicy supports Discrete and 1-D Box action spaces, got {action_space}")
+        self.config = dict(config)
+        self.thick = bool(thick)
+        cfg = ThickConfig(**{**self.config, "use_context": self.thick})  # flat RSSM for DreamerV2
+        self.cfg = cfg
+        self.discrete = isinstance(action_space, spaces.Discrete)
+        self.world_model = ThickWorldModel(cfg, model_action_dim(action_space), self.discrete)
+        self.actor_critic = ActorCritic.for_world_model(self.world_model, thick=self.thick)
+
+    # ---- SB3 plumbing --------------------------------------------------------------
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {"observation_space": self.observation_space, "action_space": self.action_space,
+                "config": self.config, "thick": self.thick}
+
+    def forward(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        return self._predict(obs, deterministic)
+
+    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        """Stateless one-step action (a fresh latent per call); ``predict`` carries state."""
+        obs = observation.cpu().numpy() if torch.is_tensor(observation) else np.asarray(observation)
+        actions, _ = self.predict(obs, None, None, deterministic)
+        return torch.as_tensor(np.asarray(actions))
+
+    # ---- the recurrent filter ----------------------------------------------------------
+    def initial_state(self, n_envs: int) -> State:
+        rssm = self.world_model.rssm
+        return (np.zeros((n_envs, rssm.H), np.float32), np.zeros((n_envs, rssm.C), np.float32),
+                np.zeros((n_envs, rssm.n_cat, rssm.n_cls), np.float32),
+                np.zeros((n_envs, self.world_model.action_dim), np.float32))
+
+    def preprocess(self, obs: np.ndarray) -> np.ndarray:
+        """``(n, H, W, 3)`` uint8 -> ``(n, S, S, 3)`` at the model's image size."""
+        from envs.common import resize_frame
+
+        S = self.cfg.image_size
+        obs = np.asarray(obs)
+        if obs.dtype != np.uint8:
+            obs = np.clip(obs, 0, 255).astype(np.uint8)
+        if obs.shape[1:3] != (S, S):
+            obs = np.stack([resize_frame(o, S) for o in obs])
+        return obs
+
+    @torch.no_grad()
+    def filter(self, obs: np.ndarray, state: State | None, episode_start: np.ndarray | None,
+               deterministic: bool = False) -> dict[str, torch.Tensor]:
+        """Observe one frame per env: posterior latent ``{c, h, z, ...}`` of ``(n, ...)``."""
+        wm = self.world_model
+        n = len(obs)
+        h, c, z, prev_a = self.initial_state(n) if state is None else state
+        dev = wm.device
+        latent = {"h": torch.as_tensor(h, device=dev), "c": torch.as_tensor(c, device=dev),
+                  "z": torch.as_tensor(z, device=dev)}
+        starts = np.zeros(n, bool) if episode_start is None else np.asarray(episode_start, bool).reshape(n)
+        image = torch.as_tensor(self.preprocess(obs), device=dev)
+        embed = wm.encoder(preprocess_image(image))
+        post, _ = wm.rssm.obs_step(latent, torch.as_tensor(prev_a, device=dev), embed,
+                                   torch.as_tensor(starts, device=dev), sample=not deterministic, noise=False)
+        return post
+
+    @torch.no_grad()
+    def act(self, post: dict[str, torch.Tensor], deterministic: bool = False) -> torch.Tensor:
+        """Model action ``(n, A)``: one-hot (discrete) or in [-1, 1] (continuous)."""
+        return self.actor_critic.act(self.world_model.rssm.features(post), deterministic)
+
+    def pack_state(self, post: dict[str, torch.Tensor], model_action: torch.Tensor | np.ndarray) -> State:
+        as_np = lambda t: t.detach().cpu().numpy().astype(np.float32) if torch.is_tensor(t) else np.asarray(t, np.float32)  # noqa: E731
+        return as_np(post["h"]), as_np(post["c"]), as_np(post["z"]), as_np(model_action)
+
+    def to_env_action(self, model_action: torch.Tensor) -> np.ndarray:
+        """One-hot -> integer index; [-1, 1] -> the Box's bounds."""
+        a = model_action.detach().cpu().numpy()
+        if self.discrete:
+            return a.argmax(-1).astype(np.int64) + int(self.action_space.start)
+        low, high = self.action_space.low, self.action_space.high
+        return (low + (np.clip(a, -1, 1) + 1.0) * 0.5 * (high - low)).astype(self.action_space.dtype)
+
+    def to_model_action(self, env_action: np.ndarray) -> np.ndarray:
+        """Inverse of ``to_env_action`` (for actions not chosen by the actor, e.g. prefill)."""
+        from thick_agents.collect import encode_action
+
+        if self.discrete:
+            return np.stack([encode_action(self.action_space, a) for a in np.asarray(env_action).reshape(-1)])
+        low, high = self.action_space.low, self.action_space.high
+        return (2.0 * (np.asarray(env_action, np.float32) - low) / (high - low) - 1.0).astype(np.float32)
+
+    def predict(self, observation: np.ndarray, state: State | None = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = False) -> tuple[np.ndarray, State]:
+        obs = np.asarray(observation)
+        single = obs.ndim == 3
+        if single:
+            obs = obs[None]
+        if obs.ndim != 4 or obs.shape[-1] != 3:
+            raise ValueError(f"expected image observations (H, W, 3) or (n_envs, H, W, 3), got shape {obs.shape}")
+        if state is not None and len(state[0]) != len(obs):
+            raise ValueError(f"state is for {len(state[0])} envs but {len(obs)} observations were given")
+        self.set_training_mode(False)
+        post = self.filter(obs, state, episode_start, deterministic)
+        model_action = self.act(post, deterministic)
+        actions = self.to_env_action(model_action)
+        new_state = self.pack_state(post, model_action)
+        return (actions[0] if single else actions), new_state
+
+    # ---- stand-alone save / load (no pickle) -----------------------------------------
+    def save(self, path: str | Path) -> None:
+        torch.save({"format": POLICY_FORMAT, "version": POLICY_VERSION,
+                    "observation_space": space_to_json(self.observation_space),
+                    "action_space": space_to_json(self.action_space), "config": self.config,
+                    "thick": self.thick, "state_dict": self.state_dict()}, str(path))
+
+    @classmethod
+    def load(cls, path: str | Path, device: torch.device | str = "auto") -> "ThickPolicy":
+        from stable_baselines3.common.utils import get_device
+
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no policy file at {path}")
+        device = get_device(device)
+        try:
+            saved = torch.load(str(path), map_location=device, weights_only=True)
+        except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError, OSError) as exc:
+            raise ValueError(f"{path} is not a readable ThickPolicy file (truncated or not a torch file): {exc}") from exc
+        if not isinstance(saved, dict) or saved.get("format") != POLICY_FORMAT:
+            raise ValueError(f"{path} is a torch file but not a ThickPolicy (format {POLICY_FORMAT!r} expected); "
+                             "to load a whole agent use ThickDreamer.load / DreamerV2.load")
+        policy = cls(space_from_json(saved["observation_space"]), space_from_json(saved["action_space"]),
+                     saved["config"], saved["thick"])
+        policy.load_state_dict(saved["state_dict"])
+        return policy.to(device)
