@@ -152,3 +152,27 @@ def test_continuous_actions_on_a_box_task():
     assert actions.shape == (2, 3) and np.all(np.abs(actions) <= 2)
     back = box.to_model_action(actions)
     np.testing.assert_allclose(box.to_env_action(torch.as_tensor(back)), actions, atol=1e-5)
+
+
+def test_cli_train_then_enjoy_writes_model_curve_and_gif(tmp_path, capsys):
+    from thick_agents.cli import main
+
+    logdir = tmp_path / "run"
+    args = ["train", "--algo", "dreamer", "--env", "thick/PinPadThree-v0", "--steps", "60", "--logdir", str(logdir),
+            "--eval-every", "30", "--eval-episodes", "1", "--checkpoint-every", "30", "--quiet"]
+    args += sum([["--set", f"{k}={v}"] for k, v in {**TINY, "prefill": 30}.items()], [])
+    args += ["--set", "image_size=32"]
+    import gymnasium as gym
+
+    gym.register("thick-test/ShortPinPad-v0", entry_point="envs.pinpad:PinPadEnv", max_episode_steps=20)
+    args[args.index("thick/PinPadThree-v0")] = "thick-test/ShortPinPad-v0"
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert (logdir / "model.zip").is_file() and (logdir / "learning_curve.png").is_file()
+    assert any((logdir / "replay").glob("*.npz")) and any((logdir / "checkpoints").glob("*.zip"))
+    assert "learning curve" in out
+    gif = tmp_path / "episode.gif"
+    assert main(["enjoy", "--model", str(logdir / "model.zip"), "--out", str(gif), "--max-steps", "5"]) == 0
+    assert gif.is_file() and gif.stat().st_size > 100
+    assert main(["train", "--algo", "nope", "--env", "thick/PinPadThree-v0"]) == 2
+    assert "unknown --algo" in capsys.readouterr().err

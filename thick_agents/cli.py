@@ -1,6 +1,8 @@
 """The ``thick`` command (also ``python -m thick_agents``).
 
     thick demo  [--out DIR] [--env ID ...]          random episodes -> contact sheet + step rates
+    thick train --algo {thick-dreamer,dreamer} --env ID --preset P --steps N --seed S --logdir DIR
+    thick enjoy --model PATH [--env ID] [--episodes N] [--out FILE.gif]
     thick train-world-model --env ID (--dataset PATH | --collect N) --preset P --updates U
     thick bench env [--env ID ...] [--steps N] [--json]
     thick bench world-model [--preset P ...] [--updates N] [--json]
@@ -22,6 +24,32 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--env", action="append", dest="env_ids", metavar="ID", help="only this task (repeatable)")
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--max-steps", type=int, default=None, help="cap each episode at N steps")
+
+    tr = sub.add_parser("train", help="train an agent (rl-zoo-like: preset + --set overrides)")
+    tr.add_argument("--algo", default="thick-dreamer", help="thick-dreamer or dreamer")
+    tr.add_argument("--env", required=True, metavar="ID")
+    tr.add_argument("--preset", default="cpu-small")
+    tr.add_argument("--steps", type=int, default=10_000, help="env steps (default 10000)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--logdir", default="runs/train")
+    tr.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, ...")
+    tr.add_argument("--n-envs", type=int, default=1)
+    tr.add_argument("--eval-every", type=int, default=2000, help="env steps between evaluations")
+    tr.add_argument("--eval-episodes", type=int, default=5)
+    tr.add_argument("--checkpoint-every", type=int, default=5000)
+    tr.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --logdir")
+    tr.add_argument("--quiet", action="store_true", help="no progress bar, no stdout logs")
+
+    en = sub.add_parser("enjoy", help="watch a saved agent; writes an animated GIF")
+    en.add_argument("--model", required=True, metavar="PATH")
+    en.add_argument("--env", default=None, metavar="ID", help="default: the env the agent was trained on")
+    en.add_argument("--episodes", type=int, default=1)
+    en.add_argument("--out", default=None, metavar="FILE.gif")
+    en.add_argument("--seed", type=int, default=0)
+    en.add_argument("--stochastic", action="store_true", help="sample actions instead of the mode")
+    en.add_argument("--max-steps", type=int, default=None)
+    en.add_argument("--device", default="auto")
 
     twm = sub.add_parser("train-world-model", help="train both levels of a THICK world model from replay")
     twm.add_argument("--env", required=True, metavar="ID", help="task id, e.g. thick/KeyRoom-Fixed-S5-v0")
@@ -73,6 +101,31 @@ def main(argv: list[str] | None = None) -> int:
         from thick_agents.demo import run_demo
 
         run_demo(out=args.out, env_ids=args.env_ids, seed=args.seed, max_steps=args.max_steps)
+        return 0
+    if args.command == "train":
+        from thick_agents.train import train_agent
+        from thick_agents.train_world_model import parse_overrides
+
+        try:
+            result = train_agent(args.algo, args.env, args.preset, args.steps, args.seed, args.logdir, args.device,
+                                 parse_overrides(args.overrides), args.n_envs, args.eval_every, args.eval_episodes,
+                                 args.checkpoint_every, args.resume, progress_bar=not args.quiet,
+                                 verbose=0 if args.quiet else 1)
+        except (KeyError, TypeError, ValueError, FileNotFoundError) as exc:
+            return _fail("train", exc)
+        print(f"agent: {result['model']} ({result['steps']} steps, {result['updates']} updates)\n"
+              f"replay: {result['replay']}\nlearning curve: {result['learning_curve']}\n"
+              f"TensorBoard: tensorboard --logdir {args.logdir}")
+        return 130 if result["interrupted"] else 0
+    if args.command == "enjoy":
+        from thick_agents.train import enjoy
+
+        try:
+            result = enjoy(args.model, args.env, args.episodes, args.out, args.seed, not args.stochastic,
+                           args.device, args.max_steps)
+        except (KeyError, TypeError, ValueError, FileNotFoundError) as exc:
+            return _fail("enjoy", exc)
+        print(f"returns: {[round(r, 3) for r in result['returns']]}" + (f"\nGIF: {result['gif']}" if result["gif"] else ""))
         return 0
     if args.command == "train-world-model":
         from thick_agents.train_world_model import parse_overrides, train_world_model

@@ -1,0 +1,166 @@
+"""``thick train`` and ``thick enjoy``: rl-zoo-like entry points for the agents.
+
+``train`` builds an agent from a preset (``--set key=value`` overrides any field), trains
+it with SB3 callbacks (periodic evaluation, checkpoints with replay) and a progress bar,
+and writes into ``logdir``::
+
+    model.zip            the agent (SB3 zip, loads without pickle)
+    replay/              its replay, resumable
+    checkpoints/         periodic agent checkpoints
+    evaluations.npz      SB3 EvalCallback results; learning_curve.png drawn from them
+    <algo>_1/            TensorBoard logs (SB3 logger) and progress.csv
+
+Ctrl-C saves the agent and its replay before stopping; ``--resume`` continues a run.
+"""
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+ALGOS = {"thick-dreamer": "ThickDreamer", "dreamer": "DreamerV2"}
+
+
+def algo_class(name: str):
+    import thick_agents
+
+    if name not in ALGOS:
+        raise ValueError(f"unknown --algo {name!r}; choose one of {', '.join(ALGOS)}")
+    return getattr(thick_agents, ALGOS[name])
+
+
+def load_agent(path: str | Path, env=None, device: str = "auto"):
+    """Load any THICK toolkit agent zip, whatever its class."""
+    import thick_agents
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no agent checkpoint at {path}")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            fmt = json.loads(archive.read("data")).get("_thick_format") or {}
+    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path} is not a readable agent checkpoint: {exc}") from exc
+    name = fmt.get("algo") if isinstance(fmt, dict) else None
+    if name not in ALGOS.values():
+        raise ValueError(f"{path} is not a THICK toolkit agent (algo {name!r})")
+    return getattr(thick_agents, name).load(path, env=env, device=device)
+
+
+def plot_learning_curve(evaluations: Path, out: Path, title: str) -> Path | None:
+    """Mean ± std of evaluation returns over env steps, from SB3's evaluations.npz."""
+    if not evaluations.exists():
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = np.load(evaluations)
+    steps, results = data["timesteps"], data["results"]
+    mean, std = results.mean(1), results.std(1)
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
+    ax.plot(steps, mean, marker="o", label="agent (deterministic)")
+    ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("evaluation return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 10_000, seed: int = 0,
+                logdir: str = "runs/train", device: str = "auto", overrides: dict | None = None, n_envs: int = 1,
+                eval_every: int = 2000, eval_episodes: int = 5, checkpoint_every: int = 5000, resume: bool = False,
+                progress_bar: bool = True, verbose: int = 1) -> dict:
+    import gymnasium as gym
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.monitor import Monitor
+
+    import envs  # noqa: F401
+
+    cls = algo_class(algo)
+    logdir = Path(logdir)
+    logdir.mkdir(parents=True, exist_ok=True)
+    model_path, replay_dir = logdir / "model.zip", logdir / "replay"
+    if resume and model_path.exists():
+        agent = cls.load(model_path, device=device)
+        agent.set_env(_make_train_env(env_id, agent.cfg.image_size, n_envs, seed))
+        if replay_dir.is_dir():
+            agent.load_replay_buffer(replay_dir)
+        remaining, reset = max(steps - agent.num_timesteps, 0), False
+    else:
+        agent = cls(env_id, preset=preset, n_envs=n_envs, seed=seed, device=device, tensorboard_log=str(logdir),
+                    verbose=verbose, **(overrides or {}))
+        remaining, reset = steps, True
+    eval_env = Monitor(gym.make(env_id, image_size=agent.cfg.image_size))
+    callbacks = CallbackList([
+        EvalCallback(eval_env, n_eval_episodes=eval_episodes, eval_freq=max(eval_every // n_envs, 1),
+                     log_path=str(logdir), best_model_save_path=None, deterministic=True, verbose=0),
+        CheckpointCallback(save_freq=max(checkpoint_every // n_envs, 1), save_path=str(logdir / "checkpoints"),
+                           name_prefix=algo, verbose=0),
+    ])
+    interrupted = False
+    try:
+        agent.learn(remaining, callback=callbacks, progress_bar=progress_bar, reset_num_timesteps=reset,
+                    tb_log_name=algo)
+    except KeyboardInterrupt:
+        interrupted = True
+        print(f"\ninterrupted at {agent.num_timesteps} steps: saving the agent and its replay")
+    finally:
+        agent.save(model_path)
+        agent.save_replay_buffer(replay_dir)
+        eval_env.close()
+    curve = plot_learning_curve(logdir / "evaluations.npz", logdir / "learning_curve.png",
+                                f"{type(agent).__name__} on {env_id} ({agent.cfg.name})")
+    return {"model": str(model_path), "replay": str(replay_dir), "steps": agent.num_timesteps,
+            "updates": agent._n_updates, "learning_curve": str(curve) if curve else None,
+            "interrupted": interrupted, "agent": agent}
+
+
+def _make_train_env(env_id: str, image_size: int, n_envs: int, seed: int):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs={"image_size": image_size})
+
+
+def enjoy(model: str, env_id: str | None = None, episodes: int = 1, out: str | None = None, seed: int = 0,
+          deterministic: bool = True, device: str = "auto", max_steps: int | None = None) -> dict:
+    """Play episodes with a saved agent; write them as an animated GIF (``out``)."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+
+    agent = load_agent(model, device=device)
+    env_id = env_id or agent.env_id
+    if env_id is None:
+        raise ValueError("the checkpoint does not name its env; pass --env ID")
+    env = gym.make(env_id, render_mode="rgb_array")
+    frames, returns = [], []
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=seed + ep)
+        state, start, ret, t = None, np.ones(1, bool), 0.0, 0
+        frames.append(env.render())
+        while True:
+            action, state = agent.predict(obs[None], state=state, episode_start=start, deterministic=deterministic)
+            obs, reward, terminated, truncated, _ = env.step(action[0])
+            start = np.zeros(1, bool)
+            ret, t = ret + float(reward), t + 1
+            frames.append(env.render())
+            if terminated or truncated or (max_steps and t >= max_steps):
+                break
+        returns.append(ret)
+    env.close()
+    gif = None
+    if out:
+        import imageio.v2 as imageio
+
+        gif = Path(out)
+        gif.parent.mkdir(parents=True, exist_ok=True)
+        imageio.mimsave(gif, [np.asarray(f, np.uint8) for f in frames], duration=0.1, loop=0)
+    return {"returns": returns, "gif": str(gif) if gif else None, "frames": len(frames)}
