@@ -238,13 +238,16 @@ class ActorCritic(nn.Module):
         with torch.set_grad_enabled(grad):
             state, term = _flatten_starts(start_posts, is_terminal)
             states, actions = [state], []
+            feats = [rssm.features(state)]
             for _ in range(cfg.imag_horizon):  # the imagination recurrence
-                a = self.actor(rssm.features(state).detach()).sample()
+                a = self.actor(feats[-1].detach()).sample()
                 state = rssm.img_step(state, a)
                 states.append(state)
                 actions.append(a)
-            seq = {k: torch.stack([s[k] for s in states], 1) for k in states[0]}
-            feat = rssm.features(seq)
+                feats.append(rssm.features(state))
+            # s = [c, h, z] of every step, built once; only c and z are needed separately
+            feat = torch.stack(feats, 1)
+            seq = {k: torch.stack([s[k] for s in states], 1) for k in ("c", "z")}
             out = wm.heads.scalars(feat)                                                  # Eq. 7
             disc = cfg.discount * out["discount"] if "discount" in out else torch.full_like(out["reward"], cfg.discount)
             if term is not None:

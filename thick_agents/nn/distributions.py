@@ -13,13 +13,23 @@ import torch.nn.functional as F
 
 def onehot_st(logits: torch.Tensor, sample: bool = True) -> torch.Tensor:
     """Straight-through one-hot sample (DreamerV2): ``(..., n_cat, n_cls)`` logits -> one-hot of
-    the same shape whose gradient is that of the class probabilities. ``sample=False``: mode."""
+    the same shape whose gradient is that of the class probabilities. ``sample=False``: mode.
+
+    Sampling is by the inverse CDF: one uniform ``u`` per categorical, the class is the first
+    index whose cumulative probability reaches ``u`` -- an exact draw from the same categorical as
+    ``torch.multinomial``, with ``n_cls`` times fewer random numbers and no per-class noise.
+    """
     probs = logits.softmax(-1)
     if sample:
-        idx = torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1).reshape(probs.shape[:-1])
+        cdf = probs.cumsum(-1)
+        # u in (0, total]: the class found always has probability > 0 and lies in range
+        u = (1.0 - torch.rand(cdf.shape[:-1] + (1,), dtype=cdf.dtype, device=cdf.device)) * cdf[..., -1:]
+        idx = (cdf < u).sum(-1, keepdim=True)
     else:
-        idx = probs.argmax(-1)
-    onehot = F.one_hot(idx, probs.shape[-1]).to(probs.dtype)
+        idx = probs.argmax(-1, keepdim=True)
+    onehot = torch.zeros_like(probs).scatter_(-1, idx, 1.0)
+    if not (probs.requires_grad and torch.is_grad_enabled()):
+        return onehot  # no graph: the straight-through term would add exactly zero
     return onehot + (probs - probs.detach())  # exact one-hot values, gradient of probs
 
 

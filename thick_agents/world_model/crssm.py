@@ -102,15 +102,18 @@ class CRSSM(nn.Module):
     def img_step(self, state: State, action: torch.Tensor, sample: bool = True,
                  noise: bool | None = None) -> State:
         """Prior step: from s_{t-1} and a_{t-1} ``(B, A)`` to the imagined s_t with ẑ_t ~ p^h."""
-        z_prev = state["z"]
+        z_prev = state["z"].flatten(-2)
         out: State = {}
         if self.use_context:
-            c, gate = self.context_step(action, state["c"], z_prev, noise)           # Eq. 2
-            out["coarse_logits"] = self.coarse_prior(action, c, z_prev)                # Eq. 5
+            # one concatenation [a, z, c] for g (its input [x, c_prev] with x = [a, z], Eq. 2)
+            c, gate = self.cell.forward_xc(torch.cat([action, z_prev, state["c"]], -1), state["c"], noise)
+            acz = torch.cat([action, c, z_prev], -1)                  # shared by p^c and f
+            out["coarse_logits"] = self._logits(self.coarse_prior_net, acz)              # Eq. 5
             out["gate"] = gate
         else:
             c = state["c"]
-        x = self.gru_in(torch.cat([action, c, z_prev.flatten(-2)], -1))
+            acz = torch.cat([action, c, z_prev], -1)
+        x = self.gru_in(acz)
         h = self.gru(x, state["h"])                                                     # Eq. 3
         logits = self._logits(self.prior_net, torch.cat([c, h], -1))                   # Eq. 6
         out.update(c=c, h=h, logits=logits, z=onehot_st(logits, sample))
@@ -123,7 +126,8 @@ class CRSSM(nn.Module):
         previous state and action to zero. Returns ``(posterior s_t, prior s_t)``."""
         if is_first is not None:
             keep = (~is_first.bool()).to(action.dtype)
-            state = {k: v * keep.view(-1, *([1] * (v.dim() - 1))) for k, v in state.items()}
+            # only c, h and z of the previous state enter the prior step, so only they are reset
+            state = {k: state[k] * keep.view(-1, *([1] * (state[k].dim() - 1))) for k in ("c", "h", "z")}
             action = action * keep[:, None]
         prior = self.img_step(state, action, sample, noise)
         logits = self._logits(self.post_net, torch.cat([prior["c"], prior["h"], embed], -1))  # Eq. 4

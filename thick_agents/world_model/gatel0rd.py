@@ -32,13 +32,16 @@ class GateL0RDCell(nn.Module):
         self.gate = MLP(in_dim + context_dim, context_dim, layers, units)      # g^g
 
     def forward(self, x: torch.Tensor, c_prev: torch.Tensor, noise: bool | None = None):
-        xc = torch.cat([x, c_prev], -1)
+        return self.forward_xc(torch.cat([x, c_prev], -1), c_prev, noise)
+
+    def forward_xc(self, xc: torch.Tensor, c_prev: torch.Tensor, noise: bool | None = None):
+        """``forward`` with the cell input already concatenated: ``xc = [x, c_prev]``."""
         c_hat = torch.tanh(self.proposal(xc))                               # Eq. 25
         pre = self.gate(xc)
         if (self.training if noise is None else noise) and self.gate_noise > 0:
             pre = pre + self.gate_noise * torch.randn_like(pre)
         lam = retanh(pre)                                                   # Eq. 26
-        c = lam * c_hat + (1.0 - lam) * c_prev                              # Eq. 27
+        c = torch.lerp(c_prev, c_hat, lam)       # Eq. 27: lam * c_hat + (1 - lam) * c_prev
         return c, lam
 
 

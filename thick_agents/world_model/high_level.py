@@ -110,11 +110,13 @@ class HighLevel(nn.Module):
         pred_loss = (scales["alpha_state"] * terms["state"] + scales["alpha_action"] * terms["action"]
                      + scales["alpha_time"] * terms["time"] + scales["alpha_reward"] * terms["reward"])
         loss = pred_loss + scales["alpha_kl"] * terms["kl"]                                # Eq. 18
-        metrics = {f"hl/{k}": float(v.detach()) for k, v in terms.items()}
-        metrics["hl/loss"] = float(loss.detach())
-        metrics["hl/valid_frac"] = float(m.mean())
-        metrics["hl/mean_delta"] = float((seg.delta.to(c.dtype) * m).sum() / n)
-        return loss, metrics, seg
+        logged = {f"hl/{k}": v for k, v in terms.items()}
+        logged["hl/loss"] = loss
+        logged["hl/valid_frac"] = m.mean()
+        logged["hl/mean_delta"] = (seg.delta.to(c.dtype) * m).sum() / n
+        names = list(logged)
+        vals = torch.stack([v.detach().reshape(()) for v in logged.values()]).tolist()  # one conversion
+        return loss, dict(zip(names, vals)), seg
 
 
 def _gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:

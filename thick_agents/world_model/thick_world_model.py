@@ -99,28 +99,30 @@ class ThickWorldModel(nn.Module):
         disc = (~data["is_terminal"]).float()
         nll = self.heads.nll(self.rssm.features(posts), image, data["reward"], disc)
         scale = {"image": cfg.image_scale, "reward": cfg.reward_scale, "discount": cfg.discount_scale}
-        terms: dict[str, torch.Tensor] = {f"pred_{k}": v.mean() for k, v in nll.items()}
-        pred = sum(scale[k] * v.mean() for k, v in nll.items())                        # Eq. 28
+        means = {k: v.mean() for k, v in nll.items()}                                  # each mean once
+        terms: dict[str, torch.Tensor] = {f"pred_{k}": v for k, v in means.items()}
+        pred = sum(scale[k] * v for k, v in means.items())                              # Eq. 28
         kl_h = balanced_kl(posts["logits"], priors["logits"], cfg.kl_balance).mean()   # Eq. 29
         terms["kl_precise"] = kl_h
         kl = kl_h.clamp(min=cfg.kl_free)
         sparse = torch.zeros((), device=image.device)
         if cfg.use_context:
             cnll = self.coarse_heads.nll(self.rssm.coarse_features(posts), image, data["reward"], disc)
-            terms.update({f"pred_coarse_{k}": v.mean() for k, v in cnll.items()})
-            pred = pred + sum(scale[k] * v.mean() for k, v in cnll.items())             # Eq. 28
+            cmeans = {k: v.mean() for k, v in cnll.items()}
+            terms.update({f"pred_coarse_{k}": v for k, v in cmeans.items()})
+            pred = pred + sum(scale[k] * v for k, v in cmeans.items())                  # Eq. 28
             kl_c = balanced_kl(posts["logits"], posts["coarse_logits"], cfg.kl_balance).mean()  # Eq. 29
             terms["kl_coarse"] = kl_c
             kl = kl + kl_c.clamp(min=cfg.kl_free)
             sparse = sparsity_loss(posts["gate"]).mean()                                # Eq. 30
             terms["sparsity"] = sparse
         loss = cfg.pred_scale * pred + cfg.kl_scale * kl + cfg.sparsity_scale * sparse  # Eq. 9
-        metrics = {f"wm/{k}": float(v.detach()) for k, v in terms.items()}
-        metrics["wm/pred"], metrics["wm/kl"], metrics["wm/loss"] = float(pred.detach()), float(kl.detach()), float(loss.detach())
+        logged = {f"wm/{k}": v for k, v in terms.items()}
+        logged["wm/pred"], logged["wm/kl"], logged["wm/loss"] = pred, kl, loss
         if cfg.use_context:
-            metrics["wm/change_rate"] = float(context_changed(posts["gate"]).float().mean())
-            metrics["wm/gate_mean"] = float(posts["gate"].detach().mean())
-        return loss, metrics, posts
+            logged["wm/change_rate"] = context_changed(posts["gate"]).float().mean()
+            logged["wm/gate_mean"] = posts["gate"].mean()
+        return loss, _to_floats(logged), posts
 
     def high_level_loss(self, data: dict[str, torch.Tensor], posts: State):
         """Eq. 18 on detached low-level posteriors. Returns ``(loss, metrics, segments)``."""
@@ -142,14 +144,17 @@ class ThickWorldModel(nn.Module):
         loss.backward()
         gn = nn.utils.clip_grad_norm_(self._low_params, self.cfg.grad_clip)
         self.opt_low.step()
-        metrics["wm/grad_norm"] = float(gn)
+        norms = {"wm/grad_norm": gn}
+        metrics.update(norms)  # keeps the key order; the values are filled in below
         if self.high_level is not None:
             hl_loss, hl_metrics, _ = self.high_level_loss(data, {k: v.detach() for k, v in posts.items()})
             self.opt_high.zero_grad(set_to_none=True)
             hl_loss.backward()
-            metrics["hl/grad_norm"] = float(nn.utils.clip_grad_norm_(self.high_level.parameters(), self.cfg.grad_clip))
+            norms["hl/grad_norm"] = nn.utils.clip_grad_norm_(self.high_level.parameters(), self.cfg.grad_clip)
+            metrics["hl/grad_norm"] = None
             self.opt_high.step()
             metrics.update(hl_metrics)
+        metrics.update(_to_floats(norms))  # both gradient norms in one conversion
         if return_posts:
             return metrics, {k: v.detach() for k, v in posts.items()}
         return metrics
@@ -205,3 +210,9 @@ class ThickWorldModel(nn.Module):
         model = cls(cfg, ckpt["action_dim"], ckpt["discrete"], device)
         model.load_checkpoint(path)
         return model
+
+
+def _to_floats(tensors: dict[str, torch.Tensor]) -> dict[str, float]:
+    """Scalar tensors -> python floats with one stacked conversion (one sync on an accelerator)."""
+    vals = torch.stack([t.detach().reshape(()).float() for t in tensors.values()]).tolist()
+    return dict(zip(tensors, vals))
