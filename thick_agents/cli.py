@@ -4,6 +4,7 @@
     thick train --algo {thick-dreamer,dreamer} --env ID --preset P --steps N --seed S --logdir DIR
     thick enjoy --model PATH [--env ID] [--episodes N] [--out FILE.gif]
     thick train-world-model --env ID (--dataset PATH | --collect N) --preset P --updates U
+    thick viz contexts --model world_model.pt --env ID [--steps N] [--out PNG]
     thick bench env [--env ID ...] [--steps N] [--json]
     thick bench world-model [--preset P ...] [--updates N] [--json]
     thick bench contexts --env ID [--steps N] [--updates U] [--noise P] [--json]
@@ -63,6 +64,16 @@ def _build_parser() -> argparse.ArgumentParser:
     twm.add_argument("--seed", type=int, default=0)
     twm.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, ...")
     twm.add_argument("--checkpoint-every", type=int, default=500)
+
+    viz = sub.add_parser("viz", help="pictures of what a model learned")
+    viz_sub = viz.add_subparsers(dest="viz", required=True)
+    vc = viz_sub.add_parser("contexts", help="frames, contexts with change points, high-level predictions (Figs. 5/6)")
+    vc.add_argument("--model", required=True, metavar="PATH", help="a world_model.pt from thick train-world-model")
+    vc.add_argument("--env", required=True, metavar="ID")
+    vc.add_argument("--steps", type=int, default=16)
+    vc.add_argument("--out", default="runs/contexts.png")
+    vc.add_argument("--seed", type=int, default=0)
+    vc.add_argument("--tensorboard", default=None, metavar="DIR", help="also log the figure to TensorBoard")
 
     bench = sub.add_parser("bench", help="benchmarks; each prints one JSON object with --json")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
@@ -137,6 +148,15 @@ def main(argv: list[str] | None = None) -> int:
         except (KeyError, TypeError, ValueError, FileNotFoundError) as exc:
             return _fail("train-world-model", exc)
         print(f"world model: {result['checkpoint']}  (updates {result['updates']}, logs in {result['logdir']})")
+        return 0
+    if args.command == "viz" and args.viz == "contexts":
+        from thick_agents.viz_contexts import viz_contexts
+
+        try:
+            result = viz_contexts(args.model, args.env, args.out, args.steps, args.seed, tensorboard_dir=args.tensorboard)
+        except (KeyError, TypeError, ValueError, FileNotFoundError) as exc:
+            return _fail("viz contexts", exc)
+        print(f"contexts figure: {result['png']} ({result['changes']} context changes in {result['steps']} steps)")
         return 0
     if args.command == "bench" and args.bench == "world-model":
         from benchmarks.world_model_bench import run as run_wm
