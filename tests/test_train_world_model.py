@@ -59,3 +59,22 @@ def test_bench_world_model_json_contract(capsys):
         assert key in row
     assert row["thick_s_per_update"] > 0 and row["flat_s_per_update"] > 0
     assert row["ratio"] == pytest.approx(row["thick_s_per_update"] / row["flat_s_per_update"], rel=0.01)
+
+
+def test_viz_contexts_draws_frames_contexts_and_one_row_per_high_level_action(tmp_path, capsys):
+    import cv2
+
+    from thick_agents.viz_contexts import TILE
+
+    logdir = tmp_path / "wm"
+    assert main(["train-world-model", "--env", "thick/PinPadThree-v0", "--collect", "40", "--updates", "1",
+                 "--logdir", str(logdir)] + SMALL) == 0
+    out = tmp_path / "ctx.png"
+    assert main(["viz", "contexts", "--model", str(logdir / "world_model.pt"), "--env", "thick/PinPadThree-v0",
+                 "--steps", "12", "--out", str(out), "--tensorboard", str(tmp_path / "tb")]) == 0
+    img = cv2.imread(str(out))
+    assert img.shape[1] == 12 * TILE
+    n_actions = 3  # cpu-small: 3 high-level actions -> frames + 3 prediction rows of TILE px
+    assert img.shape[0] > (1 + n_actions) * TILE
+    assert list((tmp_path / "tb").glob("events.out.tfevents*"))
+    assert "context changes in 12 steps" in capsys.readouterr().out
