@@ -106,101 +106,110 @@ def _fail(command: str, exc: Exception) -> int:
     return 2
 
 
+# Errors that are the user's to fix (bad id, preset, field, file): one line, exit code 2.
+USER_ERRORS = (KeyError, TypeError, ValueError, FileNotFoundError)
+
+
+def _demo(args) -> int:
+    from thick_agents.demo import run_demo
+
+    run_demo(out=args.out, env_ids=args.env_ids, seed=args.seed, max_steps=args.max_steps)
+    return 0
+
+
+def _train(args) -> int:
+    from thick_agents.train import train_agent
+    from thick_agents.train_world_model import parse_overrides
+
+    result = train_agent(args.algo, args.env, args.preset, args.steps, args.seed, args.logdir, args.device,
+                         parse_overrides(args.overrides), args.n_envs, args.eval_every, args.eval_episodes,
+                         args.checkpoint_every, args.resume, progress_bar=not args.quiet,
+                         verbose=0 if args.quiet else 1)
+    print(f"agent: {result['model']} ({result['steps']} steps, {result['updates']} updates)\n"
+          f"replay: {result['replay']}\nlearning curve: {result['learning_curve']}\n"
+          f"TensorBoard: tensorboard --logdir {args.logdir}")
+    return 130 if result["interrupted"] else 0
+
+
+def _enjoy(args) -> int:
+    from thick_agents.train import enjoy
+
+    result = enjoy(args.model, args.env, args.episodes, args.out, args.seed, not args.stochastic,
+                   args.device, args.max_steps)
+    print(f"returns: {[round(r, 3) for r in result['returns']]}" + (f"\nGIF: {result['gif']}" if result["gif"] else ""))
+    return 0
+
+
+def _train_world_model(args) -> int:
+    from thick_agents.train_world_model import parse_overrides, train_world_model
+
+    result = train_world_model(args.env, args.preset, args.updates, args.logdir, args.dataset,
+                               args.collect or 0, args.seed, args.device, parse_overrides(args.overrides),
+                               checkpoint_every=args.checkpoint_every)
+    print(f"world model: {result['checkpoint']}  (updates {result['updates']}, logs in {result['logdir']})")
+    return 0
+
+
+def _viz_contexts(args) -> int:
+    from thick_agents.viz_contexts import viz_contexts
+
+    result = viz_contexts(args.model, args.env, args.out, args.steps, args.seed, tensorboard_dir=args.tensorboard)
+    print(f"contexts figure: {result['png']} ({result['changes']} context changes in {result['steps']} steps)")
+    return 0
+
+
+def _bench_world_model(args) -> int:
+    from benchmarks.world_model_bench import run
+
+    result = run(args.presets, args.updates, args.device)
+    if args.json:
+        print(json.dumps(result))
+    for row in [] if args.json else result["results"]:
+        print(f"{row['preset']:10s} THICK {row['thick_s_per_update']:.3f} s/update  flat "
+              f"{row['flat_s_per_update']:.3f} s/update  ratio {row['ratio']:.2f}")
+    return 0
+
+
+def _bench_contexts(args) -> int:
+    from benchmarks.contexts_bench import run
+    from thick_agents.train_world_model import parse_overrides
+
+    result = run(args.env, args.steps, args.updates, args.noise, args.preset, args.seed, args.device,
+                 progress=not args.json, **parse_overrides(args.overrides))
+    print(json.dumps(result) if args.json else
+          f"{result['env']}: {result['pickup_change_pct']:.1f} % of {result['pickups']} pickups with a context "
+          f"change within ±1 step; change rate {result['change_rate']:.3f} ({result['updates']} updates, "
+          f"{result['dataset_steps']} steps)")
+    return 0
+
+
+def _bench_env(args) -> int:
+    from benchmarks.env_bench import run
+
+    result = run(args.env_ids, steps=args.steps, rounds=args.rounds, progress=not args.json)
+    if args.json:
+        print(json.dumps(result))
+    for row in [] if args.json else result["envs"]:
+        print(f"{row['id']:32s} raw {row['raw_steps_per_s']:8.1f}/s  env {row['steps_per_s']:8.1f}/s  "
+              f"overhead x{row['overhead']:.3f}")
+    return 0
+
+
+HANDLERS = {
+    ("demo", None): _demo, ("train", None): _train, ("enjoy", None): _enjoy,
+    ("train-world-model", None): _train_world_model, ("viz", "contexts"): _viz_contexts,
+    ("bench", "world-model"): _bench_world_model, ("bench", "contexts"): _bench_contexts, ("bench", "env"): _bench_env,
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _build_parser().parse_args(argv)
-    if args.command == "demo":
-        from thick_agents.demo import run_demo
-
-        run_demo(out=args.out, env_ids=args.env_ids, seed=args.seed, max_steps=args.max_steps)
-        return 0
-    if args.command == "train":
-        from thick_agents.train import train_agent
-        from thick_agents.train_world_model import parse_overrides
-
-        try:
-            result = train_agent(args.algo, args.env, args.preset, args.steps, args.seed, args.logdir, args.device,
-                                 parse_overrides(args.overrides), args.n_envs, args.eval_every, args.eval_episodes,
-                                 args.checkpoint_every, args.resume, progress_bar=not args.quiet,
-                                 verbose=0 if args.quiet else 1)
-        except (KeyError, TypeError, ValueError, FileNotFoundError) as exc:
-            return _fail("train", exc)
-        print(f"agent: {result['model']} ({result['steps']} steps, {result['updates']} updates)\n"
-              f"replay: {result['replay']}\nlearning curve: {result['learning_curve']}\n"
-              f"TensorBoard: tensorboard --logdir {args.logdir}")
-        return 130 if result["interrupted"] else 0
-    if args.command == "enjoy":
-        from thick_agents.train import enjoy
-
-        try:
-            result = enjoy(args.model, args.env, args.episodes, args.out, args.seed, not args.stochastic,
-                           args.device, args.max_steps)
-        except (KeyError, TypeError, ValueError, FileNotFoundError) as exc:
-            return _fail("enjoy", exc)
-        print(f"returns: {[round(r, 3) for r in result['returns']]}" + (f"\nGIF: {result['gif']}" if result["gif"] else ""))
-        return 0
-    if args.command == "train-world-model":
-        from thick_agents.train_world_model import parse_overrides, train_world_model
-
-        try:
-            result = train_world_model(args.env, args.preset, args.updates, args.logdir, args.dataset,
-                                       args.collect or 0, args.seed, args.device, parse_overrides(args.overrides),
-                                       checkpoint_every=args.checkpoint_every)
-        except (KeyError, TypeError, ValueError, FileNotFoundError) as exc:
-            return _fail("train-world-model", exc)
-        print(f"world model: {result['checkpoint']}  (updates {result['updates']}, logs in {result['logdir']})")
-        return 0
-    if args.command == "viz" and args.viz == "contexts":
-        from thick_agents.viz_contexts import viz_contexts
-
-        try:
-            result = viz_contexts(args.model, args.env, args.out, args.steps, args.seed, tensorboard_dir=args.tensorboard)
-        except (KeyError, TypeError, ValueError, FileNotFoundError) as exc:
-            return _fail("viz contexts", exc)
-        print(f"contexts figure: {result['png']} ({result['changes']} context changes in {result['steps']} steps)")
-        return 0
-    if args.command == "bench" and args.bench == "world-model":
-        from benchmarks.world_model_bench import run as run_wm
-
-        try:
-            result = run_wm(args.presets, args.updates, args.device)
-        except (KeyError, TypeError, ValueError) as exc:
-            return _fail("bench world-model", exc)
-        if args.json:
-            print(json.dumps(result))
-        else:
-            for row in result["results"]:
-                print(f"{row['preset']:10s} THICK {row['thick_s_per_update']:.3f} s/update  flat "
-                      f"{row['flat_s_per_update']:.3f} s/update  ratio {row['ratio']:.2f}")
-        return 0
-    if args.command == "bench" and args.bench == "contexts":
-        from benchmarks.contexts_bench import run as run_ctx
-        from thick_agents.train_world_model import parse_overrides
-
-        try:
-            result = run_ctx(args.env, args.steps, args.updates, args.noise, args.preset, args.seed, args.device,
-                             progress=not args.json, **parse_overrides(args.overrides))
-        except (KeyError, TypeError, ValueError) as exc:
-            return _fail("bench contexts", exc)
-        print(json.dumps(result) if args.json else
-              f"{result['env']}: {result['pickup_change_pct']:.1f} % of {result['pickups']} pickups with a context "
-              f"change within ±1 step; change rate {result['change_rate']:.3f} ({result['updates']} updates, "
-              f"{result['dataset_steps']} steps)")
-        return 0
-    if args.command == "bench" and args.bench == "env":
-        from benchmarks.env_bench import run
-
-        try:
-            result = run(args.env_ids, steps=args.steps, rounds=args.rounds, progress=not args.json)
-        except ValueError as exc:
-            return _fail("bench env", exc)
-        if args.json:
-            print(json.dumps(result))
-        else:
-            for row in result["envs"]:
-                print(f"{row['id']:32s} raw {row['raw_steps_per_s']:8.1f}/s  env {row['steps_per_s']:8.1f}/s  "
-                      f"overhead x{row['overhead']:.3f}")
-        return 0
-    return 2
+    sub = getattr(args, "bench", None) or getattr(args, "viz", None)
+    name = " ".join(filter(None, [args.command, sub]))
+    try:
+        return HANDLERS[(args.command, sub)](args)
+    except USER_ERRORS as exc:
+        return _fail(name, exc)
 
 
 if __name__ == "__main__":
