@@ -78,3 +78,20 @@ def test_viz_contexts_draws_frames_contexts_and_one_row_per_high_level_action(tm
     assert img.shape[0] > (1 + n_actions) * TILE
     assert list((tmp_path / "tb").glob("events.out.tfevents*"))
     assert "context changes in 12 steps" in capsys.readouterr().out
+
+
+def test_bench_update_json_contract():
+    from benchmarks.update_bench import bench
+
+    small = {"batch_size": 2, "seq_len": 6, "train_every": 3, "imag_horizon": 3}
+    result = bench(["dreamer", "thick-dreamer"], ["cpu-small"], "thick/PinPadThree-v0", updates=1, learn_steps=6,
+                   overrides=small)
+    rows = {r["algo"]: r for r in result["results"]}
+    assert set(rows) == {"dreamer", "thick-dreamer"}
+    for row in rows.values():
+        assert {"preset", "algo", "s_per_update", "env_steps_per_s"} <= set(row)
+        assert row["s_per_update"] > 0 and row["env_steps_per_s"] > 0
+    assert result["ratio"] == pytest.approx(rows["thick-dreamer"]["s_per_update"] / rows["dreamer"]["s_per_update"],
+                                            rel=0.01)
+    with pytest.raises(ValueError, match="unknown --algo"):
+        bench(["ppo"], ["cpu-small"])

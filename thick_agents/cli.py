@@ -7,6 +7,7 @@
     thick viz contexts --model world_model.pt --env ID [--steps N] [--out PNG]
     thick bench env [--env ID ...] [--steps N] [--json]
     thick bench world-model [--preset P ...] [--updates N] [--json]
+    thick bench update [--algo A ...] [--preset P ...] [--json]
     thick bench contexts --env ID [--steps N] [--updates U] [--noise P] [--json]
 """
 from __future__ import annotations
@@ -87,6 +88,15 @@ def _build_parser() -> argparse.ArgumentParser:
     bwm.add_argument("--updates", type=int, default=3, help="timed updates per model (default 3)")
     bwm.add_argument("--device", default="auto")
     bwm.add_argument("--json", action="store_true", help="print one JSON object")
+    bup = bench_sub.add_parser("update", help="seconds per full agent update, THICK vs flat, and learn() steps/s")
+    bup.add_argument("--algo", action="append", dest="algos", metavar="A",
+                     help="dreamer / thick-dreamer (repeatable; default both)")
+    bup.add_argument("--preset", action="append", dest="presets", metavar="P", help="preset (repeatable; default cpu-small)")
+    bup.add_argument("--env", default="thick/KeyRoom-Fixed-S5-v0", metavar="ID")
+    bup.add_argument("--updates", type=int, default=3)
+    bup.add_argument("--learn-steps", type=int, default=50, help="env steps of learn() timed end to end")
+    bup.add_argument("--device", default="auto")
+    bup.add_argument("--json", action="store_true", help="print one JSON object")
     bctx = bench_sub.add_parser("contexts", help="context changes at item pickups (paper Table 2)")
     bctx.add_argument("--env", default="thick/KeyRoom-Fixed-S5-v0", metavar="ID",
                       help="a MiniHack task with a scripted policy (default KeyRoom-Fixed-S5)")
@@ -183,6 +193,19 @@ def _bench_contexts(args) -> int:
     return 0
 
 
+def _bench_update(args) -> int:
+    from benchmarks.update_bench import bench
+
+    result = bench(args.algos or ["dreamer", "thick-dreamer"], args.presets or ["cpu-small"], args.env,
+                   args.updates, args.learn_steps, args.device)
+    if args.json:
+        print(json.dumps(result))
+    for row in [] if args.json else result["results"]:
+        print(f"{row['preset']:10s} {row['algo']:14s} {row['s_per_update']:.3f} s/update  "
+              f"{row['env_steps_per_s']:.1f} env steps/s")
+    return 0
+
+
 def _bench_env(args) -> int:
     from benchmarks.env_bench import run
 
@@ -199,6 +222,7 @@ HANDLERS = {
     ("demo", None): _demo, ("train", None): _train, ("enjoy", None): _enjoy,
     ("train-world-model", None): _train_world_model, ("viz", "contexts"): _viz_contexts,
     ("bench", "world-model"): _bench_world_model, ("bench", "contexts"): _bench_contexts, ("bench", "env"): _bench_env,
+    ("bench", "update"): _bench_update,
 }
 
 
