@@ -120,6 +120,16 @@ def _fail(command: str, exc: Exception) -> int:
 USER_ERRORS = (KeyError, TypeError, ValueError, FileNotFoundError)
 
 
+def _emit(args, result: dict, rows: str, line) -> int:
+    """One JSON object with --json, else one formatted line per result row."""
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for row in result[rows]:
+            print(line(row))
+    return 0
+
+
 def _demo(args) -> int:
     from thick_agents.demo import run_demo
 
@@ -171,13 +181,9 @@ def _viz_contexts(args) -> int:
 def _bench_world_model(args) -> int:
     from benchmarks.world_model_bench import run
 
-    result = run(args.presets, args.updates, args.device)
-    if args.json:
-        print(json.dumps(result))
-    for row in [] if args.json else result["results"]:
-        print(f"{row['preset']:10s} THICK {row['thick_s_per_update']:.3f} s/update  flat "
-              f"{row['flat_s_per_update']:.3f} s/update  ratio {row['ratio']:.2f}")
-    return 0
+    return _emit(args, run(args.presets, args.updates, args.device), "results",
+                 lambda r: f"{r['preset']:10s} THICK {r['thick_s_per_update']:.3f} s/update  flat "
+                           f"{r['flat_s_per_update']:.3f} s/update  ratio {r['ratio']:.2f}")
 
 
 def _bench_contexts(args) -> int:
@@ -198,24 +204,16 @@ def _bench_update(args) -> int:
 
     result = bench(args.algos or ["dreamer", "thick-dreamer"], args.presets or ["cpu-small"], args.env,
                    args.updates, args.learn_steps, args.device)
-    if args.json:
-        print(json.dumps(result))
-    for row in [] if args.json else result["results"]:
-        print(f"{row['preset']:10s} {row['algo']:14s} {row['s_per_update']:.3f} s/update  "
-              f"{row['env_steps_per_s']:.1f} env steps/s")
-    return 0
+    return _emit(args, result, "results", lambda r: f"{r['preset']:10s} {r['algo']:14s} {r['s_per_update']:.3f} "
+                                                    f"s/update  {r['env_steps_per_s']:.1f} env steps/s")
 
 
 def _bench_env(args) -> int:
     from benchmarks.env_bench import run
 
     result = run(args.env_ids, steps=args.steps, rounds=args.rounds, progress=not args.json)
-    if args.json:
-        print(json.dumps(result))
-    for row in [] if args.json else result["envs"]:
-        print(f"{row['id']:32s} raw {row['raw_steps_per_s']:8.1f}/s  env {row['steps_per_s']:8.1f}/s  "
-              f"overhead x{row['overhead']:.3f}")
-    return 0
+    return _emit(args, result, "envs", lambda r: f"{r['id']:32s} raw {r['raw_steps_per_s']:8.1f}/s  env "
+                                                 f"{r['steps_per_s']:8.1f}/s  overhead x{r['overhead']:.3f}")
 
 
 HANDLERS = {
