@@ -1,48 +1,91 @@
-"""A tiny synthetic task with a hidden bit that flips at known times (for the tests).
+"""A tiny synthetic task with a hidden bit that flips at known times (for the learning tests).
 
-A ring of ``n_cells`` cells drawn as a 32x32 image: the agent is a white block in its cell,
-the switch (cell 0) a grey mark. Actions: left / right. A hidden bit b flips whenever the
-agent arrives on the switch. A lamp (top bar) shows b's colour (red / blue) only while the
-agent stands on the lamp cell (``n_cells // 2``) and is dark grey otherwise, so predicting the
-lamp needs a memory of b that changes exactly at the flips.
+A corridor of ``n_cells`` cells drawn as a 32x32 image. The agent (a white block in the bottom
+half) moves ``left`` / ``right`` (walls at both ends) or ``press``es. Both end cells hold a
+switch (grey marks): pressing while standing on one flips a hidden bit b (b = 0 at every
+episode start). A big lamp (the top 12 rows) shows b's colour (red / blue) while the agent is
+on an inner cell and is dark while it stands on a switch (default, ``p_lamp=None``); with a
+float ``p_lamp`` it lights up at random instead, independently at each step with that
+probability.
+
+Why the context is needed: b is invisible while the lamp is dark, yet it decides the colour
+whenever the lamp lights up again. The coarse pathway of the C-RSSM (c, z and the action, no h)
+can only know b from its context, and the only moments b changes are caused by an observable
+event (press on a switch: a_{t-1} and z_{t-1}), so the cheapest context updates exactly at the
+flips. The flip is a conjunction of one action and two positions, which one linear gate unit
+can detect (GateL0RD's gate is linear for ``gate_layers=0``).
+
+Pre-flip state for the high level: the agent stands on the left or the right switch just
+before a flip; which one is next depends on where the agent is now (a non-trivial target with
+about 50 % majority-class chance).
 """
 from __future__ import annotations
 
 import numpy as np
 
 COLOURS = np.array([[255, 0, 0], [0, 0, 255]], np.uint8)
+LEFT, RIGHT, PRESS = 0, 1, 2
+LAMP_ROWS = slice(0, 12)
+AGENT_ROWS = slice(18, 30)
 
 
-def render(x: int, bit: int, n_cells: int, size: int = 32) -> np.ndarray:
+def cell_width(n_cells: int, size: int = 32) -> int:
+    return size // n_cells
+
+
+def render(x: int, bit: int, lit: bool, n_cells: int, size: int = 32) -> np.ndarray:
     img = np.zeros((size, size, 3), np.uint8)
-    w = size // n_cells
-    img[0:8] = COLOURS[bit] if x == n_cells // 2 else 60       # lamp
-    img[10:14, 0:w] = 128                                       # switch mark, cell 0
-    img[16:30, x * w:(x + 1) * w] = 255                         # agent
+    w = cell_width(n_cells, size)
+    img[LAMP_ROWS] = COLOURS[bit] if lit else 40                        # lamp
+    img[13:16, 0:w] = 128                                               # left switch
+    img[13:16, (n_cells - 1) * w:n_cells * w] = 128                     # right switch
+    img[AGENT_ROWS, x * w:(x + 1) * w] = 255                            # agent
     return img
 
 
-def make_batch(rng: np.random.Generator, B: int, T: int, n_cells: int = 4, size: int = 32) -> dict:
-    """A batch in ThickWorldModel format plus ``flip`` ``(B, T)`` bool (b flipped at step t),
-    ``bit`` and ``pos`` ``(B, T)``. One episode per row (is_first at step 0, never terminal)."""
+def agent_cell(image: np.ndarray, n_cells: int) -> np.ndarray:
+    """Cell of the agent read off (decoded) images ``(..., S, S, 3)`` (float or uint8): the
+    brightest cell in the agent rows."""
+    size = image.shape[-2]
+    w = cell_width(n_cells, size)
+    rows = np.asarray(image, np.float32)[..., AGENT_ROWS, :n_cells * w, :].mean((-3, -1))  # (..., n*w)
+    per_cell = rows.reshape(*rows.shape[:-1], n_cells, w).mean(-1)
+    return per_cell.argmax(-1)
+
+
+def make_batch(rng: np.random.Generator, B: int, T: int, n_cells: int = 6, size: int = 32,
+               p_press: float = 0.2, p_lamp: float | None = None) -> dict:
+    """A batch in ThickWorldModel format plus ``flip`` ``(B, T)`` bool (b flipped at step t, i.e.
+    a_{t-1} was a press on a switch), ``bit``, ``pos`` and ``lit`` ``(B, T)``. One episode per
+    row (is_first at step 0, never terminal). Actions: uniform random with ``p_press`` presses."""
+    probs = np.array([(1 - p_press) / 2, (1 - p_press) / 2, p_press])
+    acts = rng.choice(3, size=(B, T), p=probs)
     image = np.zeros((B, T, size, size, 3), np.uint8)
-    action = np.zeros((B, T, 2), np.float32)
+    action = np.zeros((B, T, 3), np.float32)
     flip = np.zeros((B, T), bool)
     bit = np.zeros((B, T), np.int64)
     pos = np.zeros((B, T), np.int64)
-    for b in range(B):
-        x, hb = int(rng.integers(1, n_cells)), int(rng.integers(2))
-        for t in range(T):
-            if t > 0:
-                a = int(rng.integers(2))
-                action[b, t, a] = 1.0                               # a_{t-1} is stored at t
-                x = (x + (1 if a else -1)) % n_cells
-                if x == 0:
-                    hb ^= 1
-                    flip[b, t] = True
-            image[b, t] = render(x, hb, n_cells, size)
-            bit[b, t], pos[b, t] = hb, x
+    x = rng.integers(0, n_cells, B)
+    hb = np.zeros(B, np.int64)
+    for t in range(T):
+        if t > 0:
+            a = acts[:, t - 1]
+            action[np.arange(B), t, a] = 1.0                               # a_{t-1} is stored at t
+            press = (a == PRESS) & ((x == 0) | (x == n_cells - 1))
+            hb = hb ^ press
+            flip[:, t] = press
+            x = np.clip(x + (a == RIGHT) - (a == LEFT), 0, n_cells - 1)
+        bit[:, t], pos[:, t] = hb, x
+    lit = (pos > 0) & (pos < n_cells - 1) if p_lamp is None else rng.random((B, T)) < p_lamp
+    w = cell_width(n_cells, size)
+    image[:, :, LAMP_ROWS] = np.where(lit[..., None, None, None], COLOURS[bit][:, :, None, None], 40)
+    image[:, :, 13:16, 0:w] = 128
+    image[:, :, 13:16, (n_cells - 1) * w:n_cells * w] = 128
+    bi, ti = np.meshgrid(np.arange(B), np.arange(T), indexing="ij")
+    cols = pos[..., None] * w + np.arange(w)                            # (B, T, w)
+    for r in range(AGENT_ROWS.start, AGENT_ROWS.stop):
+        image[bi[..., None], ti[..., None], r, cols] = 255
     is_first = np.zeros((B, T), bool)
     is_first[:, 0] = True
     return dict(image=image, action=action, reward=np.zeros((B, T), np.float32), is_first=is_first,
-                is_terminal=np.zeros((B, T), bool), flip=flip, bit=bit, pos=pos)
+                is_terminal=np.zeros((B, T), bool), flip=flip, bit=bit, pos=pos, lit=lit)

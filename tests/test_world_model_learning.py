@@ -1,0 +1,134 @@
+"""The THICK world model learns *when* to update its context, and its high level learns *what*
+the state before a context change looks like, on a task made to be learnable on CPU.
+
+Task (``switch_world``): a 4-cell corridor; presses on the end cells flip a hidden bit b, which a
+big lamp shows except while the agent stands on a switch. The flip times are known, so we can
+check that (a) the context c changes (GateL0RD gate Λ_t > 0) at the flips and rarely elsewhere,
+and (b) the high level, asked at every step t whose segment ends in a flip, predicts on which
+side of the corridor (i.e. on which switch) the agent will stand just before that flip
+(the decoded z_{τ-1} of Eq. 11's target) better than the majority class of that target.
+
+Training recipe -- a *test recipe*, not part of the paper: the first ``WARMUP`` updates use
+β^sparse = 0, then β^sparse = ``BETA``. With any fixed β^sparse > 0 from the first update
+(Adam, this budget) the gates close before the model has learned anything the context could
+carry, and they never reopen. The schedule is applied by swapping ``model.cfg`` for a copy
+(``ThickWorldModel.low_level_loss`` reads ``cfg.sparsity_scale`` at every step).
+
+Budget: 700 updates of a small model (batch 16 x 16 steps), ~80 s on 2 CPU cores. Numbers when
+this test was written (held-out batch of 64 x 32 steps; chance = majority class of the target):
+
+    seed  near_flip  rate_elsewhere  recall  hl_acc  hl_chance
+    0     1.00       0.00            1.00    0.70    0.59
+    1     1.00       0.00            1.00    0.70    0.54
+    2     0.69       0.02            0.41    0.63    0.52
+
+Seed 2 meets the task's thresholds (a) and (b) but not the extra recall check. Alternatives that
+did worse on seed 2: β^sparse = 0.5 after the warm-up (high level below chance), context_dim 2
+(all gates closed), warm-up 300 / 560 updates (seed 1: 14 % of changes near a flip). Besides
+the majority class, ``hl_same_side`` (predict the switch on the agent's current side, i.e.
+the Bayes-optimal rule given the current cell) is reported for information: seeds 0 and 1
+match it (0.70), seed 2 stays below it (0.67).
+"""
+import numpy as np
+import pytest
+import torch
+
+import switch_world as sw
+from thick_agents.config import load_preset
+from thick_agents.world_model import ThickWorldModel, segment
+from thick_agents.world_model.gatel0rd import context_changed
+
+SEED = 0
+N_CELLS = 4
+B, T = 16, 16                    # training batch
+UPDATES, WARMUP, BETA = 700, 400, 1.0
+EVAL_B, EVAL_T = 64, 32          # held-out evaluation batch (longer sequences than in training)
+SMALL = dict(context_dim=4, deter_dim=64, stoch_categoricals=8, stoch_classes=8, hidden_dim=64, cnn_depth=8,
+             head_layers=1, head_units=64, predict_discount=False, hl_ap_layers=1, hl_ap_units=64,
+             hl_f_layers=2, hl_f_units=128, lr=3e-3, hl_lr=3e-3)
+
+MIN_NEAR_FLIP = 0.6              # (a) share of context changes within ±1 step of a flip
+MAX_RATE_ELSEWHERE = 0.1         # (a) change rate on steps farther than 1 step from any flip
+MIN_RECALL = 0.8                 # (a) share of flips with a change within ±1 step
+HL_MARGIN = 0.05                 # (b) high-level accuracy over the majority-class chance
+
+
+def train(seed: int = SEED, updates: int = UPDATES, warmup: int = WARMUP, beta: float = BETA):
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    model = ThickWorldModel(load_preset("cpu-small", **SMALL, sparsity_scale=0.0), action_dim=3)
+    for i in range(updates):
+        if i == warmup:
+            model.cfg = model.cfg.replace(sparsity_scale=beta)   # test recipe: β^sparse warm-up
+        model.train_step(sw.make_batch(rng, B, T, N_CELLS))
+    return model
+
+
+def _within_one(mask: np.ndarray) -> np.ndarray:
+    out = mask.copy()
+    out[:, 1:] |= mask[:, :-1]
+    out[:, :-1] |= mask[:, 1:]
+    return out
+
+
+@torch.no_grad()
+def evaluate(model, seed: int = SEED) -> dict:
+    batch = sw.make_batch(np.random.default_rng(10_000 + seed), EVAL_B, EVAL_T, N_CELLS)
+    model.eval()
+    try:
+        posts, _ = model.observe(batch, sample=False, noise=False)
+        change = context_changed(posts["gate"]).numpy()
+        change[:, 0] = False                                  # step 0 is an episode start
+        flip, steps = batch["flip"], np.ones_like(batch["flip"])
+        steps[:, 0] = False
+        near = _within_one(flip)
+        far = steps & ~near
+        m = dict(n_changes=int(change.sum()), n_flips=int(flip.sum()),
+                 near_flip=float((change & near).sum() / max(change.sum(), 1)),
+                 rate_elsewhere=float((change & far).sum() / far.sum()),
+                 recall=float((_within_one(change) & flip).sum() / max(flip.sum(), 1)))
+
+        # (b) high-level prediction of the state before the next context change (prior q(A|c,z))
+        seg = segment(torch.from_numpy(change), None, 0.99, None, torch.from_numpy(batch["is_first"]))
+        tau = seg.tau.numpy().clip(0, EVAL_T - 1)
+        bi = np.arange(EVAL_B)[:, None].repeat(EVAL_T, 1)
+        sel = seg.valid.numpy() & flip[bi, tau]               # segments that end in a true flip
+        c, z = posts["c"], posts["z"]
+        hl = model.high_level
+        A = torch.nn.functional.one_hot(hl.prior_logits(c, z).argmax(-1), hl.n_actions).float()
+        z_logits = hl.predict(A, c, z)["z_logits"]
+        z_hat = torch.nn.functional.one_hot(z_logits.argmax(-1), hl.n_cls).float().flatten(-2)
+        image = model.coarse_heads.decoder(torch.cat([c, z_hat], -1)).numpy()
+        pred_right = sw.agent_cell(image, N_CELLS)[sel] >= N_CELLS / 2
+        true_right = batch["pos"][bi, (tau - 1).clip(0)][sel] >= N_CELLS / 2
+        now_right = batch["pos"][sel] >= N_CELLS / 2
+        m.update(hl_n=int(sel.sum()), hl_acc=float((pred_right == true_right).mean()) if sel.any() else 0.0,
+                 hl_chance=float(max(true_right.mean(), 1 - true_right.mean())) if sel.any() else 1.0,
+                 hl_same_side=float((now_right == true_right).mean()) if sel.any() else 1.0)  # info only
+    finally:
+        model.train()
+    return m
+
+
+@pytest.fixture(scope="module")
+def metrics():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)                                  # reproducible and contention-proof
+    try:
+        return evaluate(train())
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_context_changes_concentrate_at_the_flips(metrics):
+    msg = f"after {UPDATES} updates (seed {SEED}): {metrics}"
+    assert metrics["n_changes"] > 0, msg
+    assert metrics["near_flip"] >= MIN_NEAR_FLIP, msg
+    assert metrics["rate_elsewhere"] <= MAX_RATE_ELSEWHERE, msg
+    assert metrics["recall"] >= MIN_RECALL, msg
+
+
+def test_high_level_predicts_the_pre_flip_state_better_than_chance(metrics):
+    msg = f"after {UPDATES} updates (seed {SEED}): {metrics}"
+    assert metrics["hl_n"] >= 100, msg
+    assert metrics["hl_acc"] >= metrics["hl_chance"] + HL_MARGIN, msg
