@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from thick_agents.config import load_preset
-from thick_agents.train_world_model import resolve_device
+from stable_baselines3.common.utils import get_device
 
 
 class RecordPickups(gym.Wrapper):
@@ -82,7 +82,6 @@ def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: i
         preset: str = "cpu-small", seed: int = 0, device: str = "auto", progress: bool = False, **overrides) -> dict:
     from tqdm import tqdm
 
-    from thick_agents.collect import action_dim
     from thick_agents.world_model.thick_world_model import ThickWorldModel
 
     torch.manual_seed(seed)
@@ -91,7 +90,7 @@ def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: i
     replay, pickups = collect_scripted(env_id, steps, noise, seed, cfg.image_size)
     replay.seq_len, replay.batch_size, replay.prioritize_ends = cfg.seq_len, cfg.batch_size, cfg.prioritize_ends
     n_actions = replay.episodes[0]["action"].shape[-1]
-    model = ThickWorldModel(cfg, n_actions, True, resolve_device(device))
+    model = ThickWorldModel(cfg, n_actions, True, get_device(device))
     for _ in tqdm(range(updates), desc="world model", disable=not progress):
         model.train_step(replay.sample())
     changes = [context_changes(model, ep) for ep in replay.episodes]

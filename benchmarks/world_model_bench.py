@@ -13,7 +13,9 @@ import time
 import torch
 
 from thick_agents.config import load_preset
-from thick_agents.train_world_model import resolve_device, synthetic_batch
+from stable_baselines3.common.utils import get_device
+
+from thick_agents.train_world_model import synthetic_batch
 
 ACTION_DIM = 6  # MiniHack's EscapeRoom action count; the cost hardly depends on it
 
@@ -32,7 +34,7 @@ def _time_updates(model, batch, n: int) -> list[float]:
 def bench_preset(preset: str, updates: int = 3, device: str = "auto", overrides: dict | None = None) -> dict:
     from thick_agents.world_model.thick_world_model import ThickWorldModel
 
-    dev = resolve_device(device)
+    dev = get_device(device)
     torch.manual_seed(0)
     cfg = load_preset(preset, **(overrides or {}))
     thick = ThickWorldModel(cfg, ACTION_DIM, True, dev)

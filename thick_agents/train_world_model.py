@@ -20,16 +20,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from stable_baselines3.common.utils import get_device  # 'auto': CUDA when present
 
 from thick_agents.config import ThickConfig, load_preset
 from thick_agents.replay import SequenceReplay
-
-
-def resolve_device(device: str = "auto") -> torch.device:
-    """``auto``: CUDA when present, else CPU; anything else is passed to torch."""
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
 
 
 def parse_overrides(pairs: list[str] | None) -> dict:
@@ -91,7 +85,7 @@ class WorldModelRun:
         replay = self.build_replay(env)
         discrete = isinstance(env.action_space, gym.spaces.Discrete)
         ckpt, progress_file = self.logdir / "world_model.pt", self.logdir / "progress.json"
-        model = ThickWorldModel(self.cfg, action_dim(env.action_space), discrete, resolve_device(self.device))
+        model = ThickWorldModel(self.cfg, action_dim(env.action_space), discrete, get_device(self.device))
         done = 0
         if ckpt.exists():
             model.load_checkpoint(ckpt)

@@ -19,7 +19,7 @@ import time
 import zipfile
 from collections import deque
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -299,11 +299,3 @@ class WorldModelAgent(BaseAlgorithm):
         except (RuntimeError, ValueError, KeyError) as exc:
             raise ValueError(f"{path}: parameters do not fit this agent's configuration: {exc}") from exc
         return model
-
-    # ---- helpers for users ----------------------------------------------------------------------
-    def get_env(self) -> VecEnv | None:
-        return self.env
-
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False) -> tuple[Any, Any]:
-        """SB3's recurrent predict; ``state`` carries (h, c, z, previous action) per env."""
-        return self.policy.predict(observation, state, episode_start, deterministic)

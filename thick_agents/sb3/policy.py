@@ -28,6 +28,7 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
 from thick_agents.behavior.actor_critic import ActorCritic
+from thick_agents.collect import action_dim
 from thick_agents.config import ThickConfig
 from thick_agents.nn.conv import preprocess_image
 from thick_agents.sb3.spaces import space_from_json, space_to_json
@@ -36,12 +37,6 @@ from thick_agents.world_model.thick_world_model import ThickWorldModel
 POLICY_FORMAT = "thick-policy"
 POLICY_VERSION = 1
 State = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
-
-
-def model_action_dim(space: spaces.Space) -> int:
-    from thick_agents.collect import action_dim
-
-    return action_dim(space)
 
 
 class ThickPolicy(BasePolicy):
@@ -60,7 +55,7 @@ class ThickPolicy(BasePolicy):
         cfg = ThickConfig(**{**self.config, "use_context": self.thick})  # flat RSSM for DreamerV2
         self.cfg = cfg
         self.discrete = isinstance(action_space, spaces.Discrete)
-        self.world_model = ThickWorldModel(cfg, model_action_dim(action_space), self.discrete)
+        self.world_model = ThickWorldModel(cfg, action_dim(action_space), self.discrete)
         self.actor_critic = ActorCritic.for_world_model(self.world_model, thick=self.thick)
 
     # ---- SB3 plumbing --------------------------------------------------------------
