@@ -30,15 +30,22 @@ TASKS: dict[str, tuple[str, int, dict]] = {
     "thick/Door-v0": ("envs.multiworld.door:SawyerDoorEnv", 50, {}),
     "thick/PickUp-v0": ("envs.multiworld.pickup:SawyerPickUpEnv", 50, {}),
 }
+# Not from the paper: small pixel tasks that agents learn within minutes on 2 CPU cores (the
+# demo, the learning tests and the CPU learning comparison). ``length`` sets the horizon.
+EXTRA_TASKS: dict[str, tuple[str, int, dict]] = {
+    "thick/Corridor-v0": ("envs.corridor:TwoGoalCorridorEnv", 8, {"length": 5, "max_steps": 8}),
+    "thick/Corridor-Long-v0": ("envs.corridor:TwoGoalCorridorEnv", 20, {"length": 13, "max_steps": 20}),
+}
 
-ENV_IDS: tuple[str, ...] = tuple(TASKS)
+ENV_IDS: tuple[str, ...] = tuple(TASKS)          # the paper's tasks
+EXTRA_IDS: tuple[str, ...] = tuple(EXTRA_TASKS)
 MINIHACK_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith("envs.minihack"))
 PINPAD_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith("envs.pinpad"))
 SAWYER_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith("envs.multiworld"))
 
 
 def _register_all() -> None:
-    for env_id, (entry_point, max_steps, kwargs) in TASKS.items():
+    for env_id, (entry_point, max_steps, kwargs) in {**TASKS, **EXTRA_TASKS}.items():
         if env_id not in registry:
             register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps, kwargs=dict(kwargs))
 
@@ -48,7 +55,7 @@ def make_raw_backend(env_id: str, **kwargs):
     PinPad env), for measuring wrapper overhead side by side (``thick bench env``)."""
     import importlib
 
-    entry_point, _, fixed = TASKS[env_id]
+    entry_point, _, fixed = {**TASKS, **EXTRA_TASKS}[env_id]
     module, cls_name = entry_point.split(":")
     cls = getattr(importlib.import_module(module), cls_name)
     return cls.raw_backend(**{**fixed, **kwargs})
@@ -56,4 +63,4 @@ def make_raw_backend(env_id: str, **kwargs):
 
 _register_all()
 
-__all__ = ["ENV_IDS", "MINIHACK_IDS", "PINPAD_IDS", "SAWYER_IDS", "TASKS", "make_raw_backend"]
+__all__ = ["ENV_IDS", "EXTRA_IDS", "EXTRA_TASKS", "MINIHACK_IDS", "PINPAD_IDS", "SAWYER_IDS", "TASKS", "make_raw_backend"]

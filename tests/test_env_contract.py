@@ -24,20 +24,25 @@ EXPECTED = {
     "thick/Door-v0": (spaces.Box(-1, 1, (3,), np.float32), 50),
     "thick/PickUp-v0": (spaces.Box(-1, 1, (3,), np.float32), 50),
 }
-ALL_IDS = list(EXPECTED)
+EXTRA = {  # small non-paper tasks (demo, learning tests)
+    "thick/Corridor-v0": (spaces.Discrete(2), 8),
+    "thick/Corridor-Long-v0": (spaces.Discrete(2), 20),
+}
+ALL_IDS = list(EXPECTED) + list(EXTRA)
 # One of each backend for the slower checks (vectorised envs, SB3 training).
 ONE_PER_BACKEND = ["thick/KeyRoom-Fixed-S5-v0", "thick/PinPadThree-v0", "thick/Pusher-Dense-v0"]
 
 
 def test_every_task_of_the_paper_is_registered():
     assert set(envs.ENV_IDS) == set(EXPECTED)
-    for env_id in EXPECTED:
+    assert set(envs.EXTRA_IDS) == set(EXTRA)
+    for env_id in ALL_IDS:
         assert env_id in gym.registry
 
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
 def test_spaces_and_episode_length(env_id):
-    action_space, max_steps = EXPECTED[env_id]
+    action_space, max_steps = {**EXPECTED, **EXTRA}[env_id]
     env = gym.make(env_id)
     try:
         assert env.observation_space == spaces.Box(0, 255, (64, 64, 3), np.uint8)
