@@ -35,7 +35,13 @@ def parse_overrides(pairs: list[str] | None) -> dict:
         if "=" not in pair:
             raise ValueError(f"--set expects key=value, got {pair!r}")
         key, value = pair.split("=", 1)
-        out[key.strip()] = yaml.safe_load(value)
+        parsed = yaml.safe_load(value)
+        if isinstance(parsed, str):  # YAML 1.1 reads "1e-3" as a string: take numbers as numbers
+            try:
+                parsed = int(parsed) if parsed.lstrip("+-").isdigit() else float(parsed)
+            except ValueError:
+                pass
+        out[key.strip()] = parsed
     return out
 
 
