@@ -25,12 +25,15 @@ def action_dim(space: spaces.Space) -> int:
 
 
 def encode_action(space: spaces.Space, action: Any) -> np.ndarray:
-    """Env action -> the model's float32 vector (one-hot for Discrete)."""
+    """Env action -> the model's float32 vector: one-hot for Discrete, the Box's bounds mapped
+    to [-1, 1] (the range the actor and the planners act in) for Box."""
     if isinstance(space, spaces.Discrete):
         vec = np.zeros(space.n, np.float32)
         vec[int(np.asarray(action).reshape(())) - space.start] = 1.0
         return vec
-    return np.asarray(action, np.float32).reshape(space.shape)
+    a = np.asarray(action, np.float32).reshape(space.shape)
+    low, high = space.low.astype(np.float32), space.high.astype(np.float32)
+    return (2.0 * (a - low) / (high - low) - 1.0).astype(np.float32)
 
 
 def random_policy(obs: np.ndarray, env: gym.Env) -> Any:

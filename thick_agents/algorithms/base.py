@@ -129,10 +129,12 @@ class WorldModelAgent(BaseAlgorithm):
         if self.num_timesteps < self.cfg.prefill:
             env_actions = np.array([self.action_space.sample() for _ in range(n)])
             model_actions = policy.to_model_action(env_actions)
+            self._latent = policy.pack_state(post, model_actions, self._latent)
         else:
-            model_actions = policy.act(post).cpu().numpy()
+            model_actions, self._latent = policy.act_and_pack(post, self._latent, self._last_episode_starts)
+            model_actions = self._explore(model_actions).cpu().numpy()
             env_actions = policy.to_env_action(torch.as_tensor(model_actions))
-        self._latent = policy.pack_state(post, model_actions)
+            self._latent = (*self._latent[:3], model_actions.astype(np.float32), *self._latent[4:])
         new_obs, rewards, dones, infos = self.env.step(env_actions)
         self.num_timesteps += n
         self._update_info_buffer(infos, dones)
@@ -150,6 +152,10 @@ class WorldModelAgent(BaseAlgorithm):
         self._start_episodes(new_obs, dones)
         self._last_obs, self._last_episode_starts = new_obs, dones
         return True
+
+    def _explore(self, model_actions: torch.Tensor) -> torch.Tensor:
+        """Exploration on top of the behaviour's actions while learning (none: the actor samples)."""
+        return model_actions
 
     # ---- training -------------------------------------------------------------------------
     def train(self) -> dict[str, float]:

@@ -56,6 +56,10 @@ class ThickPolicy(BasePolicy):
         self.cfg = cfg
         self.discrete = isinstance(action_space, spaces.Discrete)
         self.world_model = ThickWorldModel(cfg, action_dim(action_space), self.discrete)
+        self._build_behaviour()
+
+    def _build_behaviour(self) -> None:
+        """What turns a latent state into an action: here the actor (Dreamer agents)."""
         self.actor_critic = ActorCritic.for_world_model(self.world_model, thick=self.thick)
 
     # ---- SB3 plumbing --------------------------------------------------------------
@@ -97,7 +101,7 @@ class ThickPolicy(BasePolicy):
         """Observe one frame per env: posterior latent ``{c, h, z, ...}`` of ``(n, ...)``."""
         wm = self.world_model
         n = len(obs)
-        h, c, z, prev_a = self.initial_state(n) if state is None else state
+        h, c, z, prev_a = (self.initial_state(n) if state is None else state)[:4]
         dev = wm.device
         latent = {"h": torch.as_tensor(h, device=dev), "c": torch.as_tensor(c, device=dev),
                   "z": torch.as_tensor(z, device=dev)}
@@ -113,9 +117,18 @@ class ThickPolicy(BasePolicy):
         """Model action ``(n, A)``: one-hot (discrete) or in [-1, 1] (continuous)."""
         return self.actor_critic.act(self.world_model.rssm.features(post), deterministic)
 
-    def pack_state(self, post: dict[str, torch.Tensor], model_action: torch.Tensor | np.ndarray) -> State:
+    def pack_state(self, post: dict[str, torch.Tensor], model_action: torch.Tensor | np.ndarray,
+                   previous: tuple | None = None) -> State:
+        """The recurrent ``state`` after acting: ``(h, c, z, a)`` (``previous`` is for
+        subclasses that carry more, e.g. a planner's subgoal)."""
         as_np = lambda t: t.detach().cpu().numpy().astype(np.float32) if torch.is_tensor(t) else np.asarray(t, np.float32)  # noqa: E731
         return as_np(post["h"]), as_np(post["c"]), as_np(post["z"]), as_np(model_action)
+
+    def act_and_pack(self, post: dict[str, torch.Tensor], state: tuple | None, episode_start: np.ndarray | None,
+                     deterministic: bool = False) -> tuple[torch.Tensor, tuple]:
+        """Model action for the filtered ``post`` and the new recurrent state."""
+        model_action = self.act(post, deterministic)
+        return model_action, self.pack_state(post, model_action, state)
 
     def to_env_action(self, model_action: torch.Tensor) -> np.ndarray:
         """One-hot -> integer index; [-1, 1] -> the Box's bounds."""
@@ -131,8 +144,7 @@ class ThickPolicy(BasePolicy):
 
         if self.discrete:
             return np.stack([encode_action(self.action_space, a) for a in np.asarray(env_action).reshape(-1)])
-        low, high = self.action_space.low, self.action_space.high
-        return (2.0 * (np.asarray(env_action, np.float32) - low) / (high - low) - 1.0).astype(np.float32)
+        return np.stack([encode_action(self.action_space, a) for a in np.asarray(env_action, np.float32)])
 
     def predict(self, observation: np.ndarray, state: State | None = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = False) -> tuple[np.ndarray, State]:
@@ -146,9 +158,8 @@ class ThickPolicy(BasePolicy):
             raise ValueError(f"state is for {len(state[0])} envs but {len(obs)} observations were given")
         self.set_training_mode(False)
         post = self.filter(obs, state, episode_start, deterministic)
-        model_action = self.act(post, deterministic)
+        model_action, new_state = self.act_and_pack(post, state, episode_start, deterministic)
         actions = self.to_env_action(model_action)
-        new_state = self.pack_state(post, model_action)
         return (actions[0] if single else actions), new_state
 
     # ---- stand-alone save / load (no pickle) -----------------------------------------
