@@ -7,11 +7,11 @@ from __future__ import annotations
 import envs as _envs  # noqa: F401  (registers thick/* ids)
 
 __version__ = "0.1.0"
-__all__ = ["__version__", "DreamerV2", "ThickDreamer", "ThickPolicy"]
+__all__ = ["__version__", "DreamerV2", "ThickDreamer", "PlaNet", "ThickPlaNet", "ThickPolicy", "PlannerPolicy"]
 
 
 def __getattr__(name):  # lazy: `import thick_agents` only registers envs, torch loads on use
-    if name in ("DreamerV2", "ThickDreamer"):
+    if name in ("DreamerV2", "ThickDreamer", "PlaNet", "ThickPlaNet"):
         from thick_agents import algorithms
 
         return getattr(algorithms, name)
@@ -19,4 +19,8 @@ def __getattr__(name):  # lazy: `import thick_agents` only registers envs, torch
         from thick_agents.sb3 import ThickPolicy
 
         return ThickPolicy
+    if name == "PlannerPolicy":
+        from thick_agents.sb3.planner_policy import PlannerPolicy
+
+        return PlannerPolicy
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -97,7 +97,13 @@ class ThickConfig:
     train_steps: int = 1              # updates each time
     prefill: int = 5000               # random-policy env steps before the first update
     replay_capacity: int = 2_000_000  # env steps kept
-    cem_horizon: int = 12
+    cem_horizon: int = 12             # PlaNet's CEM (Table 1 / Hafner et al. 2019)
+    cem_candidates: int = 1000
+    cem_top_k: int = 100
+    cem_iterations: int = 10
+    replan_inhibit: int = 3           # I: steps without high-level replanning after a new subgoal
+    expl_noise: float = 0.3           # PlaNet's exploration while learning online: Gaussian std
+                                      # (continuous) / random-action probability (discrete)
     long_horizon_scale: float = 0.025  # kappa
     mcts_simulations: int = 100
     mcts_discount: float = 0.997

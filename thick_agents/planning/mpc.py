@@ -1,0 +1,145 @@
+"""Model-predictive control in a learned world model: PlaNet's CEM and THICK PlaNet (Sec. 2.3.2).
+
+Data flows one way: posterior state s_t of the filter -> (THICK only) MCTS over high-level
+actions on temporal abstract roll-outs (Alg. 1, Eq. 22) -> subgoal logits l^goal ->
+CEM over low-level action sequences, every candidate imagined in ONE batched prior roll-out
+(Eq. 23 objective with the Eq. 24 similarity) -> the first action.
+
+``FlatMPC``   : PlaNet. CEM maximising Σ_{t'} r̂_{t'} over H = 12 steps, replanning every step.
+``SubgoalMPC``: THICK PlaNet. As ``FlatMPC`` plus κ · sim(z_{t'}, ẑ^goal) inside the sum; the
+                subgoal comes from MCTS and is replanned only when the context changes
+                (c_t ≠ c_{t-1}), at most once every I = 3 steps (Alg. 3 lines 6-8, Suppl. D.5).
+
+Both plan for a batch of B envs at once (CEM's ``batch``); the MCTS runs per env that
+needs a new subgoal. Neither holds per-episode state: ``SubgoalMPC.act`` takes and returns
+the subgoal state explicitly (``SubgoalState``), so the SB3 policy can carry it in its
+recurrent ``state`` tuple.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from thick_agents.planning.cem import cem_plan
+from thick_agents.planning.mcts import Expansion, mcts_search
+from thick_agents.planning.objectives import logit_cosine_similarity, subgoal_return
+from thick_agents.world_model.abstract import abstract_step_all
+from thick_agents.world_model.gatel0rd import context_changed
+
+__all__ = ["FlatMPC", "SubgoalMPC", "SubgoalState", "imagined_returns"]
+
+
+@torch.no_grad()
+def imagined_returns(wm, start: dict, actions: torch.Tensor, goal_logits: torch.Tensor | None = None,
+                     kappa: float = 0.0) -> torch.Tensor:
+    """Score B x N candidate action sequences in one batched prior roll-out.
+
+    ``start``: posterior state ``{c, h, z}`` of ``(B, ...)``; ``actions (B, N, H, A)`` model
+    actions; ``goal_logits (B, n_cat, n_cls)`` or None. Returns ``(B, N)``:
+    Σ_{t'} r̂_{t'} (PlaNet) or Σ_{t'} r̂_{t'} + κ·sim(z_{t'}, ẑ^goal) (Eq. 23)."""
+    B, N, H, A = actions.shape
+    state = {k: start[k].unsqueeze(1).expand(B, N, *start[k].shape[1:]).reshape(B * N, *start[k].shape[1:])
+             for k in ("c", "h", "z")}
+    states = wm.rssm.imagine(actions.reshape(B * N, H, A), state, sample=True, noise=False)
+    rewards = wm.heads.scalars(wm.rssm.features(states))["reward"]             # r̂_{t'} (B*N, H), Eq. 7
+    if goal_logits is None:
+        return rewards.sum(-1).reshape(B, N)                                   # PlaNet's objective
+    goal = goal_logits.unsqueeze(1).expand(B, N, *goal_logits.shape[1:]).reshape(B * N, 1, *goal_logits.shape[1:])
+    sim = logit_cosine_similarity(states["logits"], goal)                      # Eq. 24, (B*N, H)
+    return subgoal_return(rewards, sim, kappa).reshape(B, N)                   # Eq. 23
+
+
+@dataclass
+class FlatMPC:
+    """PlaNet's planner (Table 1 / PlaNet: H = 12, 1000 candidates, top 100, 10 iterations)."""
+
+    wm: object
+    horizon: int = 12
+    candidates: int = 1000
+    top_k: int = 100
+    iterations: int = 10
+    generator: torch.Generator | None = None
+
+    def _cem(self, post: dict, goal_logits: torch.Tensor | None, kappa: float, deterministic: bool):
+        wm = self.wm
+        B = post["h"].shape[0]
+        discrete = wm.action_dim if wm.discrete else None
+
+        def evaluate(actions):                                               # (B, N, H, A) -> (B, N)
+            return imagined_returns(wm, post, actions, goal_logits, kappa)
+
+        plan, info = cem_plan(evaluate, wm.action_dim, self.horizon, self.candidates, self.top_k, self.iterations,
+                              discrete=discrete, generator=self.generator, device=post["h"].device, batch=B)
+        return plan[:, 0], info                                              # execute the first action
+
+    def act(self, post: dict, deterministic: bool = True) -> torch.Tensor:
+        """Model actions ``(B, A)`` for posterior states ``post`` (``(B, ...)``)."""
+        return self._cem(post, None, 0.0, deterministic)[0]
+
+
+@dataclass
+class SubgoalState:
+    """Per-env subgoal memory of THICK PlaNet (numpy, batched over B envs)."""
+
+    goal_logits: np.ndarray     # (B, n_cat, n_cls) l^goal of the current subgoal
+    age: np.ndarray             # (B,) steps since the subgoal was set (t - t^plan)
+    has_goal: np.ndarray        # (B,) bool
+
+    @classmethod
+    def empty(cls, B: int, n_cat: int, n_cls: int) -> "SubgoalState":
+        return cls(np.zeros((B, n_cat, n_cls), np.float32), np.zeros(B, np.int64), np.zeros(B, bool))
+
+
+@dataclass
+class SubgoalMPC(FlatMPC):
+    """THICK PlaNet's planner: MCTS subgoals (Eq. 22) + subgoal-guided CEM (Eqs. 23-24)."""
+
+    kappa: float = 0.025
+    simulations: int = 100
+    discount: float = 0.997
+    inhibit: int = 3
+    max_depth: int | None = None
+    rng: np.random.Generator | None = None
+
+    def plan_subgoal(self, c: torch.Tensor, z: torch.Tensor, noise: bool = True) -> tuple[int, torch.Tensor, dict]:
+        """MCTS from one abstract state ``c (C,)``, ``z (n_cat, n_cls)``. Returns the best first
+        high-level action Â*, its subgoal logits l^goal of ẑ_{τ-1} ``(n_cat, n_cls)`` (F_θ, Eq. 14)
+        and the search info (plus ``subgoal_z`` = the subgoal's mode, for decoding)."""
+        wm = self.wm
+
+        def expand(state):
+            sc, sz = state
+            return Expansion.from_abstract_step(abstract_step_all(wm, sc[None], sz[None], sample=False))
+
+        best, info = mcts_search((c, z), expand, wm.high_level.n_actions, self.simulations, self.discount,
+                                 exploration_fraction=0.25 if noise else 0.0, max_depth=self.max_depth,
+                                 generator=self.rng)
+        aux = info["root_expansion"].aux
+        info["subgoal_z"] = aux["z_before"][0, best]
+        return best, aux["z_before_logits"][0, best], info
+
+    def act(self, post: dict, state: SubgoalState, starts: np.ndarray | None = None,
+            deterministic: bool = True) -> tuple[torch.Tensor, SubgoalState, list[dict]]:
+        """One MPC step for B envs. ``starts (B,)``: episode starts (a new episode always plans a
+        subgoal, as t^plan = -I in Alg. 3). Returns model actions ``(B, A)``, the new subgoal
+        state and, per env that replanned, ``{"env", "action", "subgoal_z", "c", ...}`` events."""
+        B = post["h"].shape[0]
+        starts = np.zeros(B, bool) if starts is None else np.asarray(starts, bool).reshape(B)
+        changed = context_changed(post["gate"]).cpu().numpy() if "gate" in post else np.zeros(B, bool)
+        age = np.where(starts, 0, state.age)
+        has_goal = state.has_goal & ~starts
+        replan = ~has_goal | (changed & (age >= self.inhibit))                 # Alg. 3 line 6
+        goal_logits = state.goal_logits.copy()
+        events = []
+        for i in np.flatnonzero(replan):                                        # Alg. 3 line 7
+            a_hl, logits, info = self.plan_subgoal(post["c"][i], post["z"][i], noise=not deterministic)
+            goal_logits[i] = logits.cpu().numpy()
+            age[i] = 0                                                          # Alg. 3 line 8
+            events.append({"env": int(i), "action": a_hl, "subgoal_z": info["subgoal_z"], "c": post["c"][i],
+                           "visit_counts": info["visit_counts"], "q_values": info["q_values"]})
+        has_goal = has_goal | replan
+        goal = torch.as_tensor(goal_logits, device=post["h"].device)
+        action, _ = self._cem(post, goal, self.kappa, deterministic)           # Alg. 3 line 9, Eq. 23
+        return action, SubgoalState(goal_logits, age + 1, has_goal), events
