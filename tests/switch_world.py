@@ -21,7 +21,9 @@ about 50 % majority-class chance).
 """
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
 COLOURS = np.array([[255, 0, 0], [0, 0, 255]], np.uint8)
 LEFT, RIGHT, PRESS = 0, 1, 2
@@ -89,3 +91,35 @@ def make_batch(rng: np.random.Generator, B: int, T: int, n_cells: int = 6, size:
     is_first[:, 0] = True
     return dict(image=image, action=action, reward=np.zeros((B, T), np.float32), is_first=is_first,
                 is_terminal=np.zeros((B, T), bool), flip=flip, bit=bit, pos=pos, lit=lit)
+
+
+
+class SwitchWorldEnv(gym.Env):
+    """The same task as a Gymnasium env (for planning tests): reward 0, truncated after
+    ``max_steps``; ``info`` holds ``pos``, ``bit`` and ``flip`` (b flipped by this step)."""
+
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def __init__(self, n_cells: int = 4, max_steps: int = 30, start: int | None = None):
+        self.n_cells, self.max_steps, self.start = n_cells, max_steps, start
+        self.observation_space = spaces.Box(0, 255, (32, 32, 3), np.uint8)
+        self.action_space = spaces.Discrete(3)
+        self.x, self.bit, self.t = 0, 0, 0
+
+    def _obs(self) -> np.ndarray:
+        return render(self.x, self.bit, 0 < self.x < self.n_cells - 1, self.n_cells)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x = int(self.np_random.integers(self.n_cells)) if self.start is None else self.start
+        self.bit, self.t = 0, 0
+        return self._obs(), {"pos": self.x, "bit": self.bit, "flip": False}
+
+    def step(self, action):
+        a = int(action)
+        self.t += 1
+        flip = a == PRESS and self.x in (0, self.n_cells - 1)
+        self.bit ^= int(flip)
+        self.x = int(np.clip(self.x + (a == RIGHT) - (a == LEFT), 0, self.n_cells - 1))
+        info = {"pos": self.x, "bit": self.bit, "flip": flip, "success": False}
+        return self._obs(), 0.0, False, self.t >= self.max_steps, info

@@ -1,7 +1,10 @@
 """The ``thick`` command (also ``python -m thick_agents``).
 
     thick demo  [--out DIR] [--env ID ...]          random episodes -> contact sheet + step rates
-    thick train --algo {thick-dreamer,dreamer} --env ID --preset P --steps N --seed S --logdir DIR
+    thick train --algo {thick-dreamer,dreamer,thick-planet,planet} --env ID --preset P --steps N --seed S --logdir DIR
+    thick train --algo {thick-planet,planet} --env ID --dataset PATH --updates U   (offline, zero-shot set-up)
+    thick collect --env ID --steps N --out DIR [--explorer sticky-random|random|scripted]
+    thick eval --model PATH [--env ID] [--episodes N] [--out DIR] [--json]
     thick enjoy --model PATH [--env ID] [--episodes N] [--out FILE.gif]
     thick train-world-model --env ID (--dataset PATH | --collect N) --preset P --updates U
     thick viz contexts --model world_model.pt --env ID [--steps N] [--out PNG]
@@ -9,6 +12,7 @@
     thick bench world-model [--preset P ...] [--updates N] [--json]
     thick bench update [--algo A ...] [--preset P ...] [--json]
     thick bench contexts --env ID [--steps N] [--updates U] [--noise P] [--json]
+    thick bench plan [--algo planet --algo thick-planet] [--preset P] [--env ID] [--steps N] [--json]
 """
 from __future__ import annotations
 
@@ -28,7 +32,7 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--max-steps", type=int, default=None, help="cap each episode at N steps")
 
     tr = sub.add_parser("train", help="train an agent (rl-zoo-like: preset + --set overrides)")
-    tr.add_argument("--algo", default="thick-dreamer", help="thick-dreamer or dreamer")
+    tr.add_argument("--algo", default="thick-dreamer", help="thick-dreamer, dreamer, thick-planet or planet")
     tr.add_argument("--env", required=True, metavar="ID")
     tr.add_argument("--preset", default="cpu-small")
     tr.add_argument("--steps", type=int, default=10_000, help="env steps (default 10000)")
@@ -42,6 +46,33 @@ def _build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
     tr.add_argument("--resume", action="store_true", help="continue the run in --logdir")
     tr.add_argument("--quiet", action="store_true", help="no progress bar, no stdout logs")
+    tr.add_argument("--dataset", default=None, metavar="PATH",
+                    help="planners only: train the world model offline on this dataset (thick collect); no env steps")
+    tr.add_argument("--updates", type=int, default=1000, help="with --dataset: world-model updates (default 1000)")
+
+    co = sub.add_parser("collect", help="collect an offline dataset with an exploring policy")
+    co.add_argument("--env", required=True, metavar="ID")
+    co.add_argument("--steps", type=int, required=True, help="env steps to collect")
+    co.add_argument("--out", required=True, metavar="DIR", help="dataset folder (appended to if it exists)")
+    co.add_argument("--explorer", default="sticky-random", help="sticky-random (default), random or scripted (MiniHack)")
+    co.add_argument("--image-size", type=int, default=64, help="stored image size; match the preset's (cpu-small: 32)")
+    co.add_argument("--repeat-prob", type=float, default=0.8, help="sticky-random: probability to keep the last action")
+    co.add_argument("--noise", type=float, default=0.2, help="scripted: random-action probability")
+    co.add_argument("--seed", type=int, default=0)
+
+    ev = sub.add_parser("eval", help="evaluate a saved agent (zero-shot for planners); subgoal PNGs for THICK PlaNet")
+    ev.add_argument("--model", required=True, metavar="PATH")
+    ev.add_argument("--env", default=None, metavar="ID", help="default: the env the agent was made for")
+    ev.add_argument("--episodes", type=int, default=5)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--out", default=None, metavar="DIR", help="write eval.json and subgoals_ep<k>.png here")
+    ev.add_argument("--tensorboard", default=None, metavar="DIR", help="also log the subgoal strips to TensorBoard")
+    ev.add_argument("--max-steps", type=int, default=None)
+    ev.add_argument("--stochastic", action="store_true", help="sample (MCTS root noise, actor sampling)")
+    ev.add_argument("--device", default="auto")
+    ev.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE",
+                    help="change planner settings of the loaded agent, e.g. cem_candidates=200")
+    ev.add_argument("--json", action="store_true", help="print one JSON object")
 
     en = sub.add_parser("enjoy", help="watch a saved agent; writes an animated GIF")
     en.add_argument("--model", required=True, metavar="PATH")
@@ -108,6 +139,18 @@ def _build_parser() -> argparse.ArgumentParser:
     bctx.add_argument("--device", default="auto")
     bctx.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
     bctx.add_argument("--json", action="store_true", help="print one JSON object (no progress bar)")
+    bpl = bench_sub.add_parser("plan", help="seconds per executed action, PlaNet vs THICK PlaNet")
+    bpl.add_argument("--algo", action="append", dest="algos", metavar="A",
+                     help="planet / thick-planet (repeatable; default both)")
+    bpl.add_argument("--preset", default="cpu-small")
+    bpl.add_argument("--env", default="thick/Door-v0", metavar="ID")
+    bpl.add_argument("--steps", type=int, default=50, help="executed actions per agent (default 50)")
+    bpl.add_argument("--model", action="append", dest="models", metavar="ALGO=PATH",
+                     help="time a saved agent instead of an untrained one (repeatable)")
+    bpl.add_argument("--seed", type=int, default=0)
+    bpl.add_argument("--device", default="auto")
+    bpl.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
+    bpl.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 
 
@@ -138,9 +181,17 @@ def _demo(args) -> int:
 
 
 def _train(args) -> int:
-    from thick_agents.train import train_agent
+    from thick_agents.train import train_agent, train_offline
     from thick_agents.train_world_model import parse_overrides
 
+    if args.dataset:
+        result = train_offline(args.algo, args.env, args.dataset, args.preset, args.updates, args.seed, args.logdir,
+                               args.device, parse_overrides(args.overrides), args.checkpoint_every,
+                               progress_bar=not args.quiet, verbose=0 if args.quiet else 1)
+        print(f"agent: {result['model']} ({result['updates']} offline updates on {result['dataset']})\n"
+              f"evaluate it zero-shot: thick eval --model {result['model']} --episodes 5 --out {args.logdir}/eval\n"
+              f"TensorBoard: tensorboard --logdir {args.logdir}")
+        return 130 if result["interrupted"] else 0
     result = train_agent(args.algo, args.env, args.preset, args.steps, args.seed, args.logdir, args.device,
                          parse_overrides(args.overrides), args.n_envs, args.eval_every, args.eval_episodes,
                          args.checkpoint_every, args.resume, progress_bar=not args.quiet,
@@ -149,6 +200,39 @@ def _train(args) -> int:
           f"replay: {result['replay']}\nlearning curve: {result['learning_curve']}\n"
           f"TensorBoard: tensorboard --logdir {args.logdir}")
     return 130 if result["interrupted"] else 0
+
+
+def _collect(args) -> int:
+    from thick_agents.datasets import collect_dataset
+
+    r = collect_dataset(args.env, args.steps, args.out, args.explorer, args.image_size, args.seed,
+                        args.repeat_prob, args.noise)
+    print(f"dataset: {r['path']}  ({r['episodes']} episodes, {r['steps']} steps, explorer {r['explorer']}, "
+          f"mean return of the new episodes {r['mean_return']})")
+    return 130 if r["interrupted"] else 0
+
+
+def _eval(args) -> int:
+    from thick_agents.evaluate import evaluate_agent
+    from thick_agents.train import load_agent
+    from thick_agents.train_world_model import parse_overrides
+
+    agent = load_agent(args.model, device=args.device)
+    overrides = parse_overrides(args.overrides)
+    if overrides:
+        if not hasattr(agent, "set_planner"):
+            raise ValueError(f"--set changes planner settings; a {type(agent).__name__} agent has no planner")
+        agent.set_planner(**overrides)
+    r = evaluate_agent(agent, args.env, args.episodes, args.seed, args.out, not args.stochastic, args.device,
+                       args.max_steps, args.tensorboard, progress=not args.json)
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    print(f"{r['algo']} on {r['env']}: return {r['mean_return']:.3f} ± {r['stderr']:.3f} (s.e., {r['episodes']} "
+          f"episodes), success {r['success_rate']:.2f}, {r['s_per_action']:.3f} s/action")
+    for png in r["subgoal_pngs"]:
+        print(f"subgoals: {png}")
+    return 0
 
 
 def _enjoy(args) -> int:
@@ -208,6 +292,22 @@ def _bench_update(args) -> int:
                                                     f"s/update  {r['env_steps_per_s']:.1f} env steps/s")
 
 
+def _bench_plan(args) -> int:
+    from benchmarks.plan_bench import bench
+    from thick_agents.train_world_model import parse_overrides
+
+    models = {}
+    for pair in args.models or []:
+        if "=" not in pair:
+            raise ValueError(f"--model expects ALGO=PATH, got {pair!r}")
+        algo, path = pair.split("=", 1)
+        models[algo] = path
+    result = bench(args.algos, args.preset, args.env, args.steps, args.device, args.seed, models,
+                   parse_overrides(args.overrides))
+    return _emit(args, result, "results", lambda r: f"{r['algo']:13s} {r['s_per_action']:.3f} s/action "
+                                                    f"({r['episode_50_steps_s']:.0f} s per 50-step episode)")
+
+
 def _bench_env(args) -> int:
     from benchmarks.env_bench import run
 
@@ -220,7 +320,8 @@ HANDLERS = {
     ("demo", None): _demo, ("train", None): _train, ("enjoy", None): _enjoy,
     ("train-world-model", None): _train_world_model, ("viz", "contexts"): _viz_contexts,
     ("bench", "world-model"): _bench_world_model, ("bench", "contexts"): _bench_contexts, ("bench", "env"): _bench_env,
-    ("bench", "update"): _bench_update,
+    ("bench", "update"): _bench_update, ("bench", "plan"): _bench_plan, ("collect", None): _collect,
+    ("eval", None): _eval,
 }
 
 

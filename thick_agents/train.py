@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-ALGOS = {"thick-dreamer": "ThickDreamer", "dreamer": "DreamerV2"}
+ALGOS = {"thick-dreamer": "ThickDreamer", "dreamer": "DreamerV2", "thick-planet": "ThickPlaNet", "planet": "PlaNet"}
 
 
 def algo_class(name: str):
@@ -120,6 +120,49 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
                                 f"{type(agent).__name__} on {env_id} ({agent.cfg.name})")
     return {"model": str(model_path), "replay": str(replay_dir), "steps": agent.num_timesteps,
             "updates": agent._n_updates, "learning_curve": str(curve) if curve else None,
+            "interrupted": interrupted, "agent": agent}
+
+
+def train_offline(algo: str, env_id: str, dataset: str, preset: str = "cpu-small", updates: int = 1000, seed: int = 0,
+                  logdir: str = "runs/offline", device: str = "auto", overrides: dict | None = None,
+                  checkpoint_every: int = 500, progress_bar: bool = True, verbose: int = 1) -> dict:
+    """Train a planner's world model on a dataset only (the paper's zero-shot set-up, Sec. 3.3)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from thick_agents.algorithms.planet import PlanningAgent
+    from thick_agents.datasets import read_metadata
+
+    cls = algo_class(algo)
+    if not issubclass(cls, PlanningAgent):
+        raise ValueError(f"--dataset trains a planner offline; --algo {algo} learns online (use thick-planet or planet)")
+    meta = read_metadata(dataset)
+    if meta.get("env_id") and meta["env_id"] != env_id:
+        raise ValueError(f"dataset {dataset} was collected on {meta['env_id']}, not {env_id}")
+    logdir = Path(logdir)
+    logdir.mkdir(parents=True, exist_ok=True)
+    model_path = logdir / "model.zip"
+    agent = cls(env_id, preset=preset, seed=seed, device=device, tensorboard_log=str(logdir), verbose=verbose,
+                **(overrides or {}))
+
+    class OfflineCheckpoint(BaseCallback):
+        """Save the agent every ``checkpoint_every`` updates (SB3's CheckpointCallback names
+        files by env steps, which stay 0 offline)."""
+
+        def _on_step(self) -> bool:
+            if checkpoint_every and self.n_calls % checkpoint_every == 0:
+                self.model.save(logdir / "checkpoints" / f"{algo}_{self.n_calls}_updates.zip")
+            return True
+
+    interrupted = False
+    try:
+        agent.learn_offline(dataset, updates, callback=OfflineCheckpoint(), log_interval=max(min(updates // 20, 100), 1),
+                            tb_log_name=f"{algo}_offline", progress_bar=progress_bar)
+    except KeyboardInterrupt:
+        interrupted = True
+        print(f"\ninterrupted after {agent._n_updates} updates: saving the agent")
+    finally:
+        agent.save(model_path)
+    return {"model": str(model_path), "updates": agent._n_updates, "dataset": str(dataset),
             "interrupted": interrupted, "agent": agent}
 
 

@@ -1,0 +1,114 @@
+"""``thick eval``: zero-shot / deterministic evaluation of a saved agent, with subgoal pictures.
+
+Any agent of the toolkit (Dreamer or planner) plays ``episodes`` episodes; the result holds the
+returns (mean ± standard error), the success rate, seconds per executed action and, for THICK
+PlaNet, every high-level plan: the frame when it was made and its subgoal ẑ_{τ-1} decoded
+through the coarse image head, î^c = o^c(c_t, ẑ_{τ-1}) (paper Fig. 16). Those go to one PNG strip
+per episode (``out/subgoals_ep<k>.png``) and, with ``tensorboard``, to TensorBoard.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+@torch.no_grad()
+def decode_subgoal(wm, c: torch.Tensor, z: torch.Tensor) -> np.ndarray:
+    """î^c = o^c(c, ẑ) as an RGB uint8 image ``(S, S, 3)`` (Eq. 8's image head)."""
+    feat = torch.cat([c.reshape(1, -1), z.reshape(1, -1)], -1)
+    image = wm.coarse_heads.decoder(feat)[0]                     # in [-0.5, 0.5]
+    return ((image.clamp(-0.5, 0.5) + 0.5) * 255).round().to(torch.uint8).cpu().numpy()
+
+
+def subgoal_strip(frames: list[np.ndarray], subgoals: list[np.ndarray], steps: list[int], actions: list[int]) -> np.ndarray:
+    """One labelled row per high-level plan: the frame when planning, then its decoded subgoal."""
+    from thick_agents.viz import contact_sheet
+
+    return contact_sheet([(f"t={t}: frame | subgoal (A={a})", [f, g])
+                          for f, g, t, a in zip(frames, subgoals, steps, actions)], tile=96)
+
+
+def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: int = 0, out: str | Path | None = None,
+                   deterministic: bool = True, device: str = "auto", max_steps: int | None = None,
+                   tensorboard: str | Path | None = None, progress: bool = False) -> dict:
+    """Play ``episodes`` episodes with ``model`` (a path or an agent); see the module docstring."""
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    import envs  # noqa: F401
+    from thick_agents.train import load_agent
+
+    agent = load_agent(model, device=device) if isinstance(model, (str, Path)) else model
+    env_id = env_id or agent.env_id
+    if env_id is None:
+        raise ValueError("the agent does not name its env; pass --env ID")
+    policy = agent.policy
+    planner_thick = hasattr(policy, "record_subgoals") and policy.thick
+    if planner_thick:
+        policy.record_subgoals = True
+        policy.subgoal_log.clear()
+    env = gym.make(env_id)
+    out = Path(out) if out else None
+    returns, successes, lengths, pngs, replans = [], [], [], [], []
+    action_time, actions_taken = 0.0, 0
+    writer = None
+    if tensorboard:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(tensorboard))
+    try:
+        for ep in tqdm(range(episodes), desc=f"eval {env_id}", disable=not progress):
+            obs, info = env.reset(seed=seed + ep)
+            state, start, ret, t, success = None, np.ones(1, bool), 0.0, 0, False
+            frames_at, goals, goal_steps, goal_actions = [], [], [], []
+            while True:
+                n_before = len(policy.subgoal_log) if planner_thick else 0
+                tic = time.perf_counter()
+                action, state = agent.predict(obs[None], state=state, episode_start=start, deterministic=deterministic)
+                action_time += time.perf_counter() - tic
+                actions_taken += 1
+                if planner_thick:
+                    for event in policy.subgoal_log[n_before:]:
+                        frames_at.append(np.asarray(obs))
+                        goals.append(decode_subgoal(agent.world_model, event["c"], event["subgoal_z"]))
+                        goal_steps.append(t)
+                        goal_actions.append(int(event["action"]))
+                obs, reward, terminated, truncated, info = env.step(action[0])
+                start = np.zeros(1, bool)
+                ret, t = ret + float(reward), t + 1
+                success = success or bool(info.get("success", False))
+                if terminated or truncated or (max_steps and t >= max_steps):
+                    break
+            returns.append(ret)
+            successes.append(success)
+            lengths.append(t)
+            replans.append(len(goals))
+            if planner_thick and goals and (out or writer):
+                strip = subgoal_strip(frames_at, goals, goal_steps, goal_actions)
+                if out:
+                    from thick_agents.viz import save_png
+
+                    pngs.append(str(save_png(out / f"subgoals_ep{ep}.png", strip)))
+                if writer:
+                    writer.add_image("eval/subgoals", strip, global_step=ep, dataformats="HWC")
+    finally:
+        env.close()
+        if writer:
+            writer.close()
+        if planner_thick:
+            policy.record_subgoals = False
+    r = np.asarray(returns, np.float64)
+    result = {"env": env_id, "algo": type(agent).__name__, "episodes": episodes, "returns": returns,
+              "mean_return": float(r.mean()), "stderr": float(r.std(ddof=1) / np.sqrt(len(r))) if len(r) > 1 else 0.0,
+              "success_rate": float(np.mean(successes)), "mean_length": float(np.mean(lengths)),
+              "s_per_action": action_time / max(actions_taken, 1), "subgoal_pngs": pngs}
+    if planner_thick:
+        result["high_level_plans_per_episode"] = float(np.mean(replans))
+    if out:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "eval.json").write_text(json.dumps(result, indent=2))
+    return result
