@@ -123,3 +123,32 @@ class SwitchWorldEnv(gym.Env):
         self.x = int(np.clip(self.x + (a == RIGHT) - (a == LEFT), 0, self.n_cells - 1))
         info = {"pos": self.x, "bit": self.bit, "flip": flip, "success": False}
         return self._obs(), 0.0, False, self.t >= self.max_steps, info
+
+
+# ---- the learned model of the learning tests (trained once per session, conftest.py) ----------
+# Recipe and budget: see tests/test_world_model_learning.py's docstring.
+SEED = 0
+N_CELLS = 4
+TRAIN_B, TRAIN_T = 16, 16        # training batch
+UPDATES, WARMUP, BETA = 700, 400, 1.0
+SMALL = dict(context_dim=4, deter_dim=64, stoch_categoricals=8, stoch_classes=8, hidden_dim=64, cnn_depth=8,
+             head_layers=1, head_units=64, predict_discount=False, hl_ap_layers=1, hl_ap_units=64,
+             hl_f_layers=2, hl_f_units=128, lr=3e-3, hl_lr=3e-3)
+
+
+def train_model(seed: int = SEED, updates: int = UPDATES, warmup: int = WARMUP, beta: float = BETA):
+    """A ``ThickWorldModel`` trained on random switch-world batches: β^sparse = 0 for the first
+    ``warmup`` updates, then ``beta`` (a test recipe, not the paper's)."""
+    import torch
+
+    from thick_agents.config import load_preset
+    from thick_agents.world_model import ThickWorldModel
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    model = ThickWorldModel(load_preset("cpu-small", **SMALL, sparsity_scale=0.0), action_dim=3)
+    for i in range(updates):
+        if i == warmup:
+            model.cfg = model.cfg.replace(sparsity_scale=beta)   # test recipe: β^sparse warm-up
+        model.train_step(make_batch(rng, TRAIN_B, TRAIN_T, N_CELLS))
+    return model

@@ -1,5 +1,6 @@
 """`thick bench env` and `thick demo`: output contract."""
 import json
+from pathlib import Path
 
 import cv2
 
@@ -21,12 +22,25 @@ def test_bench_env_rejects_an_unknown_id(capsys):
     assert "unknown env id" in capsys.readouterr().err
 
 
-def test_demo_writes_contact_sheet_and_step_rates(tmp_path, capsys):
+def test_demo_trains_evaluates_and_writes_its_outputs(tmp_path, capsys):
+    """A short demo (260 steps: prefill + 30 updates); the figures of a full one are in the README."""
     ids = ["thick/PinPadThree-v0", "thick/PinPadFour-v0"]
-    assert main(["demo", "--out", str(tmp_path), "--max-steps", "40"] + sum([["--env", i] for i in ids], [])) == 0
+    assert main(["demo", "--out", str(tmp_path), "--steps", "260", "--eval-episodes", "4", "--max-steps", "40"]
+                + sum([["--env", i] for i in ids], [])) == 0
+    out = capsys.readouterr().out
+    summary = json.loads((tmp_path / "demo.json").read_text())
+    assert summary["steps"] == 260 and summary["updates"] == 30 and summary["eval_episodes"] == 4
+    assert 0 <= summary["thick_dreamer"]["success_rate"] <= 1 and 0 <= summary["random"]["success_rate"] <= 1
+    for key in ("model", "learning_curve", "contexts_png", "world_model"):
+        assert Path(summary[key]).is_file(), key
+        assert Path(summary[key]).name in out                 # the demo says where its outputs are
+    curve = cv2.imread(summary["learning_curve"])
+    assert curve is not None and curve.shape[0] > 100
+    assert list((tmp_path / "checkpoints").glob("*.zip"))
+    assert list(tmp_path.glob("thick-dreamer_*/events.out.tfevents.*"))
     sheet = cv2.imread(str(tmp_path / "contact_sheet.png"))
     assert sheet is not None and sheet.shape[0] > 2 * 96  # two rows of 96 px tiles
     table = json.loads((tmp_path / "step_rates.json").read_text())["random_episodes"]
     assert [r["id"] for r in table] == ids
     assert all(r["length"] == 40 and r["steps_per_s"] > 0 for r in table)
-    assert "contact_sheet.png" in capsys.readouterr().out
+    assert "contact_sheet.png" in out

@@ -34,34 +34,16 @@ import pytest
 import torch
 
 import switch_world as sw
-from thick_agents.config import load_preset
-from thick_agents.world_model import ThickWorldModel, segment
+from switch_world import N_CELLS, SEED, UPDATES   # the model is trained once per session (conftest.py)
+from thick_agents.world_model import segment
 from thick_agents.world_model.gatel0rd import context_changed
 
-SEED = 0
-N_CELLS = 4
-B, T = 16, 16                    # training batch
-UPDATES, WARMUP, BETA = 700, 400, 1.0
 EVAL_B, EVAL_T = 64, 32          # held-out evaluation batch (longer sequences than in training)
-SMALL = dict(context_dim=4, deter_dim=64, stoch_categoricals=8, stoch_classes=8, hidden_dim=64, cnn_depth=8,
-             head_layers=1, head_units=64, predict_discount=False, hl_ap_layers=1, hl_ap_units=64,
-             hl_f_layers=2, hl_f_units=128, lr=3e-3, hl_lr=3e-3)
 
 MIN_NEAR_FLIP = 0.6              # (a) share of context changes within ±1 step of a flip
 MAX_RATE_ELSEWHERE = 0.1         # (a) change rate on steps farther than 1 step from any flip
 MIN_RECALL = 0.8                 # (a) share of flips with a change within ±1 step
 HL_MARGIN = 0.05                 # (b) high-level accuracy over the majority-class chance
-
-
-def train(seed: int = SEED, updates: int = UPDATES, warmup: int = WARMUP, beta: float = BETA):
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
-    model = ThickWorldModel(load_preset("cpu-small", **SMALL, sparsity_scale=0.0), action_dim=3)
-    for i in range(updates):
-        if i == warmup:
-            model.cfg = model.cfg.replace(sparsity_scale=beta)   # test recipe: β^sparse warm-up
-        model.train_step(sw.make_batch(rng, B, T, N_CELLS))
-    return model
 
 
 def _within_one(mask: np.ndarray) -> np.ndarray:
@@ -111,13 +93,8 @@ def evaluate(model, seed: int = SEED) -> dict:
 
 
 @pytest.fixture(scope="module")
-def metrics():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)                                  # reproducible and contention-proof
-    try:
-        return evaluate(train())
-    finally:
-        torch.set_num_threads(threads)
+def metrics(switch_world_model):
+    return evaluate(switch_world_model)
 
 
 def test_context_changes_concentrate_at_the_flips(metrics):

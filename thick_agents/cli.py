@@ -1,6 +1,8 @@
 """The ``thick`` command (also ``python -m thick_agents``).
 
-    thick demo  [--out DIR] [--env ID ...]          random episodes -> contact sheet + step rates
+    thick demo  [--out DIR] [--steps N]             train THICK Dreamer on thick/Corridor-v0, evaluate vs random,
+                                                    write curves, context PNG, checkpoint, task contact sheet
+    thick compare --env ID [--algo A ...] [--steps N] [--seeds K] [--out DIR] [--json]   same-budget comparison
     thick train --algo {thick-dreamer,dreamer,thick-planet,planet} --env ID --preset P --steps N --seed S --logdir DIR
     thick train --algo {thick-planet,planet} --env ID --dataset PATH --updates U   (offline, zero-shot set-up)
     thick collect --env ID --steps N --out DIR [--explorer sticky-random|random|scripted]
@@ -25,11 +27,17 @@ def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="thick", description="THICK hierarchical world models toolkit")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    demo = sub.add_parser("demo", help="play every registered task with a random policy; write a contact sheet")
+    demo = sub.add_parser("demo", help="the main job: THICK Dreamer learns thick/Corridor-v0 on CPU (~10 min), "
+                                       "evaluated against random; plus a contact sheet of every task")
     demo.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
-    demo.add_argument("--env", action="append", dest="env_ids", metavar="ID", help="only this task (repeatable)")
+    demo.add_argument("--steps", type=int, default=None, help="training env steps (default 1200)")
+    demo.add_argument("--train-env", default=None, metavar="ID", help="task to train on (default thick/Corridor-v0)")
+    demo.add_argument("--eval-episodes", type=int, default=50)
+    demo.add_argument("--no-tasks", action="store_true", help="skip the random-episode contact sheet of every task")
+    demo.add_argument("--env", action="append", dest="env_ids", metavar="ID",
+                      help="contact sheet: only this task (repeatable)")
     demo.add_argument("--seed", type=int, default=0)
-    demo.add_argument("--max-steps", type=int, default=None, help="cap each episode at N steps")
+    demo.add_argument("--max-steps", type=int, default=None, help="contact sheet: cap each episode at N steps")
 
     tr = sub.add_parser("train", help="train an agent (rl-zoo-like: preset + --set overrides)")
     tr.add_argument("--algo", default="thick-dreamer", help="thick-dreamer, dreamer, thick-planet or planet")
@@ -49,6 +57,20 @@ def _build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--dataset", default=None, metavar="PATH",
                     help="planners only: train the world model offline on this dataset (thick collect); no env steps")
     tr.add_argument("--updates", type=int, default=1000, help="with --dataset: world-model updates (default 1000)")
+
+    cp = sub.add_parser("compare", help="THICK Dreamer vs DreamerV2 vs SB3 PPO (vs random), same env-step budget")
+    cp.add_argument("--env", default="thick/Corridor-v0", metavar="ID")
+    cp.add_argument("--algo", action="append", dest="algos", metavar="ALGO",
+                    help="thick-dreamer, dreamer, ppo, random (repeatable; default: all four)")
+    cp.add_argument("--steps", type=int, default=800, help="env steps per run (default 800)")
+    cp.add_argument("--seeds", type=int, default=3, help="seeds 0..K-1 per algorithm (default 3)")
+    cp.add_argument("--episodes", type=int, default=20, help="evaluation episodes per run (default 20)")
+    cp.add_argument("--preset", default="cpu-small")
+    cp.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE",
+                    help="world-model agents: override a field of the preset + CPU recipe")
+    cp.add_argument("--out", default="runs/compare", metavar="DIR")
+    cp.add_argument("--device", default="auto")
+    cp.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
     co = sub.add_parser("collect", help="collect an offline dataset with an exploring policy")
     co.add_argument("--env", required=True, metavar="ID")
@@ -174,10 +196,12 @@ def _emit(args, result: dict, rows: str, line) -> int:
 
 
 def _demo(args) -> int:
-    from thick_agents.demo import run_demo
+    from thick_agents.demo import DEMO_ENV, DEMO_STEPS, run_demo
 
-    run_demo(out=args.out, env_ids=args.env_ids, seed=args.seed, max_steps=args.max_steps)
-    return 0
+    r = run_demo(out=args.out, steps=args.steps or DEMO_STEPS, seed=args.seed, env_id=args.train_env or DEMO_ENV,
+                 eval_episodes=args.eval_episodes, tasks=not args.no_tasks, env_ids=args.env_ids,
+                 max_steps=args.max_steps)
+    return 130 if r["interrupted"] else 0
 
 
 def _train(args) -> int:
@@ -200,6 +224,23 @@ def _train(args) -> int:
           f"replay: {result['replay']}\nlearning curve: {result['learning_curve']}\n"
           f"TensorBoard: tensorboard --logdir {args.logdir}")
     return 130 if result["interrupted"] else 0
+
+
+def _compare(args) -> int:
+    from thick_agents.compare import ALGOS, CPU_RECIPE, compare
+    from thick_agents.train_world_model import parse_overrides
+
+    r = compare(args.env, args.algos or ALGOS, args.steps, tuple(range(args.seeds)), args.episodes, args.preset,
+                {**CPU_RECIPE, **parse_overrides(args.overrides)}, args.out, args.device, progress=not args.json)
+    if args.json:
+        print(json.dumps({k: v for k, v in r.items() if k != "runs"}))
+        return 0
+    print(f"{r['env']}, {r['steps']} env steps per run, {r['episodes']} evaluation episodes:")
+    for s in r["summary"]:
+        print(f"  {s['algo']:>14}: success {s['success_rate']:.2f} ± {s['success_stderr']:.2f}, return "
+              f"{s['mean_return']:.2f} ± {s['stderr']:.2f} (mean ± s.e., {s['n_seeds']} seeds), {s['train_s']:.0f} s/run")
+    print(f"results: {r['json']}\nfigure:  {r['png']}")
+    return 0
 
 
 def _collect(args) -> int:
@@ -317,7 +358,7 @@ def _bench_env(args) -> int:
 
 
 HANDLERS = {
-    ("demo", None): _demo, ("train", None): _train, ("enjoy", None): _enjoy,
+    ("demo", None): _demo, ("compare", None): _compare, ("train", None): _train, ("enjoy", None): _enjoy,
     ("train-world-model", None): _train_world_model, ("viz", "contexts"): _viz_contexts,
     ("bench", "world-model"): _bench_world_model, ("bench", "contexts"): _bench_contexts, ("bench", "env"): _bench_env,
     ("bench", "update"): _bench_update, ("bench", "plan"): _bench_plan, ("collect", None): _collect,

@@ -1,8 +1,16 @@
-"""``make demo`` / ``thick demo``: play every registered task with a random policy.
+"""``make demo`` / ``thick demo``: THICK Dreamer learns a task on CPU, in about ten minutes.
 
-For each ``thick/`` id one episode is played with uniformly random actions; the demo
-writes a contact sheet (evenly spaced frames of each episode, one row per task) and a
-table of step rates, and prints where they are.
+1. trains ``ThickDreamer`` (``cpu-small`` + ``compare.CPU_RECIPE``) on ``thick/Corridor-v0`` for
+   ``steps`` env steps, with SB3's EvalCallback / CheckpointCallback and TensorBoard logs
+   (``thick train``'s run layout: ``model.zip``, ``replay/``, ``checkpoints/``,
+   ``evaluations.npz``, ``learning_curve.png``, ``thick-dreamer_1/``);
+2. evaluates it against a uniformly random policy on the same 50 episodes (``demo.json``);
+3. draws the world model's contexts and predictions on an episode (``contexts.png``, as
+   ``thick viz contexts``; the world model alone is saved as ``world_model.pt``);
+4. plays one random episode of every registered task (``contact_sheet.png``, ``step_rates.json``;
+   skip with ``--no-tasks``).
+
+Ctrl-C during training keeps the agent (``model.zip``) and its replay, as ``thick train`` does.
 """
 from __future__ import annotations
 
@@ -15,6 +23,9 @@ import numpy as np
 
 import envs
 from thick_agents.viz import contact_sheet, pick_frames, save_png
+
+DEMO_ENV = "thick/Corridor-v0"
+DEMO_STEPS = 1200
 
 
 def play_random_episode(env_id: str, seed: int = 0, max_steps: int | None = None) -> dict:
@@ -39,8 +50,9 @@ def play_random_episode(env_id: str, seed: int = 0, max_steps: int | None = None
             "steps_per_s": steps / elapsed}
 
 
-def run_demo(out: str | Path = "runs/demo", env_ids=None, seed: int = 0, frames_per_row: int = 10,
-             max_steps: int | None = None) -> dict:
+def play_tasks(out: str | Path = "runs/demo", env_ids=None, seed: int = 0, frames_per_row: int = 10,
+               max_steps: int | None = None, console=None) -> dict:
+    """One random episode of every task: a contact sheet (one row per task) and step rates."""
     from rich.console import Console
     from rich.table import Table
     from tqdm import tqdm
@@ -51,7 +63,6 @@ def run_demo(out: str | Path = "runs/demo", env_ids=None, seed: int = 0, frames_
     episodes = []
     for env_id in tqdm(ids, desc="random episodes"):
         episodes.append(play_random_episode(env_id, seed=seed, max_steps=max_steps))
-
     rows = [(f"{e['id']}  return {e['return']:+.2f}  {e['length']} steps", pick_frames(e["frames"], frames_per_row))
             for e in episodes]
     sheet = save_png(out / "contact_sheet.png", contact_sheet(rows))
@@ -65,7 +76,58 @@ def run_demo(out: str | Path = "runs/demo", env_ids=None, seed: int = 0, frames_
         table.add_column(col, justify="right" if col != "id" else "left")
     for e in summary:
         table.add_row(e["id"], str(e["length"]), f"{e['return']:+.2f}", str(e["success"]), f"{e['steps_per_s']:.0f}")
-    console = Console()
+    console = console or Console()
     console.print(table)
     console.print(f"contact sheet: {sheet}\nstep rates:    {table_path}")
     return {"contact_sheet": str(sheet), "table": str(table_path), "episodes": summary}
+
+
+def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int = 0, env_id: str = DEMO_ENV,
+             eval_episodes: int = 50, tasks: bool = True, env_ids=None, max_steps: int | None = None,
+             progress_bar: bool = True) -> dict:
+    """The main job (see the module docstring). Returns the paths and the evaluation figures."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from thick_agents.compare import CPU_RECIPE, evaluate_model
+    from thick_agents.train import train_agent
+    from thick_agents.viz_contexts import viz_contexts
+
+    out = Path(out)
+    console = Console()
+    console.print(f"[bold]THICK Dreamer[/bold] on {env_id}: {steps} env steps, preset cpu-small + CPU recipe "
+                  f"{CPU_RECIPE}")
+    start = time.perf_counter()
+    run = train_agent("thick-dreamer", env_id, "cpu-small", steps, seed, str(out), "auto", CPU_RECIPE,
+                      eval_every=max(steps // 6, 1), eval_episodes=20, checkpoint_every=max(steps // 2, 1),
+                      progress_bar=progress_bar, verbose=0)
+    train_s = time.perf_counter() - start
+    agent = run.pop("agent")
+    trained = evaluate_model(agent, env_id, eval_episodes, agent.cfg.image_size, seed)
+    random = evaluate_model(None, env_id, eval_episodes, None, seed)
+    wm_path = out / "world_model.pt"
+    agent.world_model.save(wm_path)
+    contexts = viz_contexts(str(wm_path), env_id, str(out / "contexts.png"), steps=16, seed=seed,
+                            tensorboard_dir=str(out / "viz"))
+    result = {"env": env_id, "steps": run["steps"], "updates": run["updates"], "train_s": round(train_s, 1),
+              "interrupted": run["interrupted"], "eval_episodes": eval_episodes,
+              "thick_dreamer": {k: trained[k] for k in ("mean_return", "success_rate")},
+              "random": {k: random[k] for k in ("mean_return", "success_rate")},
+              "model": run["model"], "learning_curve": run["learning_curve"], "contexts_png": contexts["png"],
+              "world_model": str(wm_path), "tensorboard": str(out)}
+    if tasks:
+        result["tasks"] = {k: v for k, v in play_tasks(out, env_ids, seed, max_steps=max_steps,
+                                                       console=console).items() if k != "episodes"}
+    (out / "demo.json").write_text(json.dumps(result, indent=2))
+
+    table = Table(title=f"{env_id}: {eval_episodes} evaluation episodes after {run['steps']} env steps "
+                        f"({train_s / 60:.1f} min)")
+    for col in ("policy", "success rate", "mean return"):
+        table.add_column(col)
+    for name, r in (("THICK Dreamer (deterministic)", trained), ("uniform random", random)):
+        table.add_row(name, f"{r['success_rate']:.2f}", f"{r['mean_return']:.2f}")
+    console.print(table)
+    console.print(f"outputs in {out}/:\n  agent checkpoint  {run['model']}\n  learning curve    {run['learning_curve']}"
+                  f"\n  contexts figure   {contexts['png']}\n  world model       {wm_path}\n  summary           {out / 'demo.json'}"
+                  f"\n  TensorBoard       tensorboard --logdir {out}")
+    return result

@@ -33,16 +33,17 @@ __all__ = ["FlatMPC", "SubgoalMPC", "SubgoalState", "imagined_returns"]
 
 @torch.no_grad()
 def imagined_returns(wm, start: dict, actions: torch.Tensor, goal_logits: torch.Tensor | None = None,
-                     kappa: float = 0.0) -> torch.Tensor:
+                     kappa: float = 0.0, sample: bool = True) -> torch.Tensor:
     """Score B x N candidate action sequences in one batched prior roll-out.
 
     ``start``: posterior state ``{c, h, z}`` of ``(B, ...)``; ``actions (B, N, H, A)`` model
     actions; ``goal_logits (B, n_cat, n_cls)`` or None. Returns ``(B, N)``:
-    Σ_{t'} r̂_{t'} (PlaNet) or Σ_{t'} r̂_{t'} + κ·sim(z_{t'}, ẑ^goal) (Eq. 23)."""
+    Σ_{t'} r̂_{t'} (PlaNet) or Σ_{t'} r̂_{t'} + κ·sim(z_{t'}, ẑ^goal) (Eq. 23). ``sample``: draw
+    z_{t'} from the prior (PlaNet) or take its mode (deterministic, for tests)."""
     B, N, H, A = actions.shape
     state = {k: start[k].unsqueeze(1).expand(B, N, *start[k].shape[1:]).reshape(B * N, *start[k].shape[1:])
              for k in ("c", "h", "z")}
-    states = wm.rssm.imagine(actions.reshape(B * N, H, A), state, sample=True, noise=False)
+    states = wm.rssm.imagine(actions.reshape(B * N, H, A), state, sample=sample, noise=False)
     rewards = wm.heads.scalars(wm.rssm.features(states))["reward"]             # r̂_{t'} (B*N, H), Eq. 7
     if goal_logits is None:
         return rewards.sum(-1).reshape(B, N)                                   # PlaNet's objective

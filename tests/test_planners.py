@@ -1,0 +1,97 @@
+"""The MPC agents (PlaNet, THICK PlaNet; Sec. 2.3.2, Alg. 3, Eqs. 23-24) end to end.
+
+- ``imagined_returns`` scores all candidates in one batched roll-out and agrees with scoring
+  them one by one;
+- THICK PlaNet on the switch world (the model of ``test_world_model_learning``, trained once per
+  session): it sets a subgoal at the first step, the subgoal is a switch cell (the state before
+  a context change), the agent walks there, and it replans right after the context changes --
+  not before, and not while the inhibition I is running (when this test was written: subgoal
+  cell 3, reached at the 2nd step, a press at age 3 then every 3 steps, each replanned);
+- PlaNet trained offline on a sticky-random dataset of the corridor beats a random policy;
+- ``set_planner`` rejects unknown settings.
+"""
+import numpy as np
+import pytest
+import torch
+
+import switch_world as sw
+from thick_agents import PlaNet, ThickPlaNet
+from thick_agents.planning.mpc import imagined_returns
+from toy_envs import TwoGoalCorridor
+
+# a cheaper planner than Table 1's (1000 candidates, 10 iterations, 100 simulations): same method
+FAST_PLANNER = dict(cem_horizon=6, cem_candidates=200, cem_top_k=20, cem_iterations=4, mcts_simulations=30)
+
+
+def test_imagined_returns_batched_equals_one_by_one(switch_world_model):
+    wm = switch_world_model
+    torch.manual_seed(0)
+    B, N, H = 2, 5, 4
+    start = wm.rssm.initial(B)
+    start = {k: v + 0.1 * torch.randn_like(v) if v.is_floating_point() else v for k, v in start.items()}
+    actions = torch.nn.functional.one_hot(torch.randint(3, (B, N, H)), 3).float()
+    goal = torch.randn(B, wm.cfg.stoch_categoricals, wm.cfg.stoch_classes)
+    batched = imagined_returns(wm, start, actions, goal, kappa=0.5, sample=False)
+    assert batched.shape == (B, N)
+    for b in range(B):
+        one = {k: v[b:b + 1] for k, v in start.items()}
+        for n in range(N):
+            single = imagined_returns(wm, one, actions[b:b + 1, n:n + 1], goal[b:b + 1], kappa=0.5, sample=False)
+            torch.testing.assert_close(batched[b, n], single[0, 0], rtol=1e-4, atol=1e-5)
+    flat = imagined_returns(wm, start, actions, None, sample=False)
+    guided = imagined_returns(wm, start, actions, goal, kappa=0.0, sample=False)
+    torch.testing.assert_close(flat, guided)                  # κ = 0: Eq. 23 is PlaNet's objective
+
+
+@pytest.fixture(scope="module")
+def thick_planet(switch_world_model):
+    agent = ThickPlaNet(sw.SwitchWorldEnv(sw.N_CELLS), preset="cpu-small", seed=0, **sw.SMALL)
+    agent.world_model.load_state_dict(switch_world_model.state_dict())
+    agent.set_planner(**FAST_PLANNER)
+    agent.policy.record_subgoals = True
+    return agent
+
+
+def _subgoal_cell(agent, event) -> int:
+    """Decode the subgoal ẑ_{τ-1} with the coarse decoder (Fig. 16) and read the agent's cell."""
+    wm = agent.world_model
+    with torch.no_grad():
+        z = event["subgoal_z"].reshape(1, -1)
+        image = wm.coarse_heads.decoder(torch.cat([event["c"][None], z], -1)).numpy()
+    return int(sw.agent_cell(image, sw.N_CELLS)[0])
+
+
+def test_thick_planet_sets_reaches_and_replans_subgoals(thick_planet):
+    """From cell 1 the agent plans a subgoal at t = 0 (a switch cell: the state before a context
+    change), walks there, presses (the subgoal-guided CEM alone chooses this: reward is 0), and
+    replans exactly when the context changes with the subgoal at least I = 3 steps old."""
+    agent, policy = thick_planet, thick_planet.policy
+    policy.subgoal_log.clear()
+    env = sw.SwitchWorldEnv(sw.N_CELLS, max_steps=40, start=1)
+    obs, _ = env.reset(seed=0)
+    action, state = agent.predict(obs[None], None, np.ones(1, bool), deterministic=True)
+    assert len(policy.subgoal_log) == 1, "no subgoal at the first step"
+    goal_cell = _subgoal_cell(agent, policy.subgoal_log[0])
+    assert goal_cell in (0, sw.N_CELLS - 1), f"subgoal decodes to cell {goal_cell}, not a switch"
+
+    steps = []                                                # (pos, flip, age before, replanned)
+    for _ in range(14):
+        obs, _, _, _, info = env.step(int(action[0]))
+        age, n = int(state[5][0]), len(policy.subgoal_log)
+        action, state = agent.predict(obs[None], state, np.zeros(1, bool), deterministic=True)
+        steps.append((info["pos"], info["flip"], age, len(policy.subgoal_log) > n))
+    msg = f"goal cell {goal_cell}; steps (pos, flip, age, replanned): {steps}"
+    reached = [t for t, (pos, *_) in enumerate(steps) if pos == goal_cell]
+    assert reached and reached[0] <= 2, "the agent did not walk to its subgoal: " + msg
+    inhibit = agent.cfg.replan_inhibit
+    replans = [s for s in steps if s[3]]
+    due = [s for s in steps if s[1] and s[2] >= inhibit]      # context change, inhibition over
+    assert replans, "never replanned: " + msg
+    assert all(flip and age >= inhibit for _, flip, age, _ in replans), "replanned off a context change: " + msg
+    assert sum(s[3] for s in due) >= 0.75 * len(due), "missed context changes: " + msg
+    assert any(s[1] and s[2] < inhibit and not s[3] for s in steps), "inhibition not exercised: " + msg
+
+
+def test_set_planner_rejects_unknown_settings(thick_planet):
+    with pytest.raises(ValueError, match="not planner settings"):
+        thick_planet.set_planner(lr=1.0)

@@ -1,0 +1,153 @@
+"""``thick compare``: THICK Dreamer vs DreamerV2 vs SB3 PPO on one task, same env-step budget.
+
+Every (algo, seed) run trains from scratch for ``steps`` env steps, then is evaluated
+deterministically on ``episodes`` fresh episodes (seeds 10_000 + k, the same for every run).
+Results go to ``<out>/compare.json`` after *each* run, so an interrupted comparison keeps what
+it has and ``thick compare`` with the same arguments resumes (finished runs are skipped).
+``<out>/compare.png`` shows the mean ± standard error over seeds.
+
+Algorithms: ``thick-dreamer`` and ``dreamer`` (preset + ``overrides``), ``ppo``
+(``stable_baselines3.PPO("CnnPolicy")`` at SB3's defaults except ``n_steps = 128`` and
+``batch_size = 64``, so that it updates at all within small budgets; it sees the env's
+default 64x64 images, NatureCNN's minimum is 36x36), ``random`` (uniform actions, no training).
+
+``CPU_RECIPE``: the overrides of ``cpu-small`` that make the world-model agents learn within
+a few hundred steps on 2 cores (``make demo`` and the README comparison use them): update every
+2 env steps, learning rates 1e-3, a shorter replay window (the corridor episodes are <= 20
+steps) and a faster slow critic. They are a CPU-budget recipe, not the paper's Table 1.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_target_update=20, actor_ent=0.1,
+                  prefill=200, seq_len=16)
+WORLD_MODEL_ALGOS = ("thick-dreamer", "dreamer")
+ALGOS = (*WORLD_MODEL_ALGOS, "ppo", "random")
+EVAL_SEED = 10_000
+
+
+def evaluate_model(model, env_id: str, episodes: int, image_size: int | None = None, seed: int = 0) -> dict:
+    """Deterministic returns and success rate of ``model`` (anything with SB3's ``predict``, or
+    None for uniform random actions, drawn with ``seed``) on ``episodes`` episodes seeded
+    ``EVAL_SEED + k``."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+
+    env = gym.make(env_id, **({"image_size": image_size} if image_size else {}))
+    env.action_space.seed(seed)
+    returns, successes = [], []
+    try:
+        for k in range(episodes):
+            obs, _ = env.reset(seed=EVAL_SEED + k)
+            state, start, done, ret, success = None, np.ones(1, bool), False, 0.0, False
+            while not done:
+                if model is None:
+                    action = env.action_space.sample()
+                else:
+                    action, state = model.predict(obs, state=state, episode_start=start, deterministic=True)
+                start = np.zeros(1, bool)
+                obs, reward, terminated, truncated, info = env.step(action)
+                ret += float(reward)
+                success = success or bool(info.get("success", False))
+                done = terminated or truncated
+            returns.append(ret)
+            successes.append(success)
+    finally:
+        env.close()
+    return {"returns": returns, "mean_return": float(np.mean(returns)), "success_rate": float(np.mean(successes))}
+
+
+def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overrides: dict, device: str = "auto"):
+    """Train one agent for ``steps`` env steps; returns ``(model, image_size)`` (None for random)."""
+    if algo == "random":
+        return None, None
+    if algo == "ppo":
+        from stable_baselines3 import PPO
+
+        import envs  # noqa: F401
+
+        model = PPO("CnnPolicy", env_id, n_steps=128, batch_size=64, seed=seed, device="cpu", verbose=0)
+        return model.learn(steps), None
+    from thick_agents.train import algo_class
+
+    agent = algo_class(algo)(env_id, preset=preset, seed=seed, device=device, verbose=0, **overrides)
+    agent.learn(steps)
+    return agent, agent.cfg.image_size
+
+
+def stderr(values) -> float:
+    values = np.asarray(values, np.float64)
+    return float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else 0.0
+
+
+def summarise(runs: list[dict]) -> list[dict]:
+    """Mean ± standard error over seeds, per algorithm, in first-seen order."""
+    out = []
+    for algo in dict.fromkeys(r["algo"] for r in runs):
+        mine = [r for r in runs if r["algo"] == algo]
+        ret, suc = [r["mean_return"] for r in mine], [r["success_rate"] for r in mine]
+        out.append({"algo": algo, "n_seeds": len(mine), "mean_return": float(np.mean(ret)), "stderr": stderr(ret),
+                    "success_rate": float(np.mean(suc)), "success_stderr": stderr(suc),
+                    "train_s": float(np.mean([r["train_s"] for r in mine]))})
+    return out
+
+
+def plot_comparison(summary: list[dict], out: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.2), dpi=100)
+    names = [s["algo"] for s in summary]
+    ax.bar(names, [s["success_rate"] for s in summary], yerr=[s["success_stderr"] for s in summary], capsize=6,
+           color=["tab:green", "tab:blue", "tab:orange", "tab:gray"][:len(names)])
+    for i, s in enumerate(summary):
+        ax.text(i, s["success_rate"] + s["success_stderr"] + 0.02, f"{s['success_rate']:.2f}", ha="center")
+    ax.set_ylim(0, 1.15)
+    ax.set_ylabel("success rate (mean ± s.e. over seeds)")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def compare(env_id: str = "thick/Corridor-v0", algos=ALGOS, steps: int = 800, seeds=(0, 1, 2),
+            episodes: int = 20, preset: str = "cpu-small", overrides: dict | None = None, out: str = "runs/compare",
+            device: str = "auto", progress: bool = True) -> dict:
+    from tqdm import tqdm
+
+    bad = sorted(set(algos) - set(ALGOS))
+    if bad:
+        raise ValueError(f"unknown algorithms {bad}; choose from {', '.join(ALGOS)}")
+    overrides = dict(CPU_RECIPE if overrides is None else overrides)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "compare.json"
+    setup = {"env": env_id, "steps": steps, "episodes": episodes, "preset": preset, "overrides": overrides}
+    runs = []
+    if path.exists():
+        previous = json.loads(path.read_text())
+        if {k: previous.get(k) for k in setup} == setup:
+            runs = previous["runs"]                                          # resume
+    done = {(r["algo"], r["seed"]) for r in runs}
+    todo = [(a, s) for s in seeds for a in algos if (a, s) not in done]
+    for algo, seed in tqdm(todo, desc=f"compare on {env_id}", disable=not progress):
+        start = time.perf_counter()
+        model, size = train_one(algo, env_id, steps, seed, preset, overrides, device)
+        train_s = time.perf_counter() - start
+        result = evaluate_model(model, env_id, episodes, size, seed)
+        runs.append({"algo": algo, "seed": seed, "train_s": round(train_s, 1), **result})
+        summary = summarise(runs)
+        path.write_text(json.dumps({**setup, "runs": runs, "summary": summary}, indent=1))
+    summary = summarise([r for r in runs if r["algo"] in algos and r["seed"] in seeds])
+    png = plot_comparison(summary, out / "compare.png", f"{env_id}, {steps} env steps, {len(seeds)} seeds")
+    return {**setup, "runs": runs, "summary": summary, "json": str(path), "png": str(png)}
