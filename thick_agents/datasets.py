@@ -88,7 +88,8 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
     meta = {"env_id": env_id, "explorer": explorer, "image_size": image_size, "seed": seed,
             "repeat_prob": repeat_prob if explorer == "sticky-random" else None,
             "noise": noise if explorer == "scripted" else None,
-            "episodes": replay.num_episodes, "steps": replay.num_steps,
+            "episodes": replay.num_episodes, "frames": replay.num_steps,
+            "steps": replay.num_steps - replay.num_episodes,     # env transitions (a frame per reset too)
             "new_episodes": len(new), "mean_return": float(np.mean(returns)) if returns else None,
             "interrupted": interrupted}
     (out / "dataset.json").write_text(json.dumps(meta, indent=2))

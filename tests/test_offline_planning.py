@@ -1,0 +1,105 @@
+"""The zero-shot set-up (Sec. 3.3) end to end: ``thick collect`` -> ``thick train --dataset`` ->
+``thick eval`` / ``thick bench plan``, its errors, and PlaNet trained offline beating random.
+
+Learning check: a sticky-random dataset of ``thick/Corridor-v0`` (1500 steps, about half of the
+episodes reach the goal by chance), PlaNet trained on it only (200 updates of a small model),
+evaluated zero-shot with a cheap CEM (horizon 4, 100 candidates, 3 iterations) on 20 episodes:
+1.00 success when this test was written (300 updates: PlaNet 1.00, THICK PlaNet 1.00), random
+0.55.
+"""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from thick_agents import PlaNet
+from thick_agents.cli import main
+from thick_agents.compare import evaluate_model
+from thick_agents.datasets import collect_dataset
+from test_learning import SMALL
+
+ENV = "thick/Corridor-v0"
+WM_ONLY = {k: v for k, v in SMALL.items() if not k.startswith(("actor", "critic", "lh_critic", "slow"))}
+TINY = ["--set", "cnn_depth=8", "--set", "deter_dim=32", "--set", "hidden_dim=32", "--set", "stoch_categoricals=4",
+        "--set", "stoch_classes=4", "--set", "context_dim=2", "--set", "head_units=32", "--set", "head_layers=1",
+        "--set", "hl_f_units=32", "--set", "hl_ap_units=32", "--set", "batch_size=4", "--set", "seq_len=8"]
+CHEAP_PLANNER = ["--set", "cem_horizon=3", "--set", "cem_candidates=20", "--set", "cem_top_k=4",
+                 "--set", "cem_iterations=2", "--set", "mcts_simulations=5"]
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("corridor_data")
+    assert main(["collect", "--env", ENV, "--steps", "1500", "--out", str(out), "--image-size", "32"]) == 0
+    return out
+
+
+def test_collect_writes_episodes_and_metadata(dataset):
+    meta = json.loads((dataset / "dataset.json").read_text())
+    assert meta["env_id"] == ENV and meta["explorer"] == "sticky-random" and meta["image_size"] == 32
+    assert 1400 <= meta["steps"] <= 1500                       # finished episodes' transitions
+    assert meta["frames"] == meta["steps"] + meta["episodes"]
+    assert 0.2 < meta["mean_return"] < 0.8                     # sticky random reaches the goal about half of the time
+    assert len(list(dataset.glob("*.npz"))) >= meta["episodes"]
+
+
+@pytest.mark.parametrize("algo", ["planet", "thick-planet"])
+def test_train_offline_then_eval_and_bench(dataset, tmp_path, capsys, algo):
+    logdir = tmp_path / algo
+    assert main(["train", "--algo", algo, "--env", ENV, "--dataset", str(dataset), "--updates", "4",
+                 "--logdir", str(logdir), "--quiet"] + TINY) == 0
+    model = logdir / "model.zip"
+    assert model.is_file()
+    capsys.readouterr()
+    assert main(["eval", "--model", str(model), "--episodes", "2", "--out", str(tmp_path / "eval"), "--json"]
+                + CHEAP_PLANNER) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert {"env", "algo", "episodes", "returns", "mean_return", "stderr", "success_rate", "mean_length",
+            "s_per_action", "subgoal_pngs"} <= set(r)
+    assert r["env"] == ENV and r["episodes"] == 2 and len(r["returns"]) == 2 and r["s_per_action"] > 0
+    assert json.loads((tmp_path / "eval" / "eval.json").read_text())["returns"] == r["returns"]
+    if algo == "thick-planet":
+        assert len(r["subgoal_pngs"]) == 2 and r["high_level_plans_per_episode"] >= 1
+        import cv2
+
+        strip = cv2.imread(r["subgoal_pngs"][0])
+        assert strip is not None and strip.shape[1] >= 2 * 32    # frame | decoded subgoal
+    else:
+        assert r["subgoal_pngs"] == []
+
+
+def test_bench_plan_json_contract(capsys):
+    assert main(["bench", "plan", "--env", ENV, "--steps", "3", "--json"] + TINY + CHEAP_PLANNER) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert [row["algo"] for row in r["results"]] == ["planet", "thick-planet"]
+    assert all(row["s_per_action"] > 0 and row["actions"] == 3 for row in r["results"])
+    assert r["results"][0]["cem"] == {"horizon": 3, "candidates": 20, "top_k": 4, "iterations": 2}
+    assert r["results"][1]["high_level_plans"] >= 1
+    assert r["ratio"] == pytest.approx(r["results"][1]["s_per_action"] / r["results"][0]["s_per_action"], rel=0.01)
+
+
+def test_offline_errors_say_what_is_wrong(tmp_path, dataset, capsys):
+    assert main(["train", "--algo", "planet", "--env", ENV, "--dataset", str(tmp_path / "nope"), "--updates", "1",
+                 "--logdir", str(tmp_path / "a"), "--quiet"]) == 2
+    assert "thick collect" in capsys.readouterr().err
+    wrong = tmp_path / "big"
+    assert main(["collect", "--env", ENV, "--steps", "20", "--out", str(wrong), "--image-size", "48"]) == 0
+    capsys.readouterr()
+    assert main(["train", "--algo", "planet", "--env", ENV, "--dataset", str(wrong), "--updates", "1",
+                 "--logdir", str(tmp_path / "b"), "--quiet"]) == 2
+    assert "image_size" in capsys.readouterr().err
+    assert main(["train", "--algo", "dreamer", "--env", ENV, "--dataset", str(dataset), "--updates", "1",
+                 "--logdir", str(tmp_path / "c"), "--quiet"]) == 2
+    assert "planet" in capsys.readouterr().err
+
+
+def test_planet_trained_offline_beats_random_zero_shot(dataset):
+    torch.manual_seed(0)
+    agent = PlaNet(ENV, preset="cpu-small", seed=0, **WM_ONLY)
+    agent.learn_offline(str(dataset), 200)
+    agent.set_planner(cem_horizon=4, cem_candidates=100, cem_top_k=10, cem_iterations=3)
+    planet = evaluate_model(agent, ENV, 20, agent.cfg.image_size)["success_rate"]
+    rand = evaluate_model(None, ENV, 20)["success_rate"]
+    assert planet >= rand + 0.3, f"PlaNet {planet:.2f} vs random {rand:.2f}"
+    assert np.isfinite(planet)
