@@ -241,7 +241,7 @@ class ActorCritic(nn.Module):
             feats = [rssm.features(state)]
             for _ in range(cfg.imag_horizon):  # the imagination recurrence
                 a = self.actor(feats[-1].detach()).sample()
-                state = rssm.img_step(state, a)
+                state = rssm.img_step(state, a, coarse=False)
                 states.append(state)
                 actions.append(a)
                 feats.append(rssm.features(state))

@@ -43,13 +43,18 @@ def imagined_returns(wm, start: dict, actions: torch.Tensor, goal_logits: torch.
     B, N, H, A = actions.shape
     state = {k: start[k].unsqueeze(1).expand(B, N, *start[k].shape[1:]).reshape(B * N, *start[k].shape[1:])
              for k in ("c", "h", "z")}
-    states = wm.rssm.imagine(actions.reshape(B * N, H, A), state, sample=sample, noise=False)
-    rewards = wm.heads.scalars(wm.rssm.features(states))["reward"]             # r̂_{t'} (B*N, H), Eq. 7
-    if goal_logits is None:
-        return rewards.sum(-1).reshape(B, N)                                   # PlaNet's objective
-    goal = goal_logits.unsqueeze(1).expand(B, N, *goal_logits.shape[1:]).reshape(B * N, 1, *goal_logits.shape[1:])
-    sim = logit_cosine_similarity(states["logits"], goal)                      # Eq. 24, (B*N, H)
-    return subgoal_return(rewards, sim, kappa).reshape(B, N)                   # Eq. 23
+    flat = actions.reshape(B * N, H, A)
+    goal = None if goal_logits is None else goal_logits.repeat_interleave(N, 0)  # (B*N, n_cat, n_cls)
+    rewards, sims = [], []
+    for t in range(H):                      # only what the objective needs is kept per step
+        state = wm.rssm.img_step(state, flat[:, t], sample, noise=False, coarse=False)
+        rewards.append(wm.heads.reward(wm.rssm.features(state)).squeeze(-1))        # r̂_{t'}, Eq. 7
+        if goal is not None:
+            sims.append(logit_cosine_similarity(state["logits"], goal))             # Eq. 24
+    rewards = torch.stack(rewards, -1)                                             # (B*N, H)
+    if goal is None:
+        return rewards.sum(-1).reshape(B, N)                                       # PlaNet's objective
+    return subgoal_return(rewards, torch.stack(sims, -1), kappa).reshape(B, N)     # Eq. 23
 
 
 @dataclass

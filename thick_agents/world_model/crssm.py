@@ -100,15 +100,18 @@ class CRSSM(nn.Module):
 
     # ------------------------------------------------------------------------ one step
     def img_step(self, state: State, action: torch.Tensor, sample: bool = True,
-                 noise: bool | None = None) -> State:
-        """Prior step: from s_{t-1} and a_{t-1} ``(B, A)`` to the imagined s_t with ẑ_t ~ p^h."""
+                 noise: bool | None = None, coarse: bool = True) -> State:
+        """Prior step: from s_{t-1} and a_{t-1} ``(B, A)`` to the imagined s_t with ẑ_t ~ p^h.
+        ``coarse=False`` skips the coarse prior p^c (Eq. 5), which only the world-model loss
+        needs, not imagination (behaviour, planning)."""
         z_prev = state["z"].flatten(-2)
         out: State = {}
         if self.use_context:
             # one concatenation [a, z, c] for g (its input [x, c_prev] with x = [a, z], Eq. 2)
             c, gate = self.cell.forward_xc(torch.cat([action, z_prev, state["c"]], -1), state["c"], noise)
             acz = torch.cat([action, c, z_prev], -1)                  # shared by p^c and f
-            out["coarse_logits"] = self._logits(self.coarse_prior_net, acz)              # Eq. 5
+            if coarse:
+                out["coarse_logits"] = self._logits(self.coarse_prior_net, acz)          # Eq. 5
             out["gate"] = gate
         else:
             c = state["c"]
@@ -155,12 +158,12 @@ class CRSSM(nn.Module):
         return _stack(posts), _stack(priors)
 
     def imagine(self, actions: torch.Tensor, state: State, sample: bool = True,
-                noise: bool | None = None) -> State:
+                noise: bool | None = None, coarse: bool = True) -> State:
         """Open-loop prior roll-out from ``state`` (``(B, ...)``) for ``actions (B, T, A)``
         -> states ``(B, T, ...)``."""
         out = []
         for t in range(actions.shape[1]):
-            state = self.img_step(state, actions[:, t], sample, noise)
+            state = self.img_step(state, actions[:, t], sample, noise, coarse)
             out.append(state)
         return _stack(out)
 
