@@ -15,6 +15,7 @@
     thick bench update [--algo A ...] [--preset P ...] [--json]
     thick bench contexts --env ID [--steps N] [--updates U] [--noise P] [--json]
     thick bench plan [--algo planet --algo thick-planet] [--preset P] [--env ID] [--steps N] [--json]
+    thick bench zero-shot [--env ID ...] [--steps N] [--updates U] [--episodes E] [--planner K=V ...] [--json]
 """
 from __future__ import annotations
 
@@ -173,6 +174,20 @@ def _build_parser() -> argparse.ArgumentParser:
     bpl.add_argument("--device", default="auto")
     bpl.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
     bpl.add_argument("--json", action="store_true", help="print one JSON object")
+    bzs = bench_sub.add_parser("zero-shot", help="PlaNet vs THICK PlaNet zero-shot from one offline dataset")
+    bzs.add_argument("--env", action="append", dest="env_ids", metavar="ID",
+                     help="task (repeatable; default thick/Door-v0 and thick/Pusher-Sparse-v0)")
+    bzs.add_argument("--steps", type=int, default=5000, help="dataset env steps per task (default 5000)")
+    bzs.add_argument("--updates", type=int, default=500, help="offline world-model updates per agent (default 500)")
+    bzs.add_argument("--episodes", type=int, default=5, help="zero-shot evaluation episodes (default 5)")
+    bzs.add_argument("--preset", default="cpu-small")
+    bzs.add_argument("--seed", type=int, default=0)
+    bzs.add_argument("--out", default="runs/zero_shot", metavar="DIR", help="datasets, agents, evals (reused)")
+    bzs.add_argument("--planner", action="append", dest="planner", metavar="KEY=VALUE",
+                     help="planner setting for both agents, e.g. cem_candidates=200 (default: the preset's)")
+    bzs.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
+    bzs.add_argument("--device", default="auto")
+    bzs.add_argument("--json", action="store_true", help="print one JSON object (no progress bars)")
     return parser
 
 
@@ -193,6 +208,19 @@ def _emit(args, result: dict, rows: str, line) -> int:
         for row in result[rows]:
             print(line(row))
     return 0
+
+
+def _bench_zero_shot(args) -> int:
+    from benchmarks.zero_shot_bench import bench
+    from thick_agents.train_world_model import parse_overrides
+
+    kwargs = {"env_ids": args.env_ids} if args.env_ids else {}
+    result = bench(steps=args.steps, updates=args.updates, episodes=args.episodes, preset=args.preset, seed=args.seed,
+                   out=args.out, planner=parse_overrides(args.planner), overrides=parse_overrides(args.overrides),
+                   device=args.device, progress=not args.json, **kwargs)
+    return _emit(args, result, "results", lambda r: f"{r['env']:24s} {r['algo']:13s} return {r['mean_return']:.3f} "
+                                                    f"± {r['stderr']:.3f}, success {r['success_rate']:.2f}, "
+                                                    f"{r['s_per_action']:.2f} s/action")
 
 
 def _demo(args) -> int:
@@ -361,7 +389,7 @@ HANDLERS = {
     ("demo", None): _demo, ("compare", None): _compare, ("train", None): _train, ("enjoy", None): _enjoy,
     ("train-world-model", None): _train_world_model, ("viz", "contexts"): _viz_contexts,
     ("bench", "world-model"): _bench_world_model, ("bench", "contexts"): _bench_contexts, ("bench", "env"): _bench_env,
-    ("bench", "update"): _bench_update, ("bench", "plan"): _bench_plan, ("collect", None): _collect,
+    ("bench", "update"): _bench_update, ("bench", "plan"): _bench_plan, ("bench", "zero-shot"): _bench_zero_shot, ("collect", None): _collect,
     ("eval", None): _eval,
 }
 

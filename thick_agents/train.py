@@ -139,7 +139,7 @@ def train_offline(algo: str, env_id: str, dataset: str, preset: str = "cpu-small
     if meta.get("env_id") and meta["env_id"] != env_id:
         raise ValueError(f"dataset {dataset} was collected on {meta['env_id']}, not {env_id}")
     logdir = Path(logdir)
-    logdir.mkdir(parents=True, exist_ok=True)
+    (logdir / "checkpoints").mkdir(parents=True, exist_ok=True)
     model_path = logdir / "model.zip"
     agent = cls(env_id, preset=preset, seed=seed, device=device, tensorboard_log=str(logdir), verbose=verbose,
                 **(overrides or {}))

@@ -1,0 +1,61 @@
+"""``thick bench zero-shot``: PlaNet vs THICK PlaNet, zero-shot from the same offline dataset.
+
+The paper's Sec. 3.3 set-up at CPU scale: for each task one dataset is collected by the
+sticky-random explorer (``thick collect``; not Plan2Explore, see ``thick_agents.datasets``), both
+agents train their world models on it for the same number of updates (``thick train --dataset``),
+and both are evaluated zero-shot on the same episode seeds (``thick eval``). Everything is kept
+under ``out/<task>/`` and reused when the command is run again (delete a folder to redo it).
+``planner`` settings (e.g. fewer CEM candidates than Table 1's 1000) apply to both agents.
+
+Output: ``{"results": [{"env", "algo", "mean_return", "stderr", "success_rate", "s_per_action",
+"high_level_plans_per_episode"}, ...], "ratio": {env: thick / flat mean return}, "setup": {...}}``.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+ALGOS = ("planet", "thick-planet")
+
+
+def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int = 5000, updates: int = 500,
+          episodes: int = 5, preset: str = "cpu-small", seed: int = 0, out: str = "runs/zero_shot",
+          planner: dict | None = None, overrides: dict | None = None, device: str = "auto",
+          progress: bool = True) -> dict:
+    from thick_agents.config import load_preset
+    from thick_agents.datasets import collect_dataset
+    from thick_agents.evaluate import evaluate_agent
+    from thick_agents.train import load_agent, train_offline
+
+    image_size = load_preset(preset, **(overrides or {})).image_size
+    rows, ratio = [], {}
+    for env_id in env_ids:
+        folder = Path(out) / env_id.replace("/", "_")
+        data = folder / "dataset"
+        if not (data / "dataset.json").exists():
+            collect_dataset(env_id, steps, data, image_size=image_size, seed=seed, progress=progress)
+        by_algo = {}
+        for algo in ALGOS:
+            logdir = folder / algo
+            model = logdir / "model.zip"
+            if not model.exists():
+                train_offline(algo, env_id, str(data), preset, updates, seed, str(logdir), device, overrides,
+                              checkpoint_every=max(updates // 2, 1), progress_bar=progress, verbose=0)
+            agent = load_agent(model, device=device)
+            if planner:
+                agent.set_planner(**planner)
+            r = evaluate_agent(agent, env_id, episodes, seed + 10_000, logdir / "eval", progress=progress)
+            row = {"env": env_id, "algo": algo, **{k: r[k] for k in ("mean_return", "stderr", "success_rate",
+                                                                      "s_per_action")}}
+            if algo == "thick-planet":
+                row["high_level_plans_per_episode"] = r["high_level_plans_per_episode"]
+            rows.append(row)
+            by_algo[algo] = r["mean_return"]
+        ratio[env_id] = round(by_algo["thick-planet"] / by_algo["planet"], 3) if by_algo["planet"] else None
+    result = {"results": rows, "ratio": ratio,
+              "setup": {"dataset_steps": steps, "updates": updates, "episodes": episodes, "preset": preset,
+                        "seed": seed, "planner": planner or {}, "overrides": overrides or {},
+                        "explorer": "sticky-random"}}
+    Path(out).mkdir(parents=True, exist_ok=True)
+    (Path(out) / "zero_shot.json").write_text(json.dumps(result, indent=1))
+    return result
