@@ -3,6 +3,7 @@ import json
 from pathlib import Path
 
 import cv2
+import pytest
 
 from thick_agents.cli import main
 
@@ -44,3 +45,26 @@ def test_demo_trains_evaluates_and_writes_its_outputs(tmp_path, capsys):
     assert [r["id"] for r in table] == ids
     assert all(r["length"] == 40 and r["steps_per_s"] > 0 for r in table)
     assert "contact_sheet.png" in out
+
+
+def test_compare_summarises_seeds_saves_each_run_and_resumes(tmp_path, capsys):
+    args = ["compare", "--env", "thick/Corridor-v0", "--algo", "random", "--algo", "ppo", "--steps", "128",
+            "--seeds", "2", "--episodes", "6", "--out", str(tmp_path), "--json"]
+    assert main(args) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert [s["algo"] for s in r["summary"]] == ["random", "ppo"]
+    saved = json.loads((tmp_path / "compare.json").read_text())
+    assert len(saved["runs"]) == 4 and {run["seed"] for run in saved["runs"]} == {0, 1}
+    rand = [run["success_rate"] for run in saved["runs"] if run["algo"] == "random"]
+    import numpy as np
+
+    assert r["summary"][0]["success_rate"] == pytest.approx(np.mean(rand))
+    assert r["summary"][0]["stderr"] == pytest.approx(np.std([run["mean_return"] for run in saved["runs"]
+                                                              if run["algo"] == "random"], ddof=1) / np.sqrt(2))
+    assert cv2.imread(r["png"]) is not None
+    stamp = (tmp_path / "compare.json").stat().st_mtime_ns
+    assert main(args) == 0                                    # resumed: nothing left to run
+    assert (tmp_path / "compare.json").stat().st_mtime_ns == stamp
+    capsys.readouterr()
+    assert main(["compare", "--algo", "sac", "--out", str(tmp_path)]) == 2
+    assert "unknown algorithms" in capsys.readouterr().err
