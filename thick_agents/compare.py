@@ -147,7 +147,9 @@ def compare(env_id: str = "thick/Corridor-v0", algos=ALGOS, steps: int = 800, se
         result = evaluate_model(model, env_id, episodes, size, seed)
         runs.append({"algo": algo, "seed": seed, "train_s": round(train_s, 1), **result})
         summary = summarise(runs)
-        path.write_text(json.dumps({**setup, "runs": runs, "summary": summary}, indent=1))
+        tmp = path.with_suffix(".json.tmp")                                  # atomic: Ctrl-C never leaves half a file
+        tmp.write_text(json.dumps({**setup, "runs": runs, "summary": summary}, indent=1))
+        tmp.replace(path)
     summary = summarise([r for r in runs if r["algo"] in algos and r["seed"] in seeds])
     png = plot_comparison(summary, out / "compare.png", f"{env_id}, {steps} env steps, {len(seeds)} seeds")
     return {**setup, "runs": runs, "summary": summary, "json": str(path), "png": str(png)}
