@@ -62,7 +62,8 @@ def bench(algos: list[str] | None = None, preset: str = "cpu-small", env_id: str
             row["mcts_simulations"] = cfg.mcts_simulations
         results.append(row)
         envs_[algo].close()
-        agent.env.close()
+        if agent.env is not None:                       # a loaded agent holds no env
+            agent.env.close()
     out = {"results": results}
     by = {r["algo"]: r["s_per_action"] for r in results}
     if "planet" in by and "thick-planet" in by:

@@ -67,6 +67,10 @@ def test_train_offline_then_eval_and_bench(dataset, tmp_path, capsys, algo):
         assert strip is not None and strip.shape[1] >= 2 * 32    # frame | decoded subgoal
     else:
         assert r["subgoal_pngs"] == []
+    assert main(["bench", "plan", "--algo", algo, "--env", ENV, "--steps", "2", "--model", f"{algo}={model}",
+                 "--json"]) == 0                              # a saved agent, timed at its own settings
+    row = json.loads(capsys.readouterr().out)["results"][0]
+    assert row["trained"] and row["actions"] == 2 and row["cem"]["candidates"] == 1000
 
 
 def test_bench_plan_json_contract(capsys):
