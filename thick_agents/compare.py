@@ -19,11 +19,12 @@ steps) and a faster slow critic. They are a CPU-budget recipe, not the paper's T
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 
 import numpy as np
+
+from thick_agents.evaluate import stderr
 
 CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_target_update=20, actor_ent=0.1,
                   prefill=200, seq_len=16)
@@ -32,36 +33,34 @@ ALGOS = (*WORLD_MODEL_ALGOS, "ppo", "random")
 EVAL_SEED = 10_000
 
 
+class UniformRandom:
+    """The random baseline with SB3's ``predict``: uniform actions from ``space``, seeded."""
+
+    def __init__(self, space, seed: int = 0):
+        import copy
+
+        self.space = copy.deepcopy(space)
+        self.space.seed(seed)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
+        return np.asarray([self.space.sample()]), state
+
+
 def evaluate_model(model, env_id: str, episodes: int, image_size: int | None = None, seed: int = 0) -> dict:
     """Deterministic returns and success rate of ``model`` (anything with SB3's ``predict``, or
     None for uniform random actions, drawn with ``seed``) on ``episodes`` episodes seeded
-    ``EVAL_SEED + k``."""
+    ``EVAL_SEED + k`` (``thick eval``'s loop)."""
     import gymnasium as gym
 
     import envs  # noqa: F401
+    from thick_agents.evaluate import evaluate_agent
 
-    env = gym.make(env_id, **({"image_size": image_size} if image_size else {}))
-    env.action_space.seed(seed)
-    returns, successes = [], []
-    try:
-        for k in range(episodes):
-            obs, _ = env.reset(seed=EVAL_SEED + k)
-            state, start, done, ret, success = None, np.ones(1, bool), False, 0.0, False
-            while not done:
-                if model is None:
-                    action = env.action_space.sample()
-                else:
-                    action, state = model.predict(obs, state=state, episode_start=start, deterministic=True)
-                start = np.zeros(1, bool)
-                obs, reward, terminated, truncated, info = env.step(action)
-                ret += float(reward)
-                success = success or bool(info.get("success", False))
-                done = terminated or truncated
-            returns.append(ret)
-            successes.append(success)
-    finally:
+    if model is None:
+        env = gym.make(env_id)
+        model = UniformRandom(env.action_space, seed)
         env.close()
-    return {"returns": returns, "mean_return": float(np.mean(returns)), "success_rate": float(np.mean(successes))}
+    r = evaluate_agent(model, env_id, episodes, EVAL_SEED, deterministic=True, image_size=image_size)
+    return {k: r[k] for k in ("returns", "mean_return", "success_rate")}
 
 
 def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overrides: dict, device: str = "auto"):
@@ -80,11 +79,6 @@ def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overri
     agent = algo_class(algo)(env_id, preset=preset, seed=seed, device=device, verbose=0, **overrides)
     agent.learn(steps)
     return agent, agent.cfg.image_size
-
-
-def stderr(values) -> float:
-    values = np.asarray(values, np.float64)
-    return float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else 0.0
 
 
 def summarise(runs: list[dict]) -> list[dict]:

@@ -16,6 +16,12 @@ import numpy as np
 import torch
 
 
+def stderr(values) -> float:
+    """Standard error of the mean (0 for fewer than two values)."""
+    v = np.asarray(values, np.float64)
+    return float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else 0.0
+
+
 @torch.no_grad()
 def decode_subgoal(wm, c: torch.Tensor, z: torch.Tensor) -> np.ndarray:
     """î^c = o^c(c, ẑ) as an RGB uint8 image ``(S, S, 3)`` (Eq. 8's image head)."""
@@ -34,8 +40,10 @@ def subgoal_strip(frames: list[np.ndarray], subgoals: list[np.ndarray], steps: l
 
 def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: int = 0, out: str | Path | None = None,
                    deterministic: bool = True, device: str = "auto", max_steps: int | None = None,
-                   tensorboard: str | Path | None = None, progress: bool = False) -> dict:
-    """Play ``episodes`` episodes with ``model`` (a path or an agent); see the module docstring."""
+                   tensorboard: str | Path | None = None, progress: bool = False, image_size: int | None = None) -> dict:
+    """Play ``episodes`` episodes (seeds ``seed + k``) with ``model``: a path, an agent of the
+    toolkit or anything with SB3's ``predict`` (e.g. ``PPO``); see the module docstring.
+    ``image_size``: make the env at that size (default: the env's own; agents resize)."""
     import gymnasium as gym
     from tqdm import tqdm
 
@@ -46,12 +54,12 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
     env_id = env_id or agent.env_id
     if env_id is None:
         raise ValueError("the agent does not name its env; pass --env ID")
-    policy = agent.policy
+    policy = getattr(agent, "policy", None)
     planner_thick = hasattr(policy, "record_subgoals") and policy.thick
     if planner_thick:
         policy.record_subgoals = True
         policy.subgoal_log.clear()
-    env = gym.make(env_id)
+    env = gym.make(env_id, **({"image_size": image_size} if image_size else {}))
     out = Path(out) if out else None
     returns, successes, lengths, pngs, replans = [], [], [], [], []
     action_time, actions_taken = 0.0, 0
@@ -103,7 +111,7 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
             policy.record_subgoals = False
     r = np.asarray(returns, np.float64)
     result = {"env": env_id, "algo": type(agent).__name__, "episodes": episodes, "returns": returns,
-              "mean_return": float(r.mean()), "stderr": float(r.std(ddof=1) / np.sqrt(len(r))) if len(r) > 1 else 0.0,
+              "mean_return": float(r.mean()), "stderr": stderr(r),
               "success_rate": float(np.mean(successes)), "mean_length": float(np.mean(lengths)),
               "s_per_action": action_time / max(actions_taken, 1), "subgoal_pngs": pngs}
     if planner_thick:
