@@ -107,7 +107,7 @@ def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int =
     random = evaluate_model(None, env_id, eval_episodes, None, seed)
     wm_path = out / "world_model.pt"
     agent.world_model.save(wm_path)
-    contexts = viz_contexts(str(wm_path), env_id, str(out / "contexts.png"), steps=16, seed=seed,
+    contexts = viz_contexts(str(wm_path), env_id, str(out / "contexts.png"), steps=40, seed=seed,
                             tensorboard_dir=str(out / "viz"))
     result = {"env": env_id, "steps": run["steps"], "updates": run["updates"], "train_s": round(train_s, 1),
               "interrupted": run["interrupted"], "eval_episodes": eval_episodes,

@@ -81,7 +81,8 @@ def context_figure(wm, episode: dict, start: int = 0, steps: int = 16) -> tuple[
 
 def viz_contexts(model_path: str, env_id: str, out: str = "runs/contexts.png", steps: int = 16, seed: int = 0,
                  policy: str = "auto", tensorboard_dir: str | None = None) -> dict:
-    """Collect one episode (the task's scripted policy where there is one, else random),
+    """Collect ``steps`` env steps (the task's scripted policy where there is one, else random),
+    take the longest episode,
     draw the figure to ``out`` and, with ``tensorboard_dir``, log it as an image."""
     import gymnasium as gym
 
@@ -102,7 +103,8 @@ def viz_contexts(model_path: str, env_id: str, out: str = "runs/contexts.png", s
             if policy == "scripted":
                 raise
     replay = collect(env, steps, **({"policy": act} if act else {}), seed=seed)
-    episode = (replay.episodes + replay._ongoing_episodes())[0]
+    # the longest episode collected (tasks with short episodes, e.g. the corridor, end several)
+    episode = max(replay.episodes + replay._ongoing_episodes(), key=lambda e: len(e["image"]))
     image, data = context_figure(wm, episode, 0, min(steps, len(episode["image"])))
     path = save_png(out, image)
     if tensorboard_dir:
