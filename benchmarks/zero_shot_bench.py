@@ -1,7 +1,8 @@
 """``thick bench zero-shot``: PlaNet vs THICK PlaNet, zero-shot from the same offline dataset.
 
-The paper's Sec. 3.3 set-up at CPU scale: for each task one dataset is collected by the
-sticky-random explorer (``thick collect``; not Plan2Explore, see ``thick_agents.datasets``), both
+The paper's Sec. 3.3 set-up at CPU scale: for each task one dataset is collected by an exploring
+policy (``explorer``, default sticky-random; ``thick collect``; not Plan2Explore, see
+``thick_agents.datasets``), both
 agents train their world models on it for the same number of updates (``thick train --dataset``),
 and both are evaluated zero-shot on the same episode seeds (``thick eval``). Everything is kept
 under ``out/<task>/`` and reused when the command is run again (delete a folder to redo it).
@@ -21,7 +22,7 @@ ALGOS = ("planet", "thick-planet")
 def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int = 5000, updates: int = 500,
           episodes: int = 5, preset: str = "cpu-small", seed: int = 0, out: str = "runs/zero_shot",
           planner: dict | None = None, overrides: dict | None = None, device: str = "auto",
-          progress: bool = True) -> dict:
+          progress: bool = True, explorer: str = "sticky-random") -> dict:
     from thick_agents.config import load_preset
     from thick_agents.datasets import collect_dataset
     from thick_agents.evaluate import evaluate_agent
@@ -33,7 +34,7 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int = 5000
         folder = Path(out) / env_id.replace("/", "_")
         data = folder / "dataset"
         if not (data / "dataset.json").exists():
-            collect_dataset(env_id, steps, data, image_size=image_size, seed=seed, progress=progress)
+            collect_dataset(env_id, steps, data, explorer, image_size=image_size, seed=seed, progress=progress)
         by_algo = {}
         for algo in ALGOS:
             logdir = folder / algo
@@ -55,7 +56,7 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int = 5000
     result = {"results": rows, "ratio": ratio,
               "setup": {"dataset_steps": steps, "updates": updates, "episodes": episodes, "preset": preset,
                         "seed": seed, "planner": planner or {}, "overrides": overrides or {},
-                        "explorer": "sticky-random"}}
+                        "explorer": explorer}}
     Path(out).mkdir(parents=True, exist_ok=True)
     (Path(out) / "zero_shot.json").write_text(json.dumps(result, indent=1))
     return result

@@ -107,3 +107,20 @@ def test_planet_trained_offline_beats_random_zero_shot(dataset):
     rand = evaluate_model(None, ENV, 20)["success_rate"]
     assert planet >= rand + 0.3, f"PlaNet {planet:.2f} vs random {rand:.2f}"
     assert np.isfinite(planet)
+
+
+def test_bench_zero_shot_json_contract_and_reuse(tmp_path, capsys):
+    planner = [arg.replace("--set", "--planner") for arg in CHEAP_PLANNER]
+    args = ["bench", "zero-shot", "--env", ENV, "--steps", "60", "--updates", "2", "--episodes", "2",
+            "--out", str(tmp_path), "--json"] + TINY + planner
+    assert main(args) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert [(row["env"], row["algo"]) for row in r["results"]] == [(ENV, "planet"), (ENV, "thick-planet")]
+    assert {"mean_return", "stderr", "success_rate", "s_per_action"} <= set(r["results"][0])
+    assert r["results"][1]["high_level_plans_per_episode"] >= 1
+    assert r["setup"]["planner"]["cem_candidates"] == 20 and r["setup"]["explorer"] == "sticky-random"
+    assert set(r["ratio"]) == {ENV}
+    model = tmp_path / ENV.replace("/", "_") / "planet" / "model.zip"
+    stamp = model.stat().st_mtime_ns
+    assert main(args) == 0                                    # datasets and agents are reused
+    assert model.stat().st_mtime_ns == stamp

@@ -183,6 +183,7 @@ def _build_parser() -> argparse.ArgumentParser:
     bzs.add_argument("--preset", default="cpu-small")
     bzs.add_argument("--seed", type=int, default=0)
     bzs.add_argument("--out", default="runs/zero_shot", metavar="DIR", help="datasets, agents, evals (reused)")
+    bzs.add_argument("--explorer", default="sticky-random", help="dataset explorer: sticky-random, random, scripted")
     bzs.add_argument("--planner", action="append", dest="planner", metavar="KEY=VALUE",
                      help="planner setting for both agents, e.g. cem_candidates=200 (default: the preset's)")
     bzs.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
@@ -217,7 +218,7 @@ def _bench_zero_shot(args) -> int:
     kwargs = {"env_ids": args.env_ids} if args.env_ids else {}
     result = bench(steps=args.steps, updates=args.updates, episodes=args.episodes, preset=args.preset, seed=args.seed,
                    out=args.out, planner=parse_overrides(args.planner), overrides=parse_overrides(args.overrides),
-                   device=args.device, progress=not args.json, **kwargs)
+                   device=args.device, progress=not args.json, explorer=args.explorer, **kwargs)
     return _emit(args, result, "results", lambda r: f"{r['env']:24s} {r['algo']:13s} return {r['mean_return']:.3f} "
                                                     f"± {r['stderr']:.3f}, success {r['success_rate']:.2f}, "
                                                     f"{r['s_per_action']:.2f} s/action")
