@@ -43,6 +43,30 @@ def test_imagined_returns_batched_equals_one_by_one(switch_world_model):
     torch.testing.assert_close(flat, guided)                  # κ = 0: Eq. 23 is PlaNet's objective
 
 
+def test_imagined_returns_with_continuation_stop_counting_after_a_predicted_termination():
+    """cem_continuation: Σ_t r̂_t Π_{k<t} P(continue | s_k), checked against a literal loop."""
+    from thick_agents.config import load_preset
+    from thick_agents.world_model import ThickWorldModel
+
+    torch.manual_seed(1)
+    wm = ThickWorldModel(load_preset("cpu-small", **{**sw.SMALL, "predict_discount": True}), action_dim=3).eval()
+    B, N, H = 1, 3, 4
+    start = {k: v + 0.3 * torch.randn_like(v) for k, v in wm.rssm.initial(B).items()}
+    actions = torch.nn.functional.one_hot(torch.randint(3, (B, N, H)), 3).float()
+    with torch.no_grad():
+        got = imagined_returns(wm, start, actions, None, sample=False, continuation=True)
+        plain = imagined_returns(wm, start, actions, None, sample=False)
+        for n in range(N):
+            state, alive, total = dict(start), 1.0, 0.0
+            for t in range(H):
+                state = wm.rssm.img_step(state, actions[:, n, t], sample=False, noise=False)
+                feat = wm.rssm.features(state)
+                total += alive * float(wm.heads.reward(feat))
+                alive *= float(torch.sigmoid(wm.heads.discount(feat)))
+            assert float(got[0, n]) == pytest.approx(total, rel=1e-4, abs=1e-6)
+    assert not torch.allclose(got, plain)                     # the weights are not all 1
+
+
 @pytest.fixture(scope="module")
 def thick_planet(switch_world_model):
     agent = ThickPlaNet(sw.SwitchWorldEnv(sw.N_CELLS), preset="cpu-small", seed=0, **sw.SMALL)

@@ -101,6 +101,7 @@ class ThickConfig:
     cem_candidates: int = 1000
     cem_top_k: int = 100
     cem_iterations: int = 10
+    cem_continuation: bool = False    # weight imagined rewards by the predicted P(no termination so far)
     replan_inhibit: int = 3           # I: steps without high-level replanning after a new subgoal
     expl_noise: float = 0.3           # PlaNet's exploration while learning online: Gaussian std
                                       # (continuous) / random-action probability (discrete)

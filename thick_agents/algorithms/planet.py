@@ -111,8 +111,8 @@ class PlanningAgent(WorldModelAgent):
                              f"needs {A}: was the dataset collected on another task?")
 
     PLANNER_KEYS: ClassVar[tuple[str, ...]] = (
-        "cem_horizon", "cem_candidates", "cem_top_k", "cem_iterations", "long_horizon_scale", "mcts_simulations",
-        "mcts_discount", "replan_inhibit", "expl_noise")
+        "cem_horizon", "cem_candidates", "cem_top_k", "cem_iterations", "cem_continuation", "long_horizon_scale",
+        "mcts_simulations", "mcts_discount", "replan_inhibit", "expl_noise")
 
     def set_planner(self, **settings) -> None:
         """Change planner settings of a (loaded) agent, e.g. ``set_planner(cem_candidates=200)``;

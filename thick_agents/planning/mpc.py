@@ -33,24 +33,32 @@ __all__ = ["FlatMPC", "SubgoalMPC", "SubgoalState", "imagined_returns"]
 
 @torch.no_grad()
 def imagined_returns(wm, start: dict, actions: torch.Tensor, goal_logits: torch.Tensor | None = None,
-                     kappa: float = 0.0, sample: bool = True) -> torch.Tensor:
+                     kappa: float = 0.0, sample: bool = True, continuation: bool = False) -> torch.Tensor:
     """Score B x N candidate action sequences in one batched prior roll-out.
 
     ``start``: posterior state ``{c, h, z}`` of ``(B, ...)``; ``actions (B, N, H, A)`` model
     actions; ``goal_logits (B, n_cat, n_cls)`` or None. Returns ``(B, N)``:
     Σ_{t'} r̂_{t'} (PlaNet) or Σ_{t'} r̂_{t'} + κ·sim(z_{t'}, ẑ^goal) (Eq. 23). ``sample``: draw
-    z_{t'} from the prior (PlaNet) or take its mode (deterministic, for tests)."""
+    z_{t'} from the prior (PlaNet) or take its mode (deterministic, for tests). ``continuation``
+    (models with a discount head; not in the paper, whose Sawyer tasks never end): step t' counts
+    with weight Π_{k<t'} P(continue | s_k), so nothing imagined after a predicted termination
+    (a death, a reached exit) adds to the score."""
     B, N, H, A = actions.shape
     state = {k: start[k].unsqueeze(1).expand(B, N, *start[k].shape[1:]).reshape(B * N, *start[k].shape[1:])
              for k in ("c", "h", "z")}
     flat = actions.reshape(B * N, H, A)
     goal = None if goal_logits is None else goal_logits.repeat_interleave(N, 0)  # (B*N, n_cat, n_cls)
+    weigh = continuation and wm.heads.discount is not None
+    alive = torch.ones(B * N, device=flat.device)
     rewards, sims = [], []
     for t in range(H):                      # only what the objective needs is kept per step
         state = wm.rssm.img_step(state, flat[:, t], sample, noise=False, coarse=False)
-        rewards.append(wm.heads.reward(wm.rssm.features(state)).squeeze(-1))        # r̂_{t'}, Eq. 7
+        feat = wm.rssm.features(state)
+        rewards.append(wm.heads.reward(feat).squeeze(-1) * alive)                  # r̂_{t'}, Eq. 7
         if goal is not None:
-            sims.append(logit_cosine_similarity(state["logits"], goal))             # Eq. 24
+            sims.append(logit_cosine_similarity(state["logits"], goal) * alive)     # Eq. 24
+        if weigh:
+            alive = alive * torch.sigmoid(wm.heads.discount(feat).squeeze(-1))     # P(continue | s_{t'})
     rewards = torch.stack(rewards, -1)                                             # (B*N, H)
     if goal is None:
         return rewards.sum(-1).reshape(B, N)                                       # PlaNet's objective
@@ -67,6 +75,7 @@ class FlatMPC:
     top_k: int = 100
     iterations: int = 10
     generator: torch.Generator | None = None
+    continuation: bool = False
 
     def _cem(self, post: dict, goal_logits: torch.Tensor | None, kappa: float, deterministic: bool):
         wm = self.wm
@@ -74,7 +83,7 @@ class FlatMPC:
         discrete = wm.action_dim if wm.discrete else None
 
         def evaluate(actions):                                               # (B, N, H, A) -> (B, N)
-            return imagined_returns(wm, post, actions, goal_logits, kappa)
+            return imagined_returns(wm, post, actions, goal_logits, kappa, continuation=self.continuation)
 
         plan, info = cem_plan(evaluate, wm.action_dim, self.horizon, self.candidates, self.top_k, self.iterations,
                               discrete=discrete, generator=self.generator, device=post["h"].device, batch=B)

@@ -28,7 +28,7 @@ class PlannerPolicy(ThickPolicy):
     def _build_behaviour(self) -> None:
         cfg = self.cfg
         common = dict(horizon=cfg.cem_horizon, candidates=cfg.cem_candidates, top_k=cfg.cem_top_k,
-                      iterations=cfg.cem_iterations)
+                      iterations=cfg.cem_iterations, continuation=cfg.cem_continuation)
         if self.thick:
             self.planner = SubgoalMPC(self.world_model, kappa=cfg.long_horizon_scale,
                                       simulations=cfg.mcts_simulations, discount=cfg.mcts_discount,
