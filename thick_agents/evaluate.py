@@ -22,12 +22,11 @@ def stderr(values) -> float:
     return float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else 0.0
 
 
-@torch.no_grad()
 def decode_subgoal(wm, c: torch.Tensor, z: torch.Tensor) -> np.ndarray:
-    """î^c = o^c(c, ẑ) as an RGB uint8 image ``(S, S, 3)`` (Eq. 8's image head)."""
-    feat = torch.cat([c.reshape(1, -1), z.reshape(1, -1)], -1)
-    image = wm.coarse_heads.decoder(feat)[0]                     # in [-0.5, 0.5]
-    return ((image.clamp(-0.5, 0.5) + 0.5) * 255).round().to(torch.uint8).cpu().numpy()
+    """The subgoal ẑ_{τ-1} of a plan made in context ``c`` as an RGB uint8 image ``(S, S, 3)``."""
+    from thick_agents.viz import decode_coarse
+
+    return decode_coarse(wm, c.reshape(1, -1), z.reshape(1, *z.shape[-2:]))[0]
 
 
 def subgoal_strip(frames: list[np.ndarray], subgoals: list[np.ndarray], steps: list[int], actions: list[int]) -> np.ndarray:

@@ -43,6 +43,18 @@ def contact_sheet(rows: Sequence[tuple[str, Sequence[np.ndarray]]], tile: int = 
     return np.concatenate(blocks, axis=0)
 
 
+def decode_coarse(wm, c, z) -> np.ndarray:
+    """î^c = o^c(c, ẑ) (Eq. 8's coarse image head) as RGB uint8 ``(..., S, S, 3)`` for contexts
+    ``c (..., C)`` and one-hot states ``z (..., n_cat, n_cls)``: what the model thinks a
+    (predicted) state looks like, e.g. a subgoal (Fig. 16) or a high-level prediction."""
+    import torch
+
+    with torch.no_grad():
+        feat = torch.cat([c, z.flatten(-2)], -1)
+        image = wm.coarse_heads.decoder(feat)                                 # in [-0.5, 0.5]
+        return ((image.clamp(-0.5, 0.5) + 0.5) * 255).round().to(torch.uint8).cpu().numpy()
+
+
 def pick_frames(frames: Sequence[np.ndarray], n: int) -> list[np.ndarray]:
     """``n`` frames evenly spaced over an episode, first and last included."""
     if len(frames) <= n:

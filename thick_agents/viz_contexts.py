@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from thick_agents.viz import LABEL_PX, _label
+from thick_agents.viz import LABEL_PX, _label, decode_coarse
 
 TILE = 48
 
@@ -53,8 +53,7 @@ def context_figure(wm, episode: dict, start: int = 0, steps: int = 16) -> tuple[
     changes = context_changed(posts["gate"])[0, sl].cpu().numpy()
     pred = abstract_step_all(wm, c, z)                                    # (T, n_A, ...)
     nA = pred["z_before"].shape[1]
-    feat = torch.cat([c.unsqueeze(1).expand(-1, nA, -1), pred["z_before"].flatten(-2)], -1)
-    images = (wm.coarse_heads.decoder(feat) + 0.5).clamp(0, 1).mul(255).byte().cpu().numpy()  # (T, n_A, S, S, 3)
+    images = decode_coarse(wm, c.unsqueeze(1).expand(-1, nA, -1), pred["z_before"])  # (T, n_A, S, S, 3)
     prior = pred["prior"].cpu().numpy()
     frames = episode["image"][sl]
     T = len(frames)

@@ -142,9 +142,8 @@ class ThickPolicy(BasePolicy):
         """Inverse of ``to_env_action`` (for actions not chosen by the actor, e.g. prefill)."""
         from thick_agents.collect import encode_action
 
-        if self.discrete:
-            return np.stack([encode_action(self.action_space, a) for a in np.asarray(env_action).reshape(-1)])
-        return np.stack([encode_action(self.action_space, a) for a in np.asarray(env_action, np.float32)])
+        rows = np.asarray(env_action).reshape(-1) if self.discrete else np.asarray(env_action, np.float32)
+        return np.stack([encode_action(self.action_space, a) for a in rows])
 
     def predict(self, observation: np.ndarray, state: State | None = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = False) -> tuple[np.ndarray, State]:
