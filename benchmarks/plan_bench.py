@@ -15,26 +15,24 @@ import time
 
 import numpy as np
 
-ALGO_CLASSES = {"planet": "PlaNet", "thick-planet": "ThickPlaNet"}
+PLANNERS = ("planet", "thick-planet")
 
 
 def bench(algos: list[str] | None = None, preset: str = "cpu-small", env_id: str = "thick/Door-v0", steps: int = 50,
           device: str = "auto", seed: int = 0, models: dict | None = None, overrides: dict | None = None) -> dict:
     import gymnasium as gym
 
-    import thick_agents
-    from thick_agents.train import load_agent
+    from thick_agents.train import algo_class, load_agent
 
-    algos = list(algos or ALGO_CLASSES)
-    unknown = [a for a in algos if a not in ALGO_CLASSES]
+    algos = list(algos or PLANNERS)
+    unknown = [a for a in algos if a not in PLANNERS]
     if unknown:
-        raise ValueError(f"unknown --algo {unknown}; choose from {list(ALGO_CLASSES)}")
+        raise ValueError(f"unknown --algo {unknown}; choose from {list(PLANNERS)}")
     agents, envs_, obs, state, start, times, plans = {}, {}, {}, {}, {}, {}, {}
     for algo in algos:
         path = (models or {}).get(algo)
         agent = (load_agent(path, device=device) if path else
-                 getattr(thick_agents, ALGO_CLASSES[algo])(env_id, preset=preset, seed=seed, device=device,
-                                                           **(overrides or {})))
+                 algo_class(algo)(env_id, preset=preset, seed=seed, device=device, **(overrides or {})))
         agent.policy.record_subgoals = True
         agents[algo], envs_[algo] = agent, gym.make(env_id)
         obs[algo], _ = envs_[algo].reset(seed=seed)

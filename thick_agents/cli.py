@@ -24,6 +24,14 @@ import json
 import sys
 
 
+def _run_options(p: argparse.ArgumentParser, json_help: str = "print one JSON object") -> None:
+    """The options every benchmark shares: --seed, --device, --set KEY=VALUE, --json."""
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, ...")
+    p.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
+    p.add_argument("--json", action="store_true", help=json_help)
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="thick", description="THICK hierarchical world models toolkit")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -158,10 +166,7 @@ def _build_parser() -> argparse.ArgumentParser:
     bctx.add_argument("--updates", type=int, default=300, help="world-model updates (default 300)")
     bctx.add_argument("--noise", type=float, default=0.2, help="random-action probability of the scripted policy")
     bctx.add_argument("--preset", default="cpu-small")
-    bctx.add_argument("--seed", type=int, default=0)
-    bctx.add_argument("--device", default="auto")
-    bctx.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
-    bctx.add_argument("--json", action="store_true", help="print one JSON object (no progress bar)")
+    _run_options(bctx, "print one JSON object (no progress bar)")
     bpl = bench_sub.add_parser("plan", help="seconds per executed action, PlaNet vs THICK PlaNet")
     bpl.add_argument("--algo", action="append", dest="algos", metavar="A",
                      help="planet / thick-planet (repeatable; default both)")
@@ -170,10 +175,7 @@ def _build_parser() -> argparse.ArgumentParser:
     bpl.add_argument("--steps", type=int, default=50, help="executed actions per agent (default 50)")
     bpl.add_argument("--model", action="append", dest="models", metavar="ALGO=PATH",
                      help="time a saved agent instead of an untrained one (repeatable)")
-    bpl.add_argument("--seed", type=int, default=0)
-    bpl.add_argument("--device", default="auto")
-    bpl.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
-    bpl.add_argument("--json", action="store_true", help="print one JSON object")
+    _run_options(bpl)
     bzs = bench_sub.add_parser("zero-shot", help="PlaNet vs THICK PlaNet zero-shot from one offline dataset")
     bzs.add_argument("--env", action="append", dest="env_ids", metavar="ID",
                      help="task (repeatable; default thick/Door-v0 and thick/Pusher-Sparse-v0)")
@@ -181,14 +183,11 @@ def _build_parser() -> argparse.ArgumentParser:
     bzs.add_argument("--updates", type=int, default=500, help="offline world-model updates per agent (default 500)")
     bzs.add_argument("--episodes", type=int, default=5, help="zero-shot evaluation episodes (default 5)")
     bzs.add_argument("--preset", default="cpu-small")
-    bzs.add_argument("--seed", type=int, default=0)
     bzs.add_argument("--out", default="runs/zero_shot", metavar="DIR", help="datasets, agents, evals (reused)")
     bzs.add_argument("--explorer", default="sticky-random", help="dataset explorer: sticky-random, random, scripted")
     bzs.add_argument("--planner", action="append", dest="planner", metavar="KEY=VALUE",
                      help="planner setting for both agents, e.g. cem_candidates=200 (default: the preset's)")
-    bzs.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
-    bzs.add_argument("--device", default="auto")
-    bzs.add_argument("--json", action="store_true", help="print one JSON object (no progress bars)")
+    _run_options(bzs, "print one JSON object (no progress bars)")
     return parser
 
 

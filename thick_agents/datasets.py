@@ -48,7 +48,9 @@ def make_explorer(name: str, env_id: str, seed: int = 0, repeat_prob: float = 0.
     if name == "sticky-random":
         return StickyRandomPolicy(repeat_prob, seed)
     if name == "random":
-        return lambda obs, env: env.action_space.sample()
+        from thick_agents.collect import random_policy
+
+        return random_policy
     if name == "scripted":
         from envs.minihack.scripted import make_scripted_policy
 
