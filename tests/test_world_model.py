@@ -78,11 +78,11 @@ def test_is_first_resets_state():
     k = 4
     batch["is_first"][:, k] = True
     with torch.no_grad():
-        full, _ = wm.observe(batch, sample=False)
-        tail, _ = wm.observe({key: v[:, k:] for key, v in batch.items()}, sample=False)
+        full, _ = wm.observe(batch, sample=False, noise=False)
+        tail, _ = wm.observe({key: v[:, k:] for key, v in batch.items()}, sample=False, noise=False)
         # without the reset the state at k would carry the past: check it really differs
         batch["is_first"][:, k] = False
-        carried, _ = wm.observe(batch, sample=False)
+        carried, _ = wm.observe(batch, sample=False, noise=False)
     for key in ("c", "h", "logits"):
         torch.testing.assert_close(full[key][:, k:], tail[key], rtol=0, atol=1e-5)
     assert not torch.allclose(carried["h"][:, k], tail["h"][:, 0])
@@ -111,11 +111,12 @@ def _constant_batch(rng, B=4, T=16):
     return b
 
 
-@pytest.mark.parametrize("beta, expect_low", [(50.0, True), (0.0, False)])
-def test_sparsity_scale_controls_change_rate(beta, expect_low):
+@pytest.mark.parametrize("beta, convention, expect_low", [(50.0, "release", True), (50.0, "eq30", True),
+                                                         (0.0, "eq30", False)])
+def test_sparsity_scale_controls_change_rate(beta, convention, expect_low):
     torch.manual_seed(0)
     rng = np.random.default_rng(3)
-    wm = ThickWorldModel(tiny(sparsity_scale=beta, lr=1e-2), action_dim=3)
+    wm = ThickWorldModel(tiny(sparsity_scale=beta, sparsity_convention=convention, lr=1e-2), action_dim=3)
     rates = [wm.train_step(_constant_batch(rng, B=4, T=12))["wm/change_rate"] for _ in range(60)]
     late = float(np.mean(rates[-5:]))
     if expect_low:
@@ -202,7 +203,7 @@ def test_train_step_metrics_and_continuous_actions():
 
 def test_abstract_predictions_batched_over_all_actions():
     torch.manual_seed(0)
-    cfg = tiny()
+    cfg = tiny(gate_noise_always=False)          # deterministic gates: two calls must agree
     wm = ThickWorldModel(cfg, action_dim=3).eval()
     posts, _ = wm.observe(random_batch(np.random.default_rng(6), B=5, T=4))
     c, z = posts["c"][:, -1].detach(), posts["z"][:, -1].detach()
@@ -232,8 +233,8 @@ def test_save_load_round_trip_and_corrupt_files(tmp_path):
     wm2 = ThickWorldModel.load(path)
     wm.eval(), wm2.eval()
     with torch.no_grad():
-        p1, q1 = wm.observe(batch, sample=False)
-        p2, q2 = wm2.observe(batch, sample=False)
+        p1, q1 = wm.observe(batch, sample=False, noise=False)
+        p2, q2 = wm2.observe(batch, sample=False, noise=False)
         img1 = wm.heads(wm.rssm.features(p1))["image"]
         img2 = wm2.heads(wm2.rssm.features(p2))["image"]
     for k in p1:

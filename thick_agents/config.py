@@ -36,13 +36,24 @@ class ThickConfig:
     stoch_categoricals: int = 32      # z_t: n_cat x n_cls
     stoch_classes: int = 32
     hidden_dim: int = 256             # RSSM MLP features per layer
-    gate_noise: float = 0.1           # std of the Gaussian before ReTanh (training)
+    gate_noise: float = 0.1           # std of the Gaussian before ReTanh
+    gate_noise_always: bool = True    # noise in training, imagination and acting (release:
+                                      # ctxt_always_sample); False: only while training
     gate_layers: int = 0              # hidden layers inside g^p and g^g (0 = one linear layer)
+    gate_input: str = "embedding"     # cell input: "embedding" shared with the GRU (release) or "raw" [a, z]
+    gate_grad: str = "exact"          # "exact" ReTanh gradient (paper) or "surrogate": shut gates get
+                                      # tanh's gradient and can reopen (beyond the paper)
+    coarse_prior_layers: int = 3      # p^c depth: release 3 x hidden -> deter, skip z_{t-1}; 0: 1 x hidden
     cnn_depth: int = 48
     head_layers: int = 4              # reward / discount heads (DreamerV2: 4 x 400)
     head_units: int = 400
     predict_discount: bool = True     # discount head (only where episodes terminate)
-    sparsity_scale: float = 10.0      # beta^sparse
+    sparsity_scale: float | str = 10.0  # beta^sparse, or "auto": set online by target_change_rate
+    sparsity_convention: str = "release"  # "release": (beta + 1) / C per unit-step (the authors' mean
+                                      # over units, counted twice); "eq30": beta per unit-step (Eq. 30)
+    target_change_rate: float = 0.1   # sparsity_scale auto: fraction of steps with a context change
+    sparsity_lr: float = 0.01         # sparsity_scale auto: step size on log beta per update
+    sparsity_init: float = 1.0        # sparsity_scale auto: beta at the first update
     pred_scale: float = 1.0           # beta^pred
     kl_scale: float = 1.0             # beta^KL
     kl_balance: float = 0.8           # beta^bal
@@ -53,6 +64,8 @@ class ThickConfig:
     lr: float = 1e-4
     adam_eps: float = 1e-5
     weight_decay: float = 1e-6
+    decoupled_weight_decay: bool = True  # release: every weight x (1 - wd) per step; False: AdamW's lr * wd
+    reward_transform: str = "tanh"    # targets of the reward heads: "tanh" (release clip_rewards) or "identity"
     grad_clip: float = 100.0
     # --- high level ---------------------------------------------------------------
     hl_actions: int = 5               # number of one-hot high-level actions A_t
@@ -109,6 +122,14 @@ class ThickConfig:
     mcts_simulations: int = 100
     mcts_discount: float = 0.997
 
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    @property
+    def adaptive_sparsity(self) -> bool:
+        """True when beta^sparse is set online (``sparsity_scale: auto``)."""
+        return self.sparsity_scale == "auto"
+
     def replace(self, **overrides: Any) -> "ThickConfig":
         """A copy with some fields changed (unknown names raise TypeError)."""
         _check_keys(overrides, "override")
@@ -116,6 +137,26 @@ class ThickConfig:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+_CHOICES = {"hl_action_loss": ("cce", "nll"), "image_size": (32, 64), "gate_input": ("embedding", "raw"),
+            "gate_grad": ("exact", "surrogate"), "sparsity_convention": ("release", "eq30"),
+            "reward_transform": ("tanh", "identity")}
+
+
+def _validate(cfg: "ThickConfig") -> None:
+    for key, choices in _CHOICES.items():
+        if getattr(cfg, key) not in choices:
+            raise ValueError(f"{key} must be one of {choices}, got {getattr(cfg, key)!r}")
+    beta = cfg.sparsity_scale
+    if not (beta == "auto" or (isinstance(beta, (int, float)) and not isinstance(beta, bool) and beta >= 0)):
+        raise ValueError(f"sparsity_scale must be a number >= 0 or 'auto', got {beta!r}")
+    if not 0.0 < cfg.target_change_rate < 1.0:
+        raise ValueError(f"target_change_rate must lie in (0, 1), got {cfg.target_change_rate!r}")
+    if cfg.sparsity_init <= 0 or cfg.sparsity_lr < 0:
+        raise ValueError("sparsity_init must be > 0 and sparsity_lr >= 0")
+    if cfg.coarse_prior_layers < 0:
+        raise ValueError(f"coarse_prior_layers must be >= 0, got {cfg.coarse_prior_layers}")
 
 
 def _valid_keys() -> list[str]:
@@ -126,6 +167,17 @@ def _check_keys(d: dict, what: str) -> None:
     bad = sorted(set(d) - set(_valid_keys()))
     if bad:
         raise TypeError(f"unknown {what} key(s) {bad}; valid keys: {', '.join(_valid_keys())}")
+
+
+# The values that reproduce models saved before a field existed (checkpoints store their config).
+LEGACY_DEFAULTS = {"gate_noise_always": False, "gate_input": "raw", "gate_grad": "exact", "coarse_prior_layers": 0,
+                   "sparsity_convention": "eq30", "decoupled_weight_decay": False, "reward_transform": "identity"}
+
+
+def config_from_saved(d: dict) -> ThickConfig:
+    """The config of a saved model: fields it lacks take the value that reproduces the model
+    as it was saved (``LEGACY_DEFAULTS``), not today's default."""
+    return ThickConfig(**{**{k: v for k, v in LEGACY_DEFAULTS.items() if k not in d}, **d})
 
 
 def available_presets() -> list[str]:
@@ -145,9 +197,4 @@ def load_preset(name: str = "cpu-small", **overrides: Any) -> ThickConfig:
     _check_keys(data, f"preset {name!r}")
     _check_keys(overrides, "override")
     data.setdefault("name", name)
-    cfg = ThickConfig(**{**data, **overrides})
-    if cfg.hl_action_loss not in ("cce", "nll"):
-        raise ValueError(f"hl_action_loss must be 'cce' or 'nll', got {cfg.hl_action_loss!r}")
-    if cfg.image_size not in (32, 64):
-        raise ValueError(f"image_size must be 32 or 64, got {cfg.image_size}")
-    return cfg
+    return ThickConfig(**{**data, **overrides})

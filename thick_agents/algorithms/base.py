@@ -30,7 +30,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
-from thick_agents.config import ThickConfig, load_preset
+from thick_agents.config import ThickConfig, config_from_saved, load_preset
 from thick_agents.replay import SequenceReplay
 from thick_agents.sb3.policy import ThickPolicy
 from thick_agents.sb3.spaces import space_from_json, space_to_json
@@ -58,7 +58,7 @@ class WorldModelAgent(BaseAlgorithm):
                  tensorboard_log: str | None = None, verbose: int = 0, env_kwargs: dict | None = None,
                  stats_window_size: int = 100, _init_setup_model: bool = True, _config: dict | None = None,
                  **overrides):
-        cfg = ThickConfig(**_config) if _config is not None else load_preset(preset, **overrides)
+        cfg = config_from_saved(_config) if _config is not None else load_preset(preset, **overrides)
         self.config = cfg.replace(use_context=self.THICK).to_dict()
         self.preset = preset
         self.env_id = env if isinstance(env, str) else getattr(getattr(env, "spec", None), "id", None)

@@ -26,6 +26,7 @@ from torch import nn
 from thick_agents.behavior.returns import lambda_return, long_horizon_value, mix_values
 from thick_agents.nn.distributions import onehot_st
 from thick_agents.nn.mlp import MLP
+from thick_agents.nn.optim import adam
 from thick_agents.world_model.abstract import abstract_predict
 
 
@@ -57,6 +58,7 @@ class BehaviorConfig:
     slow_target_fraction: float = 1.0  # DreamerV2 (1 = hard copy)
     adam_eps: float = 1e-5            # DreamerV2 actor/critic optimisers
     weight_decay: float = 1e-6
+    decoupled_weight_decay: bool = True  # the release: weights x (1 - wd) per step (see nn.optim.adam)
     grad_clip: float = 100.0
     abstract_sample: bool = True      # Alg. 1 samples ẑ_{τ-1}, â_{τ-1}, ẑ^c_τ (False: modes)
     max_delta: float = 50.0           # Δτ̂ clamped to [1, max_delta] (the replay window length)
@@ -189,7 +191,7 @@ class ActorCritic(nn.Module):
             raise ValueError("a discrete action space needs actor_dist='onehot'")
         self.actor = Actor(feat_dim, action_dim, dist, cfg.actor_layers, cfg.actor_units, cfg.actor_min_std)
         self.critic, self.slow_critic = _critic(feat_dim, cfg.critic_layers, cfg.critic_units)
-        opt = lambda params, lr: torch.optim.AdamW(params, lr=lr, eps=cfg.adam_eps, weight_decay=cfg.weight_decay)  # noqa: E731
+        opt = lambda params, lr: adam(params, lr, cfg.adam_eps, cfg.weight_decay, cfg.decoupled_weight_decay)  # noqa: E731
         self.actor_opt = opt(self.actor.parameters(), cfg.actor_lr)
         self.critic_opt = opt(self.critic.parameters(), cfg.critic_lr)
         self.long_critic = self.slow_long_critic = self.long_critic_opt = None

@@ -52,7 +52,7 @@ def imagined_returns(wm, start: dict, actions: torch.Tensor, goal_logits: torch.
     alive = torch.ones(B * N, device=flat.device)
     rewards, sims = [], []
     for t in range(H):                      # only what the objective needs is kept per step
-        state = wm.rssm.img_step(state, flat[:, t], sample, noise=False, coarse=False)
+        state = wm.rssm.img_step(state, flat[:, t], sample, coarse=False)
         feat = wm.rssm.features(state)
         rewards.append(wm.heads.reward(feat).squeeze(-1) * alive)                  # r̂_{t'}, Eq. 7
         if goal is not None:

@@ -16,6 +16,16 @@ head_layers: 4               # DreamerV2 reward/discount heads 4 x 400
 head_units: 400
 predict_discount: false      # output heads i, r (no termination)
 sparsity_scale: 1.0          # Table 1 (VPP)
+sparsity_convention: release  # Table 1's beta as the authors tuned it: (beta + 1) / C per gate unit and
+                             # step (their loss: mean over batch, time and units, scaled by beta, plus the
+                             # same mean unscaled); "eq30" would weigh Eq. 30's sum over units by beta
+# Where the paper is silent, the authors' release (CognitiveModeling/THICK):
+gate_input: embedding        # GateL0RD reads the elu(Dense([z, a])) embedding that also feeds the GRU
+coarse_prior_layers: 3       # p^c: 3 x hidden on [a, c, z_{t-1}] -> deter, concatenated with z_{t-1}
+gate_noise_always: true      # ctxt_always_sample: gate noise in training, imagination and acting
+decoupled_weight_decay: true  # weights x (1 - 1e-6) per step
+reward_transform: tanh       # clip_rewards: tanh
+gate_grad: exact             # the paper's ReTanh gradient (shut gates get none)
 pred_scale: 1.0
 kl_scale: 1.0
 kl_balance: 0.8

@@ -109,7 +109,8 @@ class ThickPolicy(BasePolicy):
         image = torch.as_tensor(self.preprocess(obs), device=dev)
         embed = wm.encoder(preprocess_image(image))
         post, _ = wm.rssm.obs_step(latent, torch.as_tensor(prev_a, device=dev), embed,
-                                   torch.as_tensor(starts, device=dev), sample=not deterministic, noise=False)
+                                   torch.as_tensor(starts, device=dev), sample=not deterministic,
+                                   noise=False if deterministic else None)  # None: the preset's gate noise
         return post
 
     @torch.no_grad()

@@ -31,7 +31,7 @@ def abstract_predict(wm, c: torch.Tensor, z: torch.Tensor, A: torch.Tensor, samp
     pred = hl.predict(A, c, z)                                    # Alg. 1 lines 3-6
     z_before = onehot_st(pred["z_logits"], sample)               # ẑ_{τ-1}
     a_before = _sample_action(hl, pred, sample)                  # â_{τ-1}
-    c_tau, _ = rssm.context_step(a_before, c, z_before, noise=False)   # line 7, Eq. 2
+    c_tau, _ = rssm.context_step(a_before, c, z_before)   # line 7, Eq. 2 (gate noise: the preset's)
     zc_logits = rssm.coarse_prior(a_before, c_tau, z_before)     # line 8, Eq. 5
     z_tau = onehot_st(zc_logits, sample)
     out = {"c": c_tau, "z": z_tau, "z_before": z_before, "z_before_logits": pred["z_logits"], "a_before": a_before,

@@ -34,24 +34,44 @@ class CRSSM(nn.Module):
     prior p^h(ẑ | c, h) (Eq. 6).
     """
 
-    def __init__(self, embed_dim: int, action_dim: int, context_dim: int = 16, deter_dim: int = 256,
+    def __init__(self, embed_dim: int, action_dim: int, *, context_dim: int = 16, deter_dim: int = 256,
                  stoch_categoricals: int = 32, stoch_classes: int = 32, hidden_dim: int = 256,
-                 gate_noise: float = 0.1, gate_layers: int = 0, use_context: bool = True):
+                 gate_noise: float = 0.1, gate_layers: int = 0, use_context: bool = True,
+                 gate_input: str = "embedding", coarse_prior_layers: int = 3, gate_noise_always: bool = True,
+                 gate_grad: str = "exact"):
+        """``gate_input``: what the GateL0RD cell reads besides c_{t-1}: ``"embedding"`` (the
+        release: the ``elu(Linear([a_{t-1}, z_{t-1}]))`` embedding that also feeds the GRU, which
+        then reads ``[embedding, c_t]``) or ``"raw"`` (the one-hot z_{t-1} and a_{t-1} themselves;
+        the GRU then reads ``elu(Linear([a, c, z]))``). ``coarse_prior_layers``: depth of p^c
+        (Eq. 5): ``L > 0`` is the release's ``L`` hidden layers on ``[a, c, z_{t-1}]`` to a
+        ``deter_dim`` vector, concatenated with z_{t-1}, then one hidden layer to the logits;
+        ``0`` is one hidden layer on ``[a, c, z_{t-1}]``. See :class:`GateL0RDCell` for the rest."""
         super().__init__()
+        if gate_input not in ("embedding", "raw"):
+            raise ValueError(f"gate_input must be 'embedding' or 'raw', got {gate_input!r}")
         self.use_context = use_context
+        self.gate_input = gate_input
         self.C = context_dim if use_context else 0
         self.H = deter_dim
         self.n_cat, self.n_cls = stoch_categoricals, stoch_classes
         self.Z = stoch_categoricals * stoch_classes
         self.A = action_dim
-        z_out = self.Z
+        shared = gate_input == "embedding"
         if use_context:
-            self.cell = GateL0RDCell(action_dim + self.Z, self.C, gate_noise, gate_layers, hidden_dim)
-            self.coarse_prior_net = MLP(action_dim + self.C + self.Z, z_out, 1, hidden_dim)
-        self.gru_in = MLP(action_dim + self.C + self.Z, None, 1, hidden_dim)
-        self.gru = nn.GRUCell(hidden_dim, deter_dim)
-        self.prior_net = MLP(self.C + deter_dim, z_out, 1, hidden_dim)
-        self.post_net = MLP(self.C + deter_dim + embed_dim, z_out, 1, hidden_dim)
+            cell_in = hidden_dim if shared else action_dim + self.Z
+            self.cell = GateL0RDCell(cell_in, self.C, gate_noise, gate_layers, hidden_dim,
+                                     noise_always=gate_noise_always, gate_grad=gate_grad)
+            if coarse_prior_layers > 0:                                   # the release's p^c
+                self.coarse_trunk = MLP(action_dim + self.C + self.Z, deter_dim, coarse_prior_layers, hidden_dim)
+                self.coarse_prior_net = MLP(self.Z + deter_dim, self.Z, 1, hidden_dim)
+            else:
+                self.coarse_trunk = None
+                self.coarse_prior_net = MLP(action_dim + self.C + self.Z, self.Z, 1, hidden_dim)
+        # the embedding of [a_{t-1}, (c_t,) z_{t-1}] that feeds the GRU (and, shared, the cell)
+        self.gru_in = MLP(action_dim + self.Z + (0 if shared else self.C), None, 1, hidden_dim)
+        self.gru = nn.GRUCell(hidden_dim + (self.C if shared else 0), deter_dim)
+        self.prior_net = MLP(self.C + deter_dim, self.Z, 1, hidden_dim)
+        self.post_net = MLP(self.C + deter_dim + embed_dim, self.Z, 1, hidden_dim)
 
     # ----------------------------------------------------------------- state utilities
     @property
@@ -92,11 +112,28 @@ class CRSSM(nn.Module):
                      noise: bool | None = None):
         """c_t = g(a_{t-1}, c_{t-1}, z_{t-1}) (Eq. 2). ``action (B, A)``, ``c_prev (B, C)``,
         ``z_prev (B, n_cat, n_cls)`` -> ``(c (B, C), gate (B, C))``. Works for any leading dims."""
-        return self.cell(torch.cat([action, z_prev.flatten(-2)], -1), c_prev, noise)
+        c, gate, _ = self._context(action, c_prev, z_prev.flatten(-2), noise)
+        return c, gate
+
+    def _context(self, action, c_prev, z_prev_flat, noise):
+        """Eq. 2 -> ``(c_t, Λ_t, GRU input)``: the GRU input is ``[e, c_t]`` with the shared
+        embedding ``e`` (``gate_input="embedding"``), else ``elu(Linear([a, c_t, z]))``."""
+        if self.gate_input == "embedding":
+            e = self.gru_in(torch.cat([action, z_prev_flat], -1))
+            c, gate = self.cell.forward_xc(torch.cat([e, c_prev], -1), c_prev, noise)
+            return c, gate, torch.cat([e, c], -1)
+        c, gate = self.cell.forward_xc(torch.cat([action, z_prev_flat, c_prev], -1), c_prev, noise)
+        return c, gate, self.gru_in(torch.cat([action, c, z_prev_flat], -1))
 
     def coarse_prior(self, action: torch.Tensor, c: torch.Tensor, z_prev: torch.Tensor) -> torch.Tensor:
         """p^c(ẑ_t | a_{t-1}, c_t, z_{t-1}) logits ``(..., n_cat, n_cls)`` (Eq. 5)."""
-        return self._logits(self.coarse_prior_net, torch.cat([action, c, z_prev.flatten(-2)], -1))
+        return self._coarse_logits(action, c, z_prev.flatten(-2))
+
+    def _coarse_logits(self, action, c, z_prev_flat):
+        x = torch.cat([action, c, z_prev_flat], -1)
+        if self.coarse_trunk is not None:
+            x = torch.cat([z_prev_flat, self.coarse_trunk(x)], -1)
+        return self._logits(self.coarse_prior_net, x)
 
     # ------------------------------------------------------------------------ one step
     def img_step(self, state: State, action: torch.Tensor, sample: bool = True,
@@ -107,16 +144,13 @@ class CRSSM(nn.Module):
         z_prev = state["z"].flatten(-2)
         out: State = {}
         if self.use_context:
-            # one concatenation [a, z, c] for g (its input [x, c_prev] with x = [a, z], Eq. 2)
-            c, gate = self.cell.forward_xc(torch.cat([action, z_prev, state["c"]], -1), state["c"], noise)
-            acz = torch.cat([action, c, z_prev], -1)                  # shared by p^c and f
+            c, gate, x = self._context(action, state["c"], z_prev, noise)              # Eq. 2
             if coarse:
-                out["coarse_logits"] = self._logits(self.coarse_prior_net, acz)          # Eq. 5
+                out["coarse_logits"] = self._coarse_logits(action, c, z_prev)          # Eq. 5
             out["gate"] = gate
         else:
             c = state["c"]
-            acz = torch.cat([action, c, z_prev], -1)
-        x = self.gru_in(acz)
+            x = self.gru_in(torch.cat([action, z_prev], -1))
         h = self.gru(x, state["h"])                                                     # Eq. 3
         logits = self._logits(self.prior_net, torch.cat([c, h], -1))                   # Eq. 6
         out.update(c=c, h=h, logits=logits, z=onehot_st(logits, sample))

@@ -10,11 +10,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from thick_agents.config import ThickConfig, load_preset
+from thick_agents.config import ThickConfig, config_from_saved, load_preset
 from thick_agents.nn.conv import ConvEncoder, preprocess_image
 from thick_agents.nn.distributions import balanced_kl
 from thick_agents.world_model.crssm import CRSSM, State
-from thick_agents.world_model.gatel0rd import context_changed, sparsity_loss
+from thick_agents.nn.optim import adam
+from thick_agents.world_model.gatel0rd import (AdaptiveSparsity, change_rate, context_changed, sparsity_loss,
+                                               sparsity_weight)
 from thick_agents.world_model.heads import Heads
 from thick_agents.world_model.high_level import HighLevel
 
@@ -38,9 +40,12 @@ class ThickWorldModel(nn.Module):
             cfg = load_preset(cfg)
         self.cfg, self.action_dim, self.discrete = cfg, action_dim, discrete
         self.encoder = ConvEncoder(cfg.cnn_depth, cfg.image_size)
-        self.rssm = CRSSM(self.encoder.out_dim, action_dim, cfg.context_dim, cfg.deter_dim,
-                          cfg.stoch_categoricals, cfg.stoch_classes, cfg.hidden_dim, cfg.gate_noise,
-                          cfg.gate_layers, cfg.use_context)
+        self.rssm = CRSSM(self.encoder.out_dim, action_dim, context_dim=cfg.context_dim, deter_dim=cfg.deter_dim,
+                          stoch_categoricals=cfg.stoch_categoricals, stoch_classes=cfg.stoch_classes,
+                          hidden_dim=cfg.hidden_dim, gate_noise=cfg.gate_noise, gate_layers=cfg.gate_layers,
+                          use_context=cfg.use_context, gate_input=cfg.gate_input,
+                          coarse_prior_layers=cfg.coarse_prior_layers, gate_noise_always=cfg.gate_noise_always,
+                          gate_grad=cfg.gate_grad)
         hk = dict(depth=cfg.cnn_depth, image_size=cfg.image_size, layers=cfg.head_layers,
                   units=cfg.head_units, predict_discount=cfg.predict_discount)
         self.heads = Heads(self.rssm.feat_dim, **hk)                          # o (Eq. 7)
@@ -48,11 +53,14 @@ class ThickWorldModel(nn.Module):
         self.high_level = (HighLevel(self.rssm.C, cfg.stoch_categoricals, cfg.stoch_classes, action_dim,
                                      discrete, cfg.hl_actions, cfg.hl_ap_layers, cfg.hl_ap_units,
                                      cfg.hl_f_layers, cfg.hl_f_units) if cfg.use_context else None)
+        # sparsity_scale auto: beta^sparse is a dual variable driven by the change rate
+        self.sparsity = (AdaptiveSparsity(cfg.target_change_rate, cfg.sparsity_init, cfg.sparsity_lr)
+                         if cfg.use_context and cfg.adaptive_sparsity else None)
         self.to(device)
         low = [p for n, p in self.named_parameters() if not n.startswith("high_level.")]
-        self.opt_low = torch.optim.AdamW(low, lr=cfg.lr, eps=cfg.adam_eps, weight_decay=cfg.weight_decay)
-        self.opt_high = (torch.optim.AdamW(self.high_level.parameters(), lr=cfg.hl_lr, eps=cfg.adam_eps,
-                                           weight_decay=cfg.weight_decay) if self.high_level else None)
+        wd = dict(eps=cfg.adam_eps, weight_decay=cfg.weight_decay, decoupled=cfg.decoupled_weight_decay)
+        self.opt_low = adam(low, cfg.lr, **wd)
+        self.opt_high = adam(self.high_level.parameters(), cfg.hl_lr, **wd) if self.high_level else None
         self._low_params = low
 
     @property
@@ -74,6 +82,8 @@ class ThickWorldModel(nn.Module):
             v = batch[k]
             v = torch.from_numpy(np.asarray(v)) if not torch.is_tensor(v) else v
             out[k] = v.to(device=dev, dtype=dt)
+        if self.cfg.reward_transform == "tanh":
+            out["reward"] = torch.tanh(out["reward"])          # the release's clip_rewards: tanh
         B, T = out["reward"].shape
         S = self.cfg.image_size
         if out["image"].shape != (B, T, S, S, 3):
@@ -116,13 +126,23 @@ class ThickWorldModel(nn.Module):
             kl = kl + kl_c.clamp(min=cfg.kl_free)
             sparse = sparsity_loss(posts["gate"]).mean()                                # Eq. 30
             terms["sparsity"] = sparse
-        loss = cfg.pred_scale * pred + cfg.kl_scale * kl + cfg.sparsity_scale * sparse  # Eq. 9
+        loss = cfg.pred_scale * pred + cfg.kl_scale * kl + self.sparsity_weight() * sparse  # Eq. 9
         logged = {f"wm/{k}": v for k, v in terms.items()}
         logged["wm/pred"], logged["wm/kl"], logged["wm/loss"] = pred, kl, loss
         if cfg.use_context:
-            logged["wm/change_rate"] = context_changed(posts["gate"]).float().mean()
+            logged["wm/change_rate"] = change_rate(posts["gate"], data["is_first"])
             logged["wm/gate_mean"] = posts["gate"].mean()
-        return loss, _to_floats(logged), posts
+            logged["wm/sparsity_scale"] = torch.as_tensor(self.sparsity_scale(), dtype=torch.float32)
+        return loss, logged, posts
+
+    def sparsity_scale(self) -> torch.Tensor | float:
+        """β^sparse now: the preset's number, or the adapted one (``sparsity_scale: auto``)."""
+        return self.sparsity.beta if self.sparsity is not None else self.cfg.sparsity_scale
+
+    def sparsity_weight(self) -> torch.Tensor | float:
+        """The factor of ``mean_{B,T} Σ_units Θ(Λ)`` in Eq. 9 (see ``gatel0rd.sparsity_weight``)."""
+        return sparsity_weight(self.sparsity_scale(), self.rssm.C, self.cfg.sparsity_convention,
+                               adaptive=self.sparsity is not None)
 
     def high_level_loss(self, data: dict[str, torch.Tensor], posts: State):
         """Eq. 18 on detached low-level posteriors. Returns ``(loss, metrics, segments)``."""
@@ -139,22 +159,22 @@ class ThickWorldModel(nn.Module):
         (detached) posterior states ``(B, T, ...)``, the starts of behaviour learning."""
         self.train()
         data = self.to_tensors(batch)
-        loss, metrics, posts = self.low_level_loss(data, state)
+        loss, logged, posts = self.low_level_loss(data, state)
         self.opt_low.zero_grad(set_to_none=True)
         loss.backward()
-        gn = nn.utils.clip_grad_norm_(self._low_params, self.cfg.grad_clip)
+        logged["wm/grad_norm"] = nn.utils.clip_grad_norm_(self._low_params, self.cfg.grad_clip)
         self.opt_low.step()
-        norms = {"wm/grad_norm": gn}
-        metrics.update(norms)  # keeps the key order; the values are filled in below
+        if self.sparsity is not None:                       # sparsity_scale auto: one dual step
+            self.sparsity.update(logged["wm/change_rate"])
+        hl_metrics = {}
         if self.high_level is not None:
             hl_loss, hl_metrics, _ = self.high_level_loss(data, {k: v.detach() for k, v in posts.items()})
             self.opt_high.zero_grad(set_to_none=True)
             hl_loss.backward()
-            norms["hl/grad_norm"] = nn.utils.clip_grad_norm_(self.high_level.parameters(), self.cfg.grad_clip)
-            metrics["hl/grad_norm"] = None
+            logged["hl/grad_norm"] = nn.utils.clip_grad_norm_(self.high_level.parameters(), self.cfg.grad_clip)
             self.opt_high.step()
-            metrics.update(hl_metrics)
-        metrics.update(_to_floats(norms))  # both gradient norms in one conversion
+        metrics = _to_floats(logged)   # every low-level tensor in one conversion
+        metrics.update(hl_metrics)
         if return_posts:
             return metrics, {k: v.detach() for k, v in posts.items()}
         return metrics
@@ -204,7 +224,7 @@ class ThickWorldModel(nn.Module):
         """Build a model from a checkpoint's config and load its weights."""
         ckpt = cls.read_checkpoint(path, device)
         try:
-            cfg = ThickConfig(**ckpt["config"])
+            cfg = config_from_saved(ckpt["config"])
         except TypeError as e:
             raise ValueError(f"{path}: checkpoint config does not match this version: {e}") from e
         model = cls(cfg, ckpt["action_dim"], ckpt["discrete"], device)
