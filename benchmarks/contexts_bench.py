@@ -1,19 +1,50 @@
-"""``thick bench contexts``: context quality as in the paper's Table 2.
+"""``thick bench contexts``: context quality as in the paper's Table 2 (Suppl. F.1).
 
 1. Collect a dataset with the task's scripted policy plus epsilon-noise
-   (``envs/minihack/scripted.py``), recording the steps at which an item was picked up
-   (``info["item_picked_up"]``).
-2. Train a THICK world model on it for ``updates`` updates (both levels).
-3. Filter every episode with the trained C-RSSM (deterministic gates) and report
-   ``pickup_change_pct``: the percentage of pickups with a context change within ±1 step,
-   and ``change_rate``: the fraction of steps with a context change (Λ_t > 0 in any unit),
-   the first step of each episode (where the context is initialised) left out.
+   (``envs/minihack/scripted.py``). In a fraction ``detour_fraction`` of the episodes
+   (drawn per episode at reset from a generator seeded with ``seed``) the policy first
+   takes its task's detour, trying the later use of the item without it (KeyRoom and
+   EscapeRoom: APPLY twice at the door; WandOfDeath: ZAP twice; WaterCrossing: walk to
+   the shore), so that the pickup visibly matters in the data. The wrapper
+   :class:`RecordEvents` marks, per episode and step, the events t* of the task
+   (:data:`TASK_EVENTS`):
 
-The paper's fully trained models reach 91.4 % (KeyRoom) and 97.1 % (WaterCrossing).
+   * ``pickup`` (every task): the step at which a task item entered the inventory
+     (``info["item_picked_up"]``: the key, ring or wand; in EscapeRoom ring and key);
+   * ``boulder`` (EscapeRoom): the first step of a stay on a cell from which a push
+     moves the boulder into the water (the agent not levitating, see
+     ``scripted.push_cells``): "the agent stands in front of a movable boulder blocking
+     the path to the exit"; the next step of the scripted solution pushes it.
+
+2. Train a THICK world model on it for ``updates`` updates (both levels).
+3. Filter every episode with the trained C-RSSM (deterministic gates): a context change
+   at step t is Λ_t > 0 in any unit; step 0 of an episode (where the context is
+   initialised) is not scorable. An event is hit when a change falls within ±1 step.
+
+Result (one JSON object; the old keys first):
+
+* ``env``, ``updates``, ``dataset_steps``, ``episodes``, ``noise``, ``preset``, ``seconds``;
+* ``pickup_change_pct`` / ``pickups``: % of pickups hit / their number;
+  ``change_rate``: the fraction of scorable steps with a context change;
+* ``pickup_chance_pct``: the hit rate of random changes placed independently at every
+  scorable step with probability ``change_rate``: per event 1 - (1 - p)^w with w its
+  window's scorable steps (fewer at episode ends), averaged over the events;
+* EscapeRoom also ``boulder_change_pct``, ``boulders``, ``boulder_chance_pct``;
+* ``table2_event``: the event of the task's Table-2 column (``boulder`` for EscapeRoom,
+  ``pickup`` otherwise); ``table2_pct`` / ``chance_pct``: its hit % and chance %;
+* ``events``: per kind ``{"what": description of t*, "count", "change_pct", "chance_pct"}``;
+* ``dataset``: ``{"explorer": "scripted", "noise", "detour": "<option>: what it does",
+  "detour_fraction", "detour_episodes", "episodes", "solved_episodes"}``.
+
+Percentages are of events (0.0 when there are none). The paper's fully trained models
+(on-policy rollouts of trained agents, not scripted data) reach 97.1 % (WaterCrossing),
+91.4 % (KeyRoom), 91.4 % (WandOfDeath) and 88.6 % (EscapeRoom).
 """
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
@@ -23,36 +54,127 @@ from thick_agents.config import load_preset
 from stable_baselines3.common.utils import get_device
 
 
-class RecordPickups(gym.Wrapper):
-    """Marks, per episode and step, whether an item was picked up; resets the policy."""
+# ------------------------------------------------------------------ events
+@dataclass(frozen=True)
+class EventKind:
+    """A kind of t*: ``state(env, info)`` is its per-step condition; with ``onset`` only
+    the first step of each run of consecutive True steps is an event."""
 
-    def __init__(self, env: gym.Env, policy):
+    what: str
+    state: Callable[[gym.Env, dict], bool]
+    onset: bool = False
+
+
+def picked_up(env: gym.Env, info: dict) -> bool:
+    return bool(info.get("item_picked_up", False))
+
+
+def in_front_of_boulder(env: gym.Env, info: dict) -> bool:
+    """The agent, not levitating, stands where a push moves a boulder into water."""
+    from envs.minihack.scripted import push_cells
+
+    ps = env.unwrapped.privileged_state()
+    return not ps["levitating"] and tuple(ps["agent"]) in push_cells(ps)
+
+
+def _pickup(item: str) -> EventKind:
+    return EventKind(f"step at which the {item} was picked up", picked_up)
+
+
+BOULDER = EventKind("first step of a stay in front of the boulder (not levitating, on the cell from which "
+                    "a push moves it into the water)", in_front_of_boulder, onset=True)
+TASK_EVENTS: dict[str, dict[str, EventKind]] = {
+    "thick/KeyRoom-Fixed-S5-v0": {"pickup": _pickup("key")},
+    "thick/WaterCrossing-Ring-v0": {"pickup": _pickup("ring")},
+    "thick/WandOfDeath-Advanced-v0": {"pickup": _pickup("wand")},
+    "thick/EscapeRoom-v0": {"pickup": _pickup("ring or the key"), "boulder": BOULDER},
+}
+TABLE2_EVENT: dict[str, str] = {"thick/EscapeRoom-v0": "boulder"}  # "pickup" otherwise
+
+
+def task_events(env_id: str) -> dict[str, EventKind]:
+    if env_id not in TASK_EVENTS:
+        raise ValueError(f"no Table-2 events for {env_id!r}; supported: {', '.join(TASK_EVENTS)}")
+    return TASK_EVENTS[env_id]
+
+
+class RecordEvents(gym.Wrapper):
+    """Marks, per episode and step, which of ``kinds`` happened (``events[episode][kind]``:
+    a list of bools, step 0 = the reset, always False) and whether the episode was solved
+    (``solved``, ``info["success"]``). At reset it resets the policy and switches the
+    policy's detour (its ``DETOUR`` option) on with probability ``detour_fraction``,
+    drawn from its own generator seeded with ``seed`` (``detours``: the draws)."""
+
+    def __init__(self, env: gym.Env, policy, kinds: dict[str, EventKind], detour_fraction: float = 0.0,
+                 seed: int = 0):
         super().__init__(env)
-        self.policy, self.pickups = policy, []
+        if not 0.0 <= detour_fraction <= 1.0:
+            raise ValueError(f"detour_fraction must be in [0, 1], got {detour_fraction}")
+        self.policy, self.kinds, self.detour_fraction = policy, kinds, float(detour_fraction)
+        self.rng = np.random.default_rng([seed, 1])
+        self.events: list[dict[str, list[bool]]] = []
+        self.solved: list[bool] = []
+        self.detours: list[bool] = []
+        self._state: dict[str, bool] = {}
 
     def reset(self, **kwargs):
+        detour = bool(self.rng.random() < self.detour_fraction)
+        if self.policy.DETOUR:
+            setattr(self.policy, self.policy.DETOUR, detour)
         self.policy.reset()
-        self.pickups.append([False])
+        self.detours.append(detour and bool(self.policy.DETOUR))
+        self.events.append({k: [False] for k in self.kinds})
+        self.solved.append(False)
+        self._state = {k: False for k in self.kinds}
         return self.env.reset(**kwargs)
 
     def step(self, action):
         out = self.env.step(action)
-        self.pickups[-1].append(bool(out[4].get("item_picked_up", False)))
+        for name, kind in self.kinds.items():
+            now, before = bool(kind.state(self.env, out[4])), self._state[name]
+            self._state[name] = now
+            self.events[-1][name].append(now and not (kind.onset and before))
+        self.solved[-1] = self.solved[-1] or bool(out[4].get("success", False))
         return out
 
 
-def collect_scripted(env_id: str, steps: int, noise: float, seed: int, image_size: int):
-    """-> (SequenceReplay, per finished episode a bool array marking its pickup steps)."""
+@dataclass
+class ScriptedData:
+    """A scripted dataset: ``replay`` and, per finished episode (replay order), its event
+    marks (``events[kind][i]``: bool array over the episode's steps), success and detour."""
+
+    replay: object
+    events: dict[str, list[np.ndarray]]
+    solved: list[bool]
+    detours: list[bool]
+    detour: str | None  # "<option>: what it does", None if the task has none
+
+
+def collect_scripted(env_id: str, steps: int, noise: float, seed: int, image_size: int,
+                     detour_fraction: float = 0.5) -> ScriptedData:
+    """``steps`` env steps of the task's scripted policy with ``noise``; the detour in a
+    ``detour_fraction`` of the episodes (see :class:`RecordEvents`)."""
     from envs.minihack.scripted import make_scripted_policy
     from thick_agents.collect import collect
 
+    kinds = task_events(env_id)
     policy = make_scripted_policy(env_id, noise=noise, seed=seed)
-    env = RecordPickups(gym.make(env_id, image_size=image_size), policy)
+    env = RecordEvents(gym.make(env_id, image_size=image_size), policy, kinds, detour_fraction, seed)
     replay = collect(env, steps, policy=policy, seed=seed)
     env.close()
-    return replay, [np.array(p, bool) for p in env.pickups[: replay.num_episodes]]
+    n = replay.num_episodes
+    events = {k: [np.array(ep[k], bool) for ep in env.events[:n]] for k in kinds}
+    detour = f"{policy.DETOUR}: {policy.DETOUR_TEXT}" if policy.DETOUR else None
+    return ScriptedData(replay, events, env.solved[:n], env.detours[:n], detour)
 
 
+def dataset_info(data: ScriptedData, noise: float, detour_fraction: float) -> dict:
+    return {"explorer": "scripted", "noise": noise, "detour": data.detour, "detour_fraction": detour_fraction,
+            "detour_episodes": int(sum(data.detours)), "episodes": len(data.solved),
+            "solved_episodes": int(sum(data.solved))}
+
+
+# ------------------------------------------------------------------ scoring
 def context_changes(model, episode: dict) -> np.ndarray:
     """Bool ``(T,)``: Λ_t > 0 in any unit, deterministic gates, for one whole episode."""
     from thick_agents.world_model.gatel0rd import context_changed
@@ -64,36 +186,94 @@ def context_changes(model, episode: dict) -> np.ndarray:
     return context_changed(posts["gate"])[0].cpu().numpy()
 
 
-def score(changes: list[np.ndarray], pickups: list[np.ndarray], window: int = 1) -> dict:
-    hits, total, n_changes, n_steps = 0, 0, 0, 0
-    for ch, pk in zip(changes, pickups):
-        ch = ch.copy()
-        ch[0] = False  # the context is initialised at the first step, not changed
-        n_changes += int(ch[1:].sum())
-        n_steps += len(ch) - 1
-        for t in np.flatnonzero(pk):
+def _scorable(ch) -> np.ndarray:
+    ch = np.array(ch, bool)
+    ch[:1] = False  # the context is initialised at the first step, not changed
+    return ch
+
+
+def change_rate(changes: list[np.ndarray]) -> float:
+    """Fraction of scorable steps (all but each episode's step 0) with a context change."""
+    n_changes = sum(int(_scorable(ch).sum()) for ch in changes)
+    n_steps = sum(max(len(ch) - 1, 0) for ch in changes)
+    return n_changes / max(n_steps, 1)
+
+
+def event_windows(marks: np.ndarray, window: int = 1):
+    """Per event t in ``marks``: the slice bounds ``(lo, hi)`` of its scorable window
+    ``[max(t - window, 1), min(t + window, T - 1)]``."""
+    for t in np.flatnonzero(marks):
+        yield max(t - window, 1), min(t + window + 1, len(marks))
+
+
+def _pct(x: float, n: int) -> float:
+    return round(100.0 * x / max(n, 1), 1)
+
+
+def score(changes: list[np.ndarray], marks: list[np.ndarray], window: int = 1, kind: str = "pickup") -> dict:
+    """``{kind}_change_pct`` (% of events with a change in their window), ``{kind}s`` (the
+    number of events), ``{kind}_chance_pct`` (the same for random changes at rate
+    ``change_rate``, exact per event) and ``change_rate`` (rounded to 4 digits)."""
+    p = change_rate(changes)
+    hits, chance, total = 0, 0.0, 0
+    for ch, mk in zip(changes, marks, strict=True):
+        if len(ch) != len(mk):
+            raise ValueError(f"changes ({len(ch)} steps) and events ({len(mk)} steps) of an episode differ")
+        ch = _scorable(ch)
+        for lo, hi in event_windows(mk, window):
             total += 1
-            hits += bool(ch[max(t - window, 1): t + window + 1].any())
-    return {"pickup_change_pct": round(100.0 * hits / max(total, 1), 1), "pickups": total,
-            "change_rate": round(n_changes / max(n_steps, 1), 4)}
+            hits += bool(ch[lo:hi].any())
+            chance += 1.0 - (1.0 - p) ** (hi - lo)
+    return {f"{kind}_change_pct": _pct(hits, total), f"{kind}s": total,
+            f"{kind}_chance_pct": _pct(chance, total), "change_rate": round(p, 4)}
 
 
-def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: int = 300, noise: float = 0.2,
-        preset: str = "cpu-small", seed: int = 0, device: str = "auto", progress: bool = False, **overrides) -> dict:
+def score_events(changes: list[np.ndarray], events: dict[str, list[np.ndarray]], table2_event: str = "pickup",
+                 window: int = 1) -> dict:
+    """:func:`score` for every kind of ``events``, plus ``table2_event``, ``table2_pct``
+    and ``chance_pct`` (those of ``table2_event``)."""
+    out: dict = {}
+    for kind, marks in events.items():
+        out.update(score(changes, marks, window, kind))
+    out.update(table2_event=table2_event, table2_pct=out[f"{table2_event}_change_pct"],
+               chance_pct=out[f"{table2_event}_chance_pct"])
+    return out
+
+
+def events_info(result: dict, kinds: dict[str, EventKind]) -> dict:
+    return {k: {"what": kind.what, "count": result[f"{k}s"], "change_pct": result[f"{k}_change_pct"],
+                "chance_pct": result[f"{k}_chance_pct"]} for k, kind in kinds.items()}
+
+
+# ------------------------------------------------------------------ benchmark
+def train_world_model(cfg, replay, updates: int, device: str, progress: bool):
     from tqdm import tqdm
 
     from thick_agents.world_model.thick_world_model import ThickWorldModel
 
-    torch.manual_seed(seed)
-    cfg = load_preset(preset, **overrides)
-    start = time.perf_counter()
-    replay, pickups = collect_scripted(env_id, steps, noise, seed, cfg.image_size)
     replay.seq_len, replay.batch_size, replay.prioritize_ends = cfg.seq_len, cfg.batch_size, cfg.prioritize_ends
     n_actions = replay.episodes[0]["action"].shape[-1]
     model = ThickWorldModel(cfg, n_actions, True, get_device(device))
     for _ in tqdm(range(updates), desc="world model", disable=not progress):
         model.train_step(replay.sample())
-    changes = [context_changes(model, ep) for ep in replay.episodes]
-    return {"env": env_id, **score(changes, pickups), "updates": updates, "dataset_steps": len(replay),
-            "episodes": replay.num_episodes, "noise": noise, "preset": preset,
+    return model
+
+
+def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: int = 300, noise: float = 0.2,
+        preset: str = "cpu-small", seed: int = 0, device: str = "auto", progress: bool = False,
+        detour_fraction: float = 0.5, **overrides) -> dict:
+    """The benchmark (see the module docstring); ``overrides``: preset fields."""
+    kinds = task_events(env_id)
+    torch.manual_seed(seed)
+    cfg = load_preset(preset, **overrides)
+    start = time.perf_counter()
+    data = collect_scripted(env_id, steps, noise, seed, cfg.image_size, detour_fraction)
+    if not data.replay.num_episodes:
+        raise ValueError(f"no episode finished within {steps} steps; collect more steps")
+    model = train_world_model(cfg, data.replay, updates, device, progress)
+    changes = [context_changes(model, ep) for ep in data.replay.episodes]
+    result = score_events(changes, data.events, TABLE2_EVENT.get(env_id, "pickup"))
+    return {"env": env_id, **result, "events": events_info(result, kinds), "updates": updates,
+            "dataset_steps": len(data.replay), "episodes": data.replay.num_episodes, "noise": noise,
+            "preset": preset, "dataset": dataset_info(data, noise, detour_fraction),
             "seconds": round(time.perf_counter() - start, 1)}

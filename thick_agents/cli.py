@@ -159,12 +159,22 @@ def _build_parser() -> argparse.ArgumentParser:
     bup.add_argument("--learn-steps", type=int, default=50, help="env steps of learn() timed end to end")
     bup.add_argument("--device", default="auto")
     bup.add_argument("--json", action="store_true", help="print one JSON object")
-    bctx = bench_sub.add_parser("contexts", help="context changes at item pickups (paper Table 2)")
+    bctx = bench_sub.add_parser(
+        "contexts", help="context changes at the task-relevant events t* (item pickups; EscapeRoom: in front of "
+                         "the boulder), against chance (paper Table 2)",
+        description="Train a THICK world model on scripted data and report the % of events t* with a context "
+                    "change within ±1 step (table2_pct; EscapeRoom: the boulder event, pickups too), the chance "
+                    "level of random changes at the measured change rate (chance_pct), the events and the "
+                    "dataset's mix.")
     bctx.add_argument("--env", default="thick/KeyRoom-Fixed-S5-v0", metavar="ID",
-                      help="a MiniHack task with a scripted policy (default KeyRoom-Fixed-S5)")
+                      help="thick/KeyRoom-Fixed-S5-v0 (default), thick/WaterCrossing-Ring-v0, "
+                           "thick/WandOfDeath-Advanced-v0 or thick/EscapeRoom-v0")
     bctx.add_argument("--steps", type=int, default=3000, help="dataset size in env steps (default 3000)")
     bctx.add_argument("--updates", type=int, default=300, help="world-model updates (default 300)")
     bctx.add_argument("--noise", type=float, default=0.2, help="random-action probability of the scripted policy")
+    bctx.add_argument("--detour-fraction", type=float, default=0.5,
+                      help="fraction of episodes in which the policy first tries the item's use without it, e.g. "
+                           "APPLY at the door before taking the key (default 0.5)")
     bctx.add_argument("--preset", default="cpu-small")
     _run_options(bctx, "print one JSON object (no progress bar)")
     bpl = bench_sub.add_parser("plan", help="seconds per executed action, PlaNet vs THICK PlaNet")
@@ -344,12 +354,19 @@ def _bench_contexts(args) -> int:
     from thick_agents.train_world_model import parse_overrides
 
     result = run(args.env, args.steps, args.updates, args.noise, args.preset, args.seed, args.device,
-                 progress=not args.json, **parse_overrides(args.overrides))
-    print(json.dumps(result) if args.json else
-          f"{result['env']}: {result['pickup_change_pct']:.1f} % of {result['pickups']} pickups with a context "
-          f"change within ±1 step; change rate {result['change_rate']:.3f} ({result['updates']} updates, "
-          f"{result['dataset_steps']} steps)")
+                 progress=not args.json, detour_fraction=args.detour_fraction, **parse_overrides(args.overrides))
+    print(json.dumps(result) if args.json else _contexts_summary(result))
     return 0
+
+
+def _contexts_summary(result: dict) -> str:
+    events = "; ".join(f"{kind}{' (Table 2)' if kind == result['table2_event'] else ''}: {e['change_pct']:.1f} % "
+                       f"of {e['count']} with a context change within ±1 step (chance {e['chance_pct']:.1f} %)"
+                       for kind, e in result["events"].items())
+    d = result["dataset"]
+    return (f"{result['env']}: {events}; change rate {result['change_rate']:.3f} ({result['updates']} updates, "
+            f"{result['dataset_steps']} steps, {d['solved_episodes']}/{d['episodes']} episodes solved, "
+            f"{d['detour_episodes']} with the detour)")
 
 
 def _bench_update(args) -> int:

@@ -26,13 +26,26 @@ API
 ---
 * :func:`make_scripted_policy` ``(env_id, noise=0.0, seed=None, **options)`` ->
   a :class:`ScriptedPolicy`; an unknown id raises ``ValueError`` listing the
-  supported ones. ``options`` go to the task's policy (KeyRoom: ``prefer_diagonal``).
+  supported ones. ``options`` go to the task's policy (KeyRoom: ``prefer_diagonal``;
+  each task's detour flag, see below).
 * ``policy(obs, env) -> int``: with probability ``noise`` a uniformly random action of
   ``env.action_space`` (drawn from the policy's own ``numpy`` generator seeded with
   ``seed``), else the scripted one; ``policy.last_random`` tells which it was.
 * ``policy.act(ps) -> int``: the scripted action for a privileged state (no noise).
 * ``policy.reset()``: call at the start of an episode (clears per-episode state;
   the random generator is not reseeded).
+* Detours (off by default; for datasets in which the task item visibly matters): each
+  policy has one bool option, named by its class attribute ``DETOUR`` (described by
+  ``DETOUR_TEXT``), that makes an episode first try the later use of the item without
+  it. It may be set between episodes (``setattr(policy, policy.DETOUR, True)``):
+
+  - KeyRoom ``door_first``: walk next to the closed door (exploring until it is seen)
+    and APPLY there twice (no effect without the key), then fetch the key.
+  - EscapeRoom ``door_first``: the same at the locked door, before ring and key.
+  - WaterCrossing ``shore_first``: walk to the nearest shore cell (next to the river,
+    without entering it), then fetch the ring.
+  - WandOfDeath ``zap_first``: ZAP twice (no effect without the wand) from a cell in
+    line with the minotaur (the start cell is one), then fetch the wand.
 
 Scripts (each step, from the current privileged state):
 
@@ -58,8 +71,9 @@ When no plan applies (e.g. an unsolvable state), the policies step through water
 (falling in and crawling out somewhere near) or, at last, take a random move.
 
 Helpers used by the scripts and tests: :func:`step_towards` (first move of a shortest
-4-connected path on the privileged map) and :func:`explore` (towards the nearest cell
-next to unseen space). Moves are ``N, E, S, W = 0, 1, 2, 3`` in every task.
+4-connected path on the privileged map), :func:`explore` (towards the nearest cell
+next to unseen space) and :func:`push_cells` (the cells from which a push moves a
+boulder into water). Moves are ``N, E, S, W = 0, 1, 2, 3`` in every task.
 """
 from __future__ import annotations
 
@@ -183,12 +197,34 @@ def _go(ps, targets, water_fallback: bool = True) -> int | None:
     return a
 
 
+def push_cells(ps: dict[str, Any]) -> dict[tuple[int, int], int]:
+    """Cells "behind" a boulder from which a push moves it into adjacent water:
+    ``{cell: move}`` with the move (N/E/S/W) that pushes. Walkability without
+    levitation (a levitating hero has no leverage to push boulders)."""
+    water = set(map(tuple, ps["water"]))
+    ok = walkable(ps, levitating=False)
+    behind: dict[tuple[int, int], int] = {}
+    for bx, by in _cells_with(ps, "boulder"):
+        for a, (dx, dy) in MOVES.items():
+            if (bx + dx, by + dy) in water and ok((bx - dx, by - dy)):
+                behind[(bx - dx, by - dy)] = a
+    return behind
+
+
+def _door_cells(ps) -> list[tuple[int, int]]:
+    """The 8 neighbours of the first closed door."""
+    dx, dy = ps["closed_doors"][0]
+    return [(dx + i, dy + j) for i, j in _NEIGHBOURS8]
+
+
 # ------------------------------------------------------------------ policies
 class ScriptedPolicy:
     """Base class: ``policy(obs, env)`` with epsilon-random noise around :meth:`act`."""
 
     ENV_ID: str = ""
     ACTIONS: tuple[str, ...] = ("N", "E", "S", "W")
+    DETOUR: str = ""  # name of the bool attribute that switches the task's detour on
+    DETOUR_TEXT: str = ""  # what the detour does
 
     def __init__(self, noise: float = 0.0, seed: int | None = None):
         noise = float(noise)
@@ -206,6 +242,7 @@ class ScriptedPolicy:
         """Start of a new episode (the scripts are stateless re-planners; subclasses
         with per-episode state override this)."""
         self.last_random = False
+        self._detour_done = 0  # detour actions taken this episode
 
     def __call__(self, obs: Any, env: Any) -> int:
         u = env.unwrapped
@@ -233,37 +270,60 @@ class ScriptedPolicy:
 
 
 class KeyRoomPolicy(ScriptedPolicy):
-    """thick/KeyRoom-Fixed-S5-v0: key -> APPLY next to the door -> staircase."""
+    """thick/KeyRoom-Fixed-S5-v0: key -> APPLY next to the door -> staircase.
+    ``door_first``: first APPLY twice next to the door without the key."""
 
     ENV_ID = "thick/KeyRoom-Fixed-S5-v0"
     ACTIONS = ("N", "E", "S", "W", "PICKUP", "APPLY")
+    DETOUR = "door_first"
+    DETOUR_TEXT = "walk next to the closed door and APPLY there twice (no effect without the key), then fetch the key"
+    DOOR_APPLIES = 2
 
-    def __init__(self, noise: float = 0.0, seed: int | None = None, prefer_diagonal: bool = False):
-        self.prefer_diagonal = bool(prefer_diagonal)
+    def __init__(self, noise: float = 0.0, seed: int | None = None, prefer_diagonal: bool = False,
+                 door_first: bool = False):
+        self.prefer_diagonal, self.door_first = bool(prefer_diagonal), bool(door_first)
         super().__init__(noise, seed)
 
+    def _door(self, ps) -> int | None:
+        """APPLY next to the closed door (only diagonally with ``prefer_diagonal``, while
+        such a neighbour is reachable), else a move towards it; None if no door is known
+        or none of its neighbours is reachable."""
+        if not ps["closed_doors"]:
+            return None
+        (ax, ay), (dx, dy) = ps["agent"], ps["closed_doors"][0]
+        adjacent = max(abs(ax - dx), abs(ay - dy)) == 1
+        diagonal = adjacent and ax != dx and ay != dy
+        if adjacent and (diagonal or not self.prefer_diagonal):
+            return self._index("APPLY")
+        cells = _door_cells(ps)
+        if self.prefer_diagonal:
+            cells = [c for c in cells if c[0] != dx and c[1] != dy]
+        a = step_towards(ps, cells)
+        if a is None and adjacent:  # no diagonal neighbour reachable: any neighbour will do
+            a = self._index("APPLY")
+        return a
+
+    def _detour(self, ps) -> int | None:
+        """door_first: explore until the door is seen, then go there and APPLY."""
+        if not self.door_first or self._detour_done >= self.DOOR_APPLIES:
+            return None
+        a = self._door(ps) if ps["closed_doors"] else explore(ps)
+        self._detour_done += a == self._index("APPLY")
+        return a
+
     def _act(self, ps):
-        ax, ay = ps["agent"]
         if not _carries(ps, "key"):
+            a = self._detour(ps)
+            if a is not None:
+                return a
             if "key" in ps["here"]:
                 return self._index("PICKUP")
             keys = _cells_with(ps, "key")
             a = step_towards(ps, keys) if keys else None
             return a if a is not None else explore(ps)
-        if ps["closed_doors"]:
-            dx, dy = ps["closed_doors"][0]
-            adjacent = max(abs(ax - dx), abs(ay - dy)) == 1
-            diagonal = adjacent and ax != dx and ay != dy
-            if adjacent and (diagonal or not self.prefer_diagonal):
-                return self._index("APPLY")
-            cells = [(dx + i, dy + j) for i, j in _NEIGHBOURS8]
-            if self.prefer_diagonal:
-                cells = [c for c in cells if c[0] != dx and c[1] != dy]
-            a = step_towards(ps, cells)
-            if a is not None:
-                return a
-            if adjacent:  # no diagonal neighbour reachable: any neighbour will do
-                return self._index("APPLY")
+        a = self._door(ps)
+        if a is not None:
+            return a
         if ps["stairs_down"]:
             a = step_towards(ps, ps["stairs_down"])
             if a is not None:
@@ -279,9 +339,30 @@ class WaterCrossingPolicy(ScriptedPolicy):
 
     ENV_ID = "thick/WaterCrossing-Ring-v0"
     ACTIONS = ("N", "E", "S", "W", "PICKUP")
+    DETOUR = "shore_first"
+    DETOUR_TEXT = "walk to the nearest shore cell (next to the river, without entering it), then fetch the ring"
+
+    def __init__(self, noise: float = 0.0, seed: int | None = None, shore_first: bool = False):
+        self.shore_first = bool(shore_first)
+        super().__init__(noise, seed)
+
+    def _detour(self, ps) -> int | None:
+        """shore_first: a move towards the nearest land cell next to water (once)."""
+        if not self.shore_first or self._detour_done:
+            return None
+        ok, water = walkable(ps, levitating=False), set(map(tuple, ps["water"]))
+        shore = {(x + dx, y + dy) for x, y in water for dx, dy in MOVES.values()}
+        shore = {c for c in shore - water if ok(c)}
+        if tuple(ps["agent"]) in shore:
+            self._detour_done = 1
+            return None
+        return step_towards(ps, shore, levitating=False)
 
     def _act(self, ps):
         if not _carries(ps, "ring"):
+            a = self._detour(ps)
+            if a is not None:
+                return a
             if "ring" in ps["here"]:
                 return self._index("PICKUP")
             rings = _cells_with(ps, "ring")
@@ -296,6 +377,14 @@ class WandOfDeathPolicy(ScriptedPolicy):
     ENV_ID = "thick/WandOfDeath-Advanced-v0"
     ACTIONS = ("N", "E", "S", "W", "PICKUP", "ZAP")
     MIN_ZAP_DIST = 3  # from the sleeping minotaur at (10,1): zap from x <= 7
+    DETOUR = "zap_first"
+    DETOUR_TEXT = ("ZAP twice (no effect without the wand) from a cell in line with the minotaur "
+                   "(the start cell is one), then fetch the wand")
+    DETOUR_ZAPS = 2
+
+    def __init__(self, noise: float = 0.0, seed: int | None = None, zap_first: bool = False):
+        self.zap_first = bool(zap_first)
+        super().__init__(noise, seed)
 
     def _in_line(self, ps, target) -> int | None:
         """Move index d such that ``target`` lies MIN_ZAP_DIST+ cells from the agent in
@@ -319,22 +408,33 @@ class WandOfDeathPolicy(ScriptedPolicy):
                     return d
             return self._index("PICKUP")  # cancels the zap (costs a charge, no harm)
         if not _carries(ps, "wand"):
+            a = self._detour(ps, minotaurs)
+            if a is not None:
+                return a
             if "wand" in ps["here"]:
                 return self._index("PICKUP")
             return step_towards(ps, _cells_with(ps, "wand"))
         if minotaurs:
-            if any(self._in_line(ps, m) is not None for m in minotaurs):
-                return self._index("ZAP")
-            ok = walkable(ps)
-            grid = ps["map"]
-            cells = [(x, y) for y in range(len(grid)) for x in range(len(grid[y])) if ok((x, y))]
-            spots = []
-            for c in cells:
-                probe = dict(ps, agent=c)
-                if any(self._in_line(probe, m) is not None for m in minotaurs):
-                    spots.append(c)
-            return step_towards(ps, spots)
+            return self._zap(ps, minotaurs)
         return step_towards(ps, ps["stairs_down"])
+
+    def _zap(self, ps, minotaurs) -> int | None:
+        """ZAP when in line with a minotaur, else a move towards the nearest such cell."""
+        if any(self._in_line(ps, m) is not None for m in minotaurs):
+            return self._index("ZAP")
+        ok = walkable(ps)
+        grid = ps["map"]
+        cells = [(x, y) for y in range(len(grid)) for x in range(len(grid[y])) if ok((x, y))]
+        spots = [c for c in cells if any(self._in_line(dict(ps, agent=c), m) is not None for m in minotaurs)]
+        return step_towards(ps, spots)
+
+    def _detour(self, ps, minotaurs) -> int | None:
+        """zap_first: ZAP (without the wand) from a cell in line with the minotaur."""
+        if not self.zap_first or self._detour_done >= self.DETOUR_ZAPS or not minotaurs:
+            return None
+        a = self._zap(ps, minotaurs)
+        self._detour_done += a == self._index("ZAP")
+        return a
 
 
 class EscapeRoomPolicy(ScriptedPolicy):
@@ -343,21 +443,32 @@ class EscapeRoomPolicy(ScriptedPolicy):
 
     ENV_ID = "thick/EscapeRoom-v0"
     ACTIONS = ("N", "E", "S", "W", "PICKUP", "APPLY")
+    DETOUR = "door_first"
+    DETOUR_TEXT = ("walk next to the locked door and APPLY there twice (no effect without the key), "
+                   "then fetch ring and key")
+    DOOR_APPLIES = 2
     # The key's cell in levels/escape_room.des. Premapping shows terrain and boulders
     # but no objects: the key is unseen until the agent is in the top corridor. Once
     # seen, NetHack's map memory (hence ``ps["items"]``) tracks it.
     KEY_START = (5, 1)
 
+    def __init__(self, noise: float = 0.0, seed: int | None = None, door_first: bool = False):
+        self.door_first = bool(door_first)
+        super().__init__(noise, seed)
+
+    def _detour(self, ps) -> int | None:
+        """door_first: go next to the door and APPLY (without the key)."""
+        if not self.door_first or self._detour_done >= self.DOOR_APPLIES:
+            return None
+        if tuple(ps["agent"]) in _door_cells(ps):
+            self._detour_done += 1
+            return self._index("APPLY")
+        return step_towards(ps, _door_cells(ps))
+
     def _push_plan(self, ps) -> int | None:
         """Push a boulder into adjacent water: go to the cell behind it, then move."""
-        water = set(map(tuple, ps["water"]))
-        ok = walkable(ps, levitating=False)
         agent = tuple(ps["agent"])
-        behind: dict[tuple[int, int], int] = {}
-        for bx, by in _cells_with(ps, "boulder"):
-            for a, (dx, dy) in MOVES.items():
-                if (bx + dx, by + dy) in water and ok((bx - dx, by - dy)):
-                    behind[(bx - dx, by - dy)] = a
+        behind = push_cells(ps)
         if agent in behind:
             return behind[agent]
         return step_towards(ps, behind, levitating=False) if behind else None
@@ -366,15 +477,17 @@ class EscapeRoomPolicy(ScriptedPolicy):
         agent = tuple(ps["agent"])
         if not ps["closed_doors"]:
             return _go(ps, ps["stairs_down"])
-        door = tuple(ps["closed_doors"][0])
         if _carries(ps, "key"):
-            cells = [(door[0] + i, door[1] + j) for i, j in _NEIGHBOURS8]
+            cells = _door_cells(ps)
             if agent in cells:
                 return self._index("APPLY")
             a = step_towards(ps, cells)
             if a is None and not ps["levitating"]:
                 a = self._push_plan(ps)
             return a if a is not None else _go(ps, cells)
+        a = self._detour(ps)
+        if a is not None:
+            return a
         if "key" in ps["here"]:
             return self._index("PICKUP")
         keys = _cells_with(ps, "key")
@@ -401,7 +514,8 @@ def make_scripted_policy(env_id: str, noise: float = 0.0, seed: int | None = Non
 
     ``noise``: probability of a uniformly random action instead of the scripted one at
     each call; ``seed``: seed of the policy's random generator (noise and tie-breaking
-    fallbacks); ``options``: task-specific (KeyRoom: ``prefer_diagonal``).
+    fallbacks); ``options``: task-specific (KeyRoom: ``prefer_diagonal``; the detour
+    flag named by the class's ``DETOUR``: ``door_first``, ``shore_first``, ``zap_first``).
     Raises ValueError for an id without a scripted policy."""
     cls = _POLICIES.get(env_id)
     if cls is None:
@@ -412,5 +526,5 @@ def make_scripted_policy(env_id: str, noise: float = 0.0, seed: int | None = Non
 __all__ = [
     "ESCAPE_ROOM_SOLUTION", "MOVES", "N", "E", "S", "W", "SUPPORTED_IDS", "EscapeRoomPolicy", "KeyRoomPolicy",
     "ScriptedPolicy", "WandOfDeathPolicy", "WaterCrossingPolicy", "explore", "make_scripted_policy",
-    "step_towards", "walkable",
+    "push_cells", "step_towards", "walkable",
 ]

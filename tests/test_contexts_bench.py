@@ -1,0 +1,145 @@
+"""``thick bench contexts`` (benchmarks/contexts_bench.py, paper Table 2): the scoring on
+hand-made change masks, the events recorded on real MiniHack episodes, the KeyRoom
+door-first detour and the JSON contract of ``run``."""
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs  # noqa: F401  (registers the thick/ tasks)
+from benchmarks.contexts_bench import RecordEvents, run, score, score_events, task_events
+from envs.minihack.scripted import make_scripted_policy
+
+KEYROOM, ESCAPE = "thick/KeyRoom-Fixed-S5-v0", "thick/EscapeRoom-v0"
+
+
+def _masks(length: int, *steps: int) -> np.ndarray:
+    m = np.zeros(length, bool)
+    m[list(steps)] = True
+    return m
+
+
+# Episode A: 6 steps, changes at 0 (not scorable), 2 and 5; episode B: 4 steps, a change
+# at 0 only. Scorable steps 5 + 3 = 8 with 2 changes: p = 0.25.
+CHANGES = [_masks(6, 0, 2, 5), _masks(4, 0)]
+PICKUPS = [_masks(6, 1, 4), _masks(4, 1, 3)]
+BOULDERS = [_masks(6, 4), _masks(4)]
+
+
+def test_score_and_chance_by_hand():
+    # pickups: A1 window {1,2} hit, w=2; A4 {3,4,5} hit, w=3; B1 {1,2} miss (the change at
+    # step 0 does not count), w=2; B3 {2,3} miss, w=2 (the episode ends at 3).
+    chance = (3 * (1 - 0.75 ** 2) + (1 - 0.75 ** 3)) / 4
+    assert score(CHANGES, PICKUPS) == {"pickup_change_pct": 50.0, "pickups": 4,
+                                       "pickup_chance_pct": round(100 * chance, 1), "change_rate": 0.25}
+    assert round(100 * chance, 1) == 47.3
+
+
+def test_score_events_reports_every_kind_and_the_table2_one():
+    out = score_events(CHANGES, {"pickup": PICKUPS, "boulder": BOULDERS}, table2_event="boulder")
+    assert out["boulder_change_pct"] == 100.0 and out["boulders"] == 1
+    assert out["boulder_chance_pct"] == 57.8  # 1 - 0.75^3, window {3,4,5}
+    assert out["pickup_change_pct"] == 50.0 and out["pickup_chance_pct"] == 47.3
+    assert (out["table2_event"], out["table2_pct"], out["chance_pct"]) == ("boulder", 100.0, 57.8)
+
+
+def test_trivial_models_score_no_better_than_chance():
+    always = [np.ones(6, bool), np.ones(4, bool)]
+    out = score_events(always, {"pickup": PICKUPS})
+    assert out["table2_pct"] == out["chance_pct"] == 100.0 and out["change_rate"] == 1.0
+    never = [np.zeros(6, bool), np.zeros(4, bool)]
+    out = score_events(never, {"pickup": PICKUPS})
+    assert out["table2_pct"] == out["chance_pct"] == 0.0 and out["change_rate"] == 0.0
+
+
+def test_score_rejects_misaligned_episodes():
+    with pytest.raises(ValueError, match="differ"):
+        score([np.zeros(5, bool)], [np.zeros(6, bool)])
+
+
+def _episode(env_id: str, seed: int = 0, detour_fraction: float = 0.0):
+    """One noise-free scripted episode through RecordEvents -> (wrapper, actions, infos,
+    privileged states); index t of infos/states is after step t (0: the reset)."""
+    policy = make_scripted_policy(env_id, noise=0.0, seed=seed)
+    env = RecordEvents(gym.make(env_id, image_size=16), policy, task_events(env_id), detour_fraction, seed)
+    obs, info = env.reset(seed=seed)
+    actions, infos, states = [None], [info], [env.unwrapped.privileged_state()]
+    try:
+        for _ in range(400):
+            actions.append(policy.ACTIONS[policy(obs, env)])
+            obs, _, terminated, truncated, info = env.step(policy.ACTIONS.index(actions[-1]))
+            infos.append(info)
+            states.append(env.unwrapped.privileged_state())
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
+    return env, actions, infos, states
+
+
+def test_keyroom_pickup_event_and_door_first_detour():
+    env, actions, infos, _ = _episode(KEYROOM)
+    picked = [t for t, i in enumerate(infos) if i["item_picked_up"]]
+    assert picked and np.flatnonzero(env.events[0]["pickup"]).tolist() == picked
+    assert env.solved == [True] and env.detours == [False]
+
+    env, actions, infos, states = _episode(KEYROOM, detour_fraction=1.0)
+    assert env.detours == [True] and env.solved == [True]
+    pickup = next(t for t, i in enumerate(infos) if i["item_picked_up"])
+    applies = [t for t in range(1, pickup) if actions[t] == "APPLY"]
+    assert len(applies) == 2
+    for t in applies:  # next to the (still closed) door, without the key
+        before = states[t - 1]
+        (ax, ay), (dx, dy) = before["agent"], before["closed_doors"][0]
+        assert max(abs(ax - dx), abs(ay - dy)) == 1 and not before["inventory"]
+        assert states[t]["closed_doors"] == before["closed_doors"]
+
+
+def test_escape_room_boulder_event_precedes_the_push():
+    env, actions, infos, states = _episode(ESCAPE)
+    assert env.solved == [True]
+    boulders = np.flatnonzero(env.events[0]["boulder"]).tolist()
+    assert boulders
+
+    def boulder_cells(ps):
+        return sorted(p for d, p in ps["items"] if "boulder" in d)
+
+    for t in boulders:
+        assert not states[t]["levitating"]
+        assert boulder_cells(states[t + 1]) != boulder_cells(states[t])  # the next step pushes it
+    assert np.flatnonzero(env.events[0]["pickup"]).tolist() == [t for t, i in enumerate(infos)
+                                                                 if i["item_picked_up"]]
+
+
+OLD_KEYS = {"env": str, "pickup_change_pct": float, "pickups": int, "change_rate": float, "updates": int,
+            "dataset_steps": int, "episodes": int, "noise": float, "preset": str, "seconds": float}
+NEW_KEYS = {"chance_pct": float, "pickup_chance_pct": float, "table2_event": str, "table2_pct": float,
+            "events": dict, "dataset": dict, "boulder_change_pct": float, "boulders": int,
+            "boulder_chance_pct": float}
+
+
+def test_run_json_contract():
+    from thick_agents.cli import _contexts_summary
+
+    result = run(ESCAPE, steps=150, updates=2, device="cpu", batch_size=2, seq_len=8)
+    for key, kind in {**OLD_KEYS, **NEW_KEYS}.items():
+        assert isinstance(result[key], kind), (key, result[key])
+    assert result["table2_event"] == "boulder"
+    assert (result["table2_pct"], result["chance_pct"]) == (result["boulder_change_pct"],
+                                                            result["boulder_chance_pct"])
+    assert set(result["events"]) == {"pickup", "boulder"}
+    for kind, e in result["events"].items():
+        assert isinstance(e["what"], str) and e["what"]
+        assert e["count"] == result[f"{kind}s"] and e["change_pct"] == result[f"{kind}_change_pct"]
+        assert e["chance_pct"] == result[f"{kind}_chance_pct"]
+    d = result["dataset"]
+    assert (d["explorer"], d["noise"], d["detour_fraction"]) == ("scripted", 0.2, 0.5)
+    assert d["detour"].startswith("door_first: ") and d["episodes"] == result["episodes"] >= 1
+    assert 0 <= d["solved_episodes"] <= d["episodes"] and 0 <= d["detour_episodes"] <= d["episodes"]
+    assert "boulder (Table 2)" in _contexts_summary(result)
+
+
+def test_cli_parses_detour_fraction():
+    from thick_agents.cli import _build_parser
+
+    args = _build_parser().parse_args(["bench", "contexts", "--env", ESCAPE, "--detour-fraction", "0.25"])
+    assert (args.env, args.detour_fraction) == (ESCAPE, 0.25)
