@@ -5,8 +5,12 @@
 - THICK PlaNet on the switch world (the model of ``test_world_model_learning``, trained once per
   session): it sets a subgoal at the first step, the subgoal is a switch cell (the state before
   a context change), the agent walks there, and it replans right after the context changes --
-  not before, and not while the inhibition I is running (when this test was written: subgoal
-  cell 3, reached at the 2nd step, a press at age 3 then every 3 steps, each replanned);
+  not before, and not while the inhibition I is running. The presses are the test's: once on
+  its subgoal the agent has no reason to press (reward 0, and with the release's similarity an
+  imagined press scores no higher than standing still). An earlier version left the presses
+  to the agent. With the cosine of log-probabilities (``subgoal_similarity: log_probs``) this
+  model scores staying and pressing in place above walking to the subgoal (Eq. 23 over 6
+  steps, κ = 0.5, from cell 1: all-PRESS 2.86, all-LEFT 2.69), and the agent never left cell 1;
 - PlaNet trained offline on a sticky-random dataset of the corridor beats a random policy;
 - ``set_planner`` rejects unknown settings.
 """
@@ -49,7 +53,8 @@ def test_imagined_returns_with_continuation_stop_counting_after_a_predicted_term
     from thick_agents.world_model import ThickWorldModel
 
     torch.manual_seed(1)
-    wm = ThickWorldModel(load_preset("cpu-small", **{**sw.SMALL, "predict_discount": True}), action_dim=3).eval()
+    wm = ThickWorldModel(load_preset("cpu-small", **{**sw.SMALL, "predict_discount": True, "gate_noise_always": False}),
+                         action_dim=3).eval()     # deterministic gates: the literal loop below uses none
     B, N, H = 1, 3, 4
     start = {k: v + 0.3 * torch.randn_like(v) for k, v in wm.rssm.initial(B).items()}
     actions = torch.nn.functional.one_hot(torch.randint(3, (B, N, H)), 3).float()
@@ -85,35 +90,49 @@ def _subgoal_cell(agent, event) -> int:
     return int(sw.agent_cell(image, sw.N_CELLS)[0])
 
 
+def _drive(agent, env, obs, state, action: int):
+    """Step ``env`` with ``action`` chosen by the test and filter it in the agent as its own
+    previous action (the recurrent state is ``(h, c, z, a_{t-1}, goal_logits, age, has_goal)``).
+    Returns ``(obs, state, info, age before the step, replanned)``."""
+    obs, _, _, _, info = env.step(action)
+    state = state[:3] + (np.eye(3, dtype=np.float32)[[action]],) + state[4:]
+    age, n = int(state[5][0]), len(agent.policy.subgoal_log)
+    _, state = agent.predict(obs[None], state, np.zeros(1, bool), deterministic=True)
+    return obs, state, info, age, len(agent.policy.subgoal_log) > n
+
+
 def test_thick_planet_sets_reaches_and_replans_subgoals(thick_planet):
     """From cell 1 the agent plans a subgoal at t = 0 (a switch cell: the state before a context
-    change), walks there, presses (the subgoal-guided CEM alone chooses this: reward is 0), and
-    replans exactly when the context changes with the subgoal at least I = 3 steps old."""
+    change) and walks there (the subgoal-guided CEM alone chooses this: reward is 0). Then the
+    test presses the switch at chosen ages: the agent replans exactly when the context changes
+    with the subgoal at least I = 3 steps old, and not at a press while I is running."""
     agent, policy = thick_planet, thick_planet.policy
     policy.subgoal_log.clear()
-    env = sw.SwitchWorldEnv(sw.N_CELLS, max_steps=40, start=1)
+    env = sw.SwitchWorldEnv(sw.N_CELLS, max_steps=60, start=1)
     obs, _ = env.reset(seed=0)
     action, state = agent.predict(obs[None], None, np.ones(1, bool), deterministic=True)
     assert len(policy.subgoal_log) == 1, "no subgoal at the first step"
     goal_cell = _subgoal_cell(agent, policy.subgoal_log[0])
     assert goal_cell in (0, sw.N_CELLS - 1), f"subgoal decodes to cell {goal_cell}, not a switch"
-
-    steps = []                                                # (pos, flip, age before, replanned)
-    for _ in range(14):
+    walk = []
+    for _ in range(2):                                        # the agent's own actions
         obs, _, _, _, info = env.step(int(action[0]))
-        age, n = int(state[5][0]), len(policy.subgoal_log)
         action, state = agent.predict(obs[None], state, np.zeros(1, bool), deterministic=True)
-        steps.append((info["pos"], info["flip"], age, len(policy.subgoal_log) > n))
-    msg = f"goal cell {goal_cell}; steps (pos, flip, age, replanned): {steps}"
-    reached = [t for t, (pos, *_) in enumerate(steps) if pos == goal_cell]
-    assert reached and reached[0] <= 2, "the agent did not walk to its subgoal: " + msg
+        walk.append(info["pos"])
+    assert goal_cell in walk, f"the agent did not walk to its subgoal (cell {goal_cell}): {walk}"
+
+    # the test drives: wait (a move into the wall), press, ... from the switch the agent reached
+    env.x = goal_cell
+    wall = sw.LEFT if goal_cell == 0 else sw.RIGHT
     inhibit = agent.cfg.replan_inhibit
-    replans = [s for s in steps if s[3]]
-    due = [s for s in steps if s[1] and s[2] >= inhibit]      # context change, inhibition over
-    assert replans, "never replanned: " + msg
-    assert all(flip and age >= inhibit for _, flip, age, _ in replans), "replanned off a context change: " + msg
-    assert sum(s[3] for s in due) >= 0.75 * len(due), "missed context changes: " + msg
-    assert any(s[1] and s[2] < inhibit and not s[3] for s in steps), "inhibition not exercised: " + msg
+    steps = []                                                # (flip, age before the step, replanned)
+    for a in [wall] * inhibit + [sw.PRESS, sw.PRESS] + [wall] * inhibit + [sw.PRESS, wall]:
+        obs, state, info, age, replanned = _drive(agent, env, obs, state, a)
+        steps.append((info["flip"], age, replanned))
+    msg = f"goal cell {goal_cell}; steps (flip, age, replanned): {steps}"
+    assert all(r == (flip and age >= inhibit) for flip, age, r in steps), "replanned off a due context change: " + msg
+    assert sum(r for *_, r in steps) == 2, msg                # the two presses with an old subgoal
+    assert any(flip and age < inhibit and not r for flip, age, r in steps), "inhibition not exercised: " + msg
 
 
 def test_set_planner_rejects_unknown_settings(thick_planet):

@@ -143,6 +143,30 @@ def test_similarity_range_and_broadcast():
     assert torch.allclose(logit_cosine_similarity(a, goal), logit_cosine_similarity(a, b[:1].expand_as(b)))
 
 
+def test_release_similarity_hand_worked_and_uncertainty_scores_low():
+    """The release's Eq. 24: per categorical cos(softmax l, softmax l^goal), mean over categoricals."""
+    from thick_agents.planning.objectives import goal_similarity, prob_cosine_similarity
+
+    # categorical 1: p = (0.5, 0.5) vs goal (0.8, 0.2): cos = (0.4 + 0.1) / (√0.5 · √0.68)
+    # categorical 2: identical (0.9, 0.1): cos = 1
+    l = torch.log(torch.tensor([[[0.5, 0.5], [0.9, 0.1]]])) + 3.0
+    g = torch.log(torch.tensor([[[0.8, 0.2], [0.9, 0.1]]]))
+    c1 = 0.5 / (math.sqrt(0.5) * math.sqrt(0.68))
+    assert prob_cosine_similarity(l, g).item() == pytest.approx((c1 + 1.0) / 2, abs=1e-6)
+    # a flat imagined state against a confident goal: 1/sqrt(n) per categorical, below a near match
+    n = 8
+    goal = torch.full((1, 4, n), -20.0)
+    goal[..., 0] = 0.0
+    flat = torch.zeros(1, 4, n)
+    near = goal.clone()
+    near[..., 1] = -2.0
+    assert prob_cosine_similarity(flat, goal).item() == pytest.approx(1 / math.sqrt(n), abs=1e-4)
+    assert prob_cosine_similarity(near, goal) > prob_cosine_similarity(flat, goal)
+    assert goal_similarity("log_probs") is logit_cosine_similarity
+    with pytest.raises(ValueError, match="subgoal_similarity"):
+        goal_similarity("l2")
+
+
 def test_subgoal_return_eq23():
     r = torch.tensor([[1.0, 0.0, 2.0], [0.0, 0.0, 0.0]])
     s = torch.tensor([[0.5, 1.0, 0.0], [1.0, 1.0, 1.0]])

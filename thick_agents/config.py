@@ -52,7 +52,7 @@ class ThickConfig:
     sparsity_convention: str = "release"  # "release": (beta + 1) / C per unit-step (the authors' mean
                                       # over units, counted twice); "eq30": beta per unit-step (Eq. 30)
     target_change_rate: float = 0.1   # sparsity_scale auto: fraction of steps with a context change
-    sparsity_lr: float = 0.01         # sparsity_scale auto: step size on log beta per update
+    sparsity_lr: float = 0.003        # sparsity_scale auto: step size on log beta per update
     sparsity_init: float = 1.0        # sparsity_scale auto: beta at the first update
     pred_scale: float = 1.0           # beta^pred
     kl_scale: float = 1.0             # beta^KL
@@ -119,6 +119,8 @@ class ThickConfig:
     expl_noise: float = 0.3           # PlaNet's exploration while learning online: Gaussian std
                                       # (continuous) / random-action probability (discrete)
     long_horizon_scale: float = 0.025  # kappa
+    subgoal_similarity: str = "probs"  # Eq. 24's sim: "probs" per-categorical cosine of probabilities,
+                                      # averaged (release); "log_probs" cosine of flattened log-softmax
     mcts_simulations: int = 100
     mcts_discount: float = 0.997
 
@@ -141,7 +143,7 @@ class ThickConfig:
 
 _CHOICES = {"hl_action_loss": ("cce", "nll"), "image_size": (32, 64), "gate_input": ("embedding", "raw"),
             "gate_grad": ("exact", "surrogate"), "sparsity_convention": ("release", "eq30"),
-            "reward_transform": ("tanh", "identity")}
+            "reward_transform": ("tanh", "identity"), "subgoal_similarity": ("probs", "log_probs")}
 
 
 def _validate(cfg: "ThickConfig") -> None:
@@ -170,7 +172,7 @@ def _check_keys(d: dict, what: str) -> None:
 
 
 # The values that reproduce models saved before a field existed (checkpoints store their config).
-LEGACY_DEFAULTS = {"gate_noise_always": False, "gate_input": "raw", "gate_grad": "exact", "coarse_prior_layers": 0,
+LEGACY_DEFAULTS = {"subgoal_similarity": "log_probs", "gate_noise_always": False, "gate_input": "raw", "gate_grad": "exact", "coarse_prior_layers": 0,
                    "sparsity_convention": "eq30", "decoupled_weight_decay": False, "reward_transform": "identity"}
 
 

@@ -111,7 +111,7 @@ class PlanningAgent(WorldModelAgent):
                              f"needs {A}: was the dataset collected on another task?")
 
     PLANNER_KEYS: ClassVar[tuple[str, ...]] = (
-        "cem_horizon", "cem_candidates", "cem_top_k", "cem_iterations", "cem_continuation", "long_horizon_scale",
+        "cem_horizon", "cem_candidates", "cem_top_k", "cem_iterations", "cem_continuation", "long_horizon_scale", "subgoal_similarity",
         "mcts_simulations", "mcts_discount", "replan_inhibit", "expl_noise")
 
     def set_planner(self, **settings) -> None:

@@ -24,7 +24,7 @@ import torch
 
 from thick_agents.planning.cem import cem_plan
 from thick_agents.planning.mcts import Expansion, mcts_search
-from thick_agents.planning.objectives import logit_cosine_similarity, subgoal_return
+from thick_agents.planning.objectives import goal_similarity, subgoal_return
 from thick_agents.world_model.abstract import abstract_step_all
 from thick_agents.world_model.gatel0rd import context_changed
 
@@ -33,7 +33,8 @@ __all__ = ["FlatMPC", "SubgoalMPC", "SubgoalState", "imagined_returns"]
 
 @torch.no_grad()
 def imagined_returns(wm, start: dict, actions: torch.Tensor, goal_logits: torch.Tensor | None = None,
-                     kappa: float = 0.0, sample: bool = True, continuation: bool = False) -> torch.Tensor:
+                     kappa: float = 0.0, sample: bool = True, continuation: bool = False,
+                     similarity: str = "probs") -> torch.Tensor:
     """Score B x N candidate action sequences in one batched prior roll-out.
 
     ``start``: posterior state ``{c, h, z}`` of ``(B, ...)``; ``actions (B, N, H, A)`` model
@@ -42,7 +43,9 @@ def imagined_returns(wm, start: dict, actions: torch.Tensor, goal_logits: torch.
     z_{t'} from the prior (PlaNet) or take its mode (deterministic, for tests). ``continuation``
     (models with a discount head; not in the paper, whose Sawyer tasks never end): step t' counts
     with weight Π_{k<t'} P(continue | s_k), so nothing imagined after a predicted termination
-    (a death, a reached exit) adds to the score."""
+    (a death, a reached exit) adds to the score. ``similarity``: Eq. 24's sim, ``"probs"``
+    (the release) or ``"log_probs"`` (see ``planning.objectives``)."""
+    sim = goal_similarity(similarity)
     B, N, H, A = actions.shape
     state = {k: start[k].unsqueeze(1).expand(B, N, *start[k].shape[1:]).reshape(B * N, *start[k].shape[1:])
              for k in ("c", "h", "z")}
@@ -56,7 +59,7 @@ def imagined_returns(wm, start: dict, actions: torch.Tensor, goal_logits: torch.
         feat = wm.rssm.features(state)
         rewards.append(wm.heads.reward(feat).squeeze(-1) * alive)                  # r̂_{t'}, Eq. 7
         if goal is not None:
-            sims.append(logit_cosine_similarity(state["logits"], goal) * alive)     # Eq. 24
+            sims.append(sim(state["logits"], goal) * alive)                          # Eq. 24
         if weigh:
             alive = alive * torch.sigmoid(wm.heads.discount(feat).squeeze(-1))     # P(continue | s_{t'})
     rewards = torch.stack(rewards, -1)                                             # (B*N, H)
@@ -76,6 +79,7 @@ class FlatMPC:
     iterations: int = 10
     generator: torch.Generator | None = None
     continuation: bool = False
+    similarity: str = "probs"
 
     def _cem(self, post: dict, goal_logits: torch.Tensor | None, kappa: float, deterministic: bool):
         wm = self.wm
@@ -83,7 +87,8 @@ class FlatMPC:
         discrete = wm.action_dim if wm.discrete else None
 
         def evaluate(actions):                                               # (B, N, H, A) -> (B, N)
-            return imagined_returns(wm, post, actions, goal_logits, kappa, continuation=self.continuation)
+            return imagined_returns(wm, post, actions, goal_logits, kappa, continuation=self.continuation,
+                                    similarity=self.similarity)
 
         plan, info = cem_plan(evaluate, wm.action_dim, self.horizon, self.candidates, self.top_k, self.iterations,
                               discrete=discrete, generator=self.generator, device=post["h"].device, batch=B)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["logit_cosine_similarity", "subgoal_return"]
+__all__ = ["SIMILARITIES", "goal_similarity", "logit_cosine_similarity", "prob_cosine_similarity", "subgoal_return"]
 
 
 def logit_cosine_similarity(logits: torch.Tensor, goal_logits: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
@@ -34,6 +34,32 @@ def logit_cosine_similarity(logits: torch.Tensor, goal_logits: torch.Tensor, eps
     dot = (l * g).sum(-1)                                         # Eq. 24 numerator l_t · l^goal
     norm = l.norm(dim=-1) * g.norm(dim=-1)                        # Eq. 24 denominator ||l_t|| ||l^goal||
     return (dot / norm.clamp_min(eps)).clamp(0.0, 1.0)            # Eq. 24 (clamp: rounding only)
+
+
+def prob_cosine_similarity(logits: torch.Tensor, goal_logits: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+    """Eq. 24 as the authors' release computes it (``hl_mcts.cat_prob_cosine_sim_seq``, its
+    default ``hl_goal_distance: logit``): per categorical, the cosine similarity of the class
+    *probabilities* softmax(l_t) and softmax(l^goal); then the mean over the categoricals.
+    ``(..., n_cat, n_cls)`` -> ``(...)`` in [0, 1].
+
+    An uncertain (flat) state scores low against a confident goal (1/sqrt(n_cls) for a one-hot
+    one); against the same goal the cosine of log-probabilities (:func:`logit_cosine_similarity`)
+    gives a flat state ~0.94 (8 classes), close to a near match, since all the goal's unlikely
+    classes share one large negative value."""
+    p = torch.softmax(logits, dim=-1)
+    g = torch.softmax(goal_logits, dim=-1)
+    cos = (p * g).sum(-1) / (p.norm(dim=-1) * g.norm(dim=-1)).clamp_min(eps)   # (..., n_cat)
+    return cos.mean(-1).clamp(0.0, 1.0)
+
+
+SIMILARITIES = {"probs": prob_cosine_similarity, "log_probs": logit_cosine_similarity}
+
+
+def goal_similarity(kind: str):
+    """The sim of Eq. 24 named by the preset field ``subgoal_similarity``."""
+    if kind not in SIMILARITIES:
+        raise ValueError(f"subgoal_similarity must be one of {tuple(SIMILARITIES)}, got {kind!r}")
+    return SIMILARITIES[kind]
 
 
 def subgoal_return(rewards: torch.Tensor, similarities: torch.Tensor, kappa: float = 0.025) -> torch.Tensor:

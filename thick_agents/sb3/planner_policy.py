@@ -30,7 +30,7 @@ class PlannerPolicy(ThickPolicy):
         common = dict(horizon=cfg.cem_horizon, candidates=cfg.cem_candidates, top_k=cfg.cem_top_k,
                       iterations=cfg.cem_iterations, continuation=cfg.cem_continuation)
         if self.thick:
-            self.planner = SubgoalMPC(self.world_model, kappa=cfg.long_horizon_scale,
+            self.planner = SubgoalMPC(self.world_model, kappa=cfg.long_horizon_scale, similarity=cfg.subgoal_similarity,
                                       simulations=cfg.mcts_simulations, discount=cfg.mcts_discount,
                                       inhibit=cfg.replan_inhibit, rng=np.random.default_rng(0), **common)
         else:
