@@ -130,15 +130,27 @@ class SwitchWorldEnv(gym.Env):
 SEED = 0
 N_CELLS = 4
 TRAIN_B, TRAIN_T = 16, 16        # training batch
-UPDATES, WARMUP, BETA = 700, 400, 1.0
+UPDATES = 1000
+TARGET_RATE = 0.1                # ~ the flip rate: p_press 0.2 x P(on an end cell) 0.5
+AUTO = dict(sparsity_scale="auto", target_change_rate=TARGET_RATE, gate_grad="surrogate", sparsity_lr=0.003)
 SMALL = dict(context_dim=4, deter_dim=64, stoch_categoricals=8, stoch_classes=8, hidden_dim=64, cnn_depth=8,
              head_layers=1, head_units=64, predict_discount=False, hl_ap_layers=1, hl_ap_units=64,
              hl_f_layers=2, hl_f_units=128, lr=3e-3, hl_lr=3e-3)
 
 
-def train_model(seed: int = SEED, updates: int = UPDATES, warmup: int = WARMUP, beta: float = BETA):
-    """A ``ThickWorldModel`` trained on random switch-world batches: β^sparse = 0 for the first
-    ``warmup`` updates, then ``beta`` (a test recipe, not the paper's)."""
+def shut_gates(model, bias: float = -1.0) -> None:
+    """Push every GateL0RD gate bias to ``bias``: all gates closed (the state a fixed β^sparse
+    drives a young model into, and that the exact ReTanh gradient can never leave)."""
+    import torch
+
+    with torch.no_grad():
+        model.rssm.cell.gate.net[-1].bias.fill_(bias)
+
+
+def train_model(seed: int = SEED, updates: int = UPDATES, shut: bool = True, **overrides):
+    """A ``ThickWorldModel`` trained on random switch-world batches with ``sparsity_scale: auto``
+    (target ``TARGET_RATE``), started with every gate shut. ``model.change_rates`` holds the
+    training change rate of every update."""
     import torch
 
     from thick_agents.config import load_preset
@@ -146,9 +158,9 @@ def train_model(seed: int = SEED, updates: int = UPDATES, warmup: int = WARMUP, 
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    model = ThickWorldModel(load_preset("cpu-small", **SMALL, sparsity_scale=0.0), action_dim=3)
-    for i in range(updates):
-        if i == warmup:
-            model.cfg = model.cfg.replace(sparsity_scale=beta)   # test recipe: β^sparse warm-up
-        model.train_step(make_batch(rng, TRAIN_B, TRAIN_T, N_CELLS))
+    model = ThickWorldModel(load_preset("cpu-small", **{**SMALL, **AUTO, **overrides}), action_dim=3)
+    if shut:
+        shut_gates(model)
+    model.change_rates = [model.train_step(make_batch(rng, TRAIN_B, TRAIN_T, N_CELLS))["wm/change_rate"]
+                          for _ in range(updates)]
     return model

@@ -195,3 +195,14 @@ def test_saved_configs_without_the_new_fields_load_as_they_were():
     cfg = config_from_saved({"name": "old"})
     assert {k: getattr(cfg, k) for k in LEGACY_DEFAULTS} == LEGACY_DEFAULTS
     assert config_from_saved({"gate_input": "embedding"}).gate_input == "embedding"
+
+
+def test_cpu_small_sets_beta_by_a_target_rate_paper_presets_keep_table1():
+    cpu = load_preset("cpu-small")
+    assert (cpu.sparsity_scale, cpu.target_change_rate, cpu.gate_grad) == ("auto", 0.1, "surrogate")
+    assert cpu.adaptive_sparsity and ThickWorldModel(tiny(), action_dim=3).sparsity is not None
+    for name in ("minihack", "pinpad", "multiworld"):
+        cfg = load_preset(name)
+        assert not cfg.adaptive_sparsity and cfg.gate_grad == "exact"
+    fixed = ThickWorldModel(tiny(sparsity_scale=10.0), action_dim=3)
+    assert fixed.sparsity is None and fixed.sparsity_scale() == 10.0

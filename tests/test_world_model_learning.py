@@ -8,33 +8,38 @@ and (b) the high level, asked at every step t whose segment ends in a flip, pred
 side of the corridor (i.e. on which switch) the agent will stand just before that flip
 (the decoded z_{τ-1} of Eq. 11's target) better than the majority class of that target.
 
-Training recipe -- a *test recipe*, not part of the paper: the first ``WARMUP`` updates use
-β^sparse = 0, then β^sparse = ``BETA``. With any fixed β^sparse > 0 from the first update
-(Adam, this budget) the gates close before the model has learned anything the context could
-carry, and they never reopen. The schedule is applied by swapping ``model.cfg`` for a copy
-(``ThickWorldModel.low_level_loss`` reads ``cfg.sparsity_scale`` at every step).
+Training: ``sparsity_scale: auto`` with ``target_change_rate`` 0.1 (about the flip rate), the
+surrogate gate gradient and a slow dual step (``sparsity_lr`` 0.003), *starting with every gate
+shut* (gate biases -1). No warm-up and no β schedule: the adaptive β first turns negative and
+reopens the gates (with the exact ReTanh gradient they would stay shut for ever), the model learns
+to use c while they are open, then β turns positive and closes them everywhere but at the flips.
+Before this mode existed the test needed a recipe (β^sparse = 0 for 400 updates, then 1): with any
+fixed β^sparse > 0 from the first update the gates close before the model has learned anything
+the context could carry, and never reopen.
 
-Budget: 700 updates of a small model (batch 16 x 16 steps), ~80 s on 2 CPU cores. Numbers when
+Budget: 1000 updates of a small model (batch 16 x 16 steps), ~2 min on 1 CPU thread. Numbers when
 this test was written (held-out batch of 64 x 32 steps; chance = majority class of the target):
 
-    seed  near_flip  rate_elsewhere  recall  hl_acc  hl_chance
-    0     1.00       0.00            1.00    0.70    0.59
-    1     1.00       0.00            1.00    0.70    0.54
-    2     0.69       0.02            0.41    0.63    0.52
+    seed  near_flip  rate_elsewhere  recall  hl_acc  hl_chance  (training rate, last 200 updates)
+    0     1.00       0.00            1.00    0.70    0.59       0.10
+    1     0.54       0.11            1.00    0.70    0.51       0.17 (still closing)
+    2     1.00       0.00            1.00    0.70    0.53       0.08
 
-Seed 2 meets the task's thresholds (a) and (b) but not the extra recall check. Alternatives that
-did worse on seed 2: β^sparse = 0.5 after the warm-up (high level below chance), context_dim 2
-(all gates closed), warm-up 300 / 560 updates (seed 1: 14 % of changes near a flip). Besides
-the majority class, ``hl_same_side`` (predict the switch on the agent's current side, i.e.
-the Bayes-optimal rule given the current cell) is reported for information: seeds 0 and 1
-match it (0.70), seed 2 stays below it (0.67).
+Seed 1 meets recall and the high-level margin but not yet (a)'s precision: its β was still
+rising at update 1000. A faster dual step (``sparsity_lr`` 0.01) or 0.05 reaches the target
+rate sooner but leaves the changes misplaced (seed 0: near_flip 0.52 and 0.0, recall 0.56 and
+0.0; at 0.05 the rate jumps between 0 and 1): the model needs the long open phase to learn what
+c should carry.
+
+Besides the majority class, ``hl_same_side`` (predict the switch on the agent's current side, i.e.
+the Bayes-optimal rule given the current cell) is reported for information.
 """
 import numpy as np
 import pytest
 import torch
 
 import switch_world as sw
-from switch_world import N_CELLS, SEED, UPDATES   # the model is trained once per session (conftest.py)
+from switch_world import N_CELLS, SEED, TARGET_RATE, UPDATES   # trained once per session (conftest.py)
 from thick_agents.world_model import segment
 from thick_agents.world_model.gatel0rd import context_changed
 
@@ -109,3 +114,12 @@ def test_high_level_predicts_the_pre_flip_state_better_than_chance(metrics):
     msg = f"after {UPDATES} updates (seed {SEED}): {metrics}"
     assert metrics["hl_n"] >= 100, msg
     assert metrics["hl_acc"] >= metrics["hl_chance"] + HL_MARGIN, msg
+
+
+def test_adaptive_sparsity_reopens_shut_gates_and_tracks_the_target(switch_world_model):
+    rates = np.asarray(switch_world_model.change_rates)
+    assert rates[0] == 0.0, "the model must start with every gate shut"
+    assert rates.max() > 0.5, "the gates must reopen"
+    late = float(rates[-200:].mean())
+    assert abs(late - TARGET_RATE) <= 0.4 * TARGET_RATE, f"training change rate {late:.3f} vs {TARGET_RATE}"
+    assert switch_world_model.sparsity_scale().item() > 0      # sparse again: β is a penalty at the end

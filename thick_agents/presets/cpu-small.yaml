@@ -18,7 +18,15 @@ cnn_depth: 16
 head_layers: 2
 head_units: 128
 predict_discount: true
-sparsity_scale: 10.0
+# Contexts at CPU budgets (beyond the paper): beta^sparse is set online so that ~10 % of the steps
+# change the context, and shut gates can reopen. A fixed beta (10, Table 1's MiniHack value, in the
+# release's convention) shuts every gate within ~250 updates on KeyRoom's scripted data and they
+# never reopen (README, "Context quality"). For the paper's fixed beta: --set sparsity_scale=10
+# --set gate_grad=exact.
+sparsity_scale: auto
+target_change_rate: 0.1
+gate_grad: surrogate
+sparsity_lr: 0.003
 pred_scale: 1.0
 kl_scale: 1.0
 kl_balance: 0.8

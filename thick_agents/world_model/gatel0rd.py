@@ -131,7 +131,7 @@ class AdaptiveSparsity(nn.Module):
     at ``init`` (β = 0). The variables are buffers: saved with the model, not optimised by Adam.
     """
 
-    def __init__(self, target: float, init: float = 1.0, lr: float = 0.01,
+    def __init__(self, target: float, init: float = 1.0, lr: float = 0.003,
                  beta_min: float = 1e-3, beta_max: float = 1e3):
         super().__init__()
         if not 0.0 < target < 1.0:
