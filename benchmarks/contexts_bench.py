@@ -4,13 +4,15 @@
    (``envs/minihack/scripted.py``). In a fraction ``detour_fraction`` of the episodes
    (drawn per episode at reset from a generator seeded with ``seed``) the policy first
    takes its task's detour, trying the later use of the item without it (KeyRoom and
-   EscapeRoom: APPLY twice at the door; WandOfDeath: ZAP twice; WaterCrossing: walk to
-   the shore), so that the pickup visibly matters in the data. The wrapper
+   EscapeRoom: APPLY twice at the door; WandOfDeath: ZAP twice; WaterCrossing: step into
+   the river), so that the pickup visibly matters in the data. The wrapper
    :class:`RecordEvents` marks, per episode and step, the events t* of the task
    (:data:`TASK_EVENTS`):
 
    * ``pickup`` (every task): the step at which a task item entered the inventory
      (``info["item_picked_up"]``: the key, ring or wand; in EscapeRoom ring and key);
+   * ``door`` (KeyRoom, not a Table-2 event; shown for information): the step at which
+     the door opened;
    * ``boulder`` (EscapeRoom): the first step of a stay on a cell from which a push
      moves the boulder into the water (the agent not levitating, see
      ``scripted.push_cells``): "the agent stands in front of a movable boulder blocking
@@ -24,6 +26,7 @@
 Result (one JSON object; the old keys first):
 
 * ``env``, ``updates``, ``dataset_steps``, ``episodes``, ``noise``, ``preset``, ``seconds``;
+* ``sparsity_scale``: β^sparse after the last update (the adapted one with ``sparsity_scale: auto``);
 * ``pickup_change_pct`` / ``pickups``: % of pickups hit / their number;
   ``change_rate``: the fraction of scorable steps with a context change;
 * ``pickup_chance_pct``: the hit rate of random changes placed independently at every
@@ -58,11 +61,13 @@ from stable_baselines3.common.utils import get_device
 @dataclass(frozen=True)
 class EventKind:
     """A kind of t*: ``state(env, info)`` is its per-step condition; with ``onset`` only
-    the first step of each run of consecutive True steps is an event."""
+    the first step of each run of consecutive True steps is an event, with ``once`` only the
+    first True step of an episode."""
 
     what: str
     state: Callable[[gym.Env, dict], bool]
     onset: bool = False
+    once: bool = False
 
 
 def picked_up(env: gym.Env, info: dict) -> bool:
@@ -77,14 +82,20 @@ def in_front_of_boulder(env: gym.Env, info: dict) -> bool:
     return not ps["levitating"] and tuple(ps["agent"]) in push_cells(ps)
 
 
+def door_opened(env: gym.Env, info: dict) -> bool:
+    return bool(env.unwrapped.privileged_state()["open_doors"])
+
+
 def _pickup(item: str) -> EventKind:
     return EventKind(f"step at which the {item} was picked up", picked_up)
 
 
 BOULDER = EventKind("first step of a stay in front of the boulder (not levitating, on the cell from which "
                     "a push moves it into the water)", in_front_of_boulder, onset=True)
+DOOR = EventKind("step at which the door opened (the first step of the episode an open door is seen)",
+                 door_opened, once=True)
 TASK_EVENTS: dict[str, dict[str, EventKind]] = {
-    "thick/KeyRoom-Fixed-S5-v0": {"pickup": _pickup("key")},
+    "thick/KeyRoom-Fixed-S5-v0": {"pickup": _pickup("key"), "door": DOOR},
     "thick/WaterCrossing-Ring-v0": {"pickup": _pickup("ring")},
     "thick/WandOfDeath-Advanced-v0": {"pickup": _pickup("wand")},
     "thick/EscapeRoom-v0": {"pickup": _pickup("ring or the key"), "boulder": BOULDER},
@@ -132,8 +143,8 @@ class RecordEvents(gym.Wrapper):
         out = self.env.step(action)
         for name, kind in self.kinds.items():
             now, before = bool(kind.state(self.env, out[4])), self._state[name]
-            self._state[name] = now
-            self.events[-1][name].append(now and not (kind.onset and before))
+            self._state[name] = now or (kind.once and before)
+            self.events[-1][name].append(now and not ((kind.onset or kind.once) and before))
         self.solved[-1] = self.solved[-1] or bool(out[4].get("success", False))
         return out
 
@@ -259,7 +270,7 @@ def train_world_model(cfg, replay, updates: int, device: str, progress: bool):
     return model
 
 
-def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: int = 300, noise: float = 0.2,
+def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: int = 1250, noise: float = 0.2,
         preset: str = "cpu-small", seed: int = 0, device: str = "auto", progress: bool = False,
         detour_fraction: float = 0.5, **overrides) -> dict:
     """The benchmark (see the module docstring); ``overrides``: preset fields."""
@@ -274,6 +285,7 @@ def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: i
     changes = [context_changes(model, ep) for ep in data.replay.episodes]
     result = score_events(changes, data.events, TABLE2_EVENT.get(env_id, "pickup"))
     return {"env": env_id, **result, "events": events_info(result, kinds), "updates": updates,
+            "sparsity_scale": round(float(model.sparsity_scale()), 4),
             "dataset_steps": len(data.replay), "episodes": data.replay.num_episodes, "noise": noise,
             "preset": preset, "dataset": dataset_info(data, noise, detour_fraction),
             "seconds": round(time.perf_counter() - start, 1)}

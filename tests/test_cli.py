@@ -26,8 +26,8 @@ def test_bench_env_rejects_an_unknown_id(capsys):
 def test_demo_trains_evaluates_and_writes_its_outputs(tmp_path, capsys):
     """A short demo (260 steps: prefill + 30 updates); the figures of a full one are in the README."""
     ids = ["thick/PinPadThree-v0", "thick/PinPadFour-v0"]
-    assert main(["demo", "--out", str(tmp_path), "--steps", "260", "--eval-episodes", "4", "--max-steps", "40"]
-                + sum([["--env", i] for i in ids], [])) == 0
+    assert main(["demo", "--out", str(tmp_path), "--steps", "260", "--eval-episodes", "4", "--max-steps", "40",
+                 "--contexts-steps", "200", "--contexts-updates", "3"] + sum([["--env", i] for i in ids], [])) == 0
     out = capsys.readouterr().out
     summary = json.loads((tmp_path / "demo.json").read_text())
     assert summary["steps"] == 260 and summary["updates"] == 30 and summary["eval_episodes"] == 4
@@ -35,6 +35,11 @@ def test_demo_trains_evaluates_and_writes_its_outputs(tmp_path, capsys):
     for key in ("model", "learning_curve", "contexts_png", "world_model"):
         assert Path(summary[key]).is_file(), key
         assert Path(summary[key]).name in out                 # the demo says where its outputs are
+    ctx = summary["contexts"]                                 # the contexts figure's model, on KeyRoom
+    assert ctx["env"] == "thick/KeyRoom-Fixed-S5-v0" and ctx["updates"] == 3 and ctx["table2_event"] == "pickup"
+    assert Path(ctx["world_model"]).is_file() and 0 <= ctx["table2_pct"] <= 100 and 0 <= ctx["chance_pct"] <= 100
+    figure = cv2.imread(summary["contexts_png"])
+    assert figure is not None and figure.shape[1] >= 5 * 48   # one 48 px column per step of the episode
     curve = cv2.imread(summary["learning_curve"])
     assert curve is not None and curve.shape[0] > 100
     assert list((tmp_path / "checkpoints").glob("*.zip"))

@@ -143,3 +143,38 @@ def test_cli_parses_detour_fraction():
 
     args = _build_parser().parse_args(["bench", "contexts", "--env", ESCAPE, "--detour-fraction", "0.25"])
     assert (args.env, args.detour_fraction) == (ESCAPE, 0.25)
+
+
+def test_event_kinds_once_and_onset_mark_the_right_steps():
+    """A flag seen on steps 2, 3, 5 of an episode: every step, its onsets (2, 5), or once (2)."""
+    from benchmarks.contexts_bench import EventKind
+
+    class Flags(gym.Env):
+        observation_space, action_space = gym.spaces.Discrete(1), gym.spaces.Discrete(1)
+
+        def reset(self, *, seed=None, options=None):
+            self.t = 0
+            return 0, {}
+
+        def step(self, action):
+            self.t += 1
+            return 0, 0.0, self.t >= 6, False, {"flag": self.t in (2, 3, 5)}
+
+    class NoPolicy:
+        DETOUR = ""
+
+        def reset(self):
+            pass
+
+    flag = lambda env, info: info["flag"]  # noqa: E731
+    kinds = {"every": EventKind("", flag), "onset": EventKind("", flag, onset=True),
+             "once": EventKind("", flag, once=True)}
+    env = RecordEvents(Flags(), NoPolicy(), kinds)
+    for _ in range(2):                                       # the latch is per episode
+        env.reset()
+        while not env.step(0)[2]:
+            pass
+    for ep in env.events:
+        assert [t for t, x in enumerate(ep["every"]) if x] == [2, 3, 5]
+        assert [t for t, x in enumerate(ep["onset"]) if x] == [2, 5]
+        assert [t for t, x in enumerate(ep["once"]) if x] == [2]

@@ -17,7 +17,7 @@ def test_collect_train_checkpoint_and_resume(tmp_path, capsys):
     assert len(list((logdir / "replay").glob("*.npz"))) >= 1
     assert json.loads((logdir / "progress.json").read_text())["updates"] == 2
     header = (logdir / "progress.csv").read_text().splitlines()[0].split(",")
-    for term in ("wm/pred_image", "wm/kl_precise", "wm/kl_coarse", "wm/sparsity", "wm/change_rate"):
+    for term in ("wm/pred_image", "wm/kl_precise", "wm/kl_coarse", "wm/sparsity", "wm/change_rate", "wm/sparsity_scale"):
         assert term in header
     # resume: the same command with more updates continues from 2, on the same replay
     assert main(args + ["--updates", "4"]) == 0

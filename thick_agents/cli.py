@@ -39,9 +39,13 @@ def _build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="the main job: THICK Dreamer learns thick/Corridor-v0 on CPU (~10 min), "
                                        "evaluated against random; plus a contact sheet of every task")
     demo.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
-    demo.add_argument("--steps", type=int, default=None, help="training env steps (default 1200)")
+    demo.add_argument("--steps", type=int, default=None, help="training env steps (default 800)")
     demo.add_argument("--train-env", default=None, metavar="ID", help="task to train on (default thick/Corridor-v0)")
     demo.add_argument("--eval-episodes", type=int, default=50)
+    demo.add_argument("--contexts-steps", type=int, default=None,
+                      help="KeyRoom scripted env steps for the contexts figure (default 3000)")
+    demo.add_argument("--contexts-updates", type=int, default=None,
+                      help="world-model updates for the contexts figure (default 1000)")
     demo.add_argument("--no-tasks", action="store_true", help="skip the random-episode contact sheet of every task")
     demo.add_argument("--env", action="append", dest="env_ids", metavar="ID",
                       help="contact sheet: only this task (repeatable)")
@@ -170,7 +174,7 @@ def _build_parser() -> argparse.ArgumentParser:
                       help="thick/KeyRoom-Fixed-S5-v0 (default), thick/WaterCrossing-Ring-v0, "
                            "thick/WandOfDeath-Advanced-v0 or thick/EscapeRoom-v0")
     bctx.add_argument("--steps", type=int, default=3000, help="dataset size in env steps (default 3000)")
-    bctx.add_argument("--updates", type=int, default=300, help="world-model updates (default 300)")
+    bctx.add_argument("--updates", type=int, default=1250, help="world-model updates (default 1250)")
     bctx.add_argument("--noise", type=float, default=0.2, help="random-action probability of the scripted policy")
     bctx.add_argument("--detour-fraction", type=float, default=0.5,
                       help="fraction of episodes in which the policy first tries the item's use without it, e.g. "
@@ -234,11 +238,12 @@ def _bench_zero_shot(args) -> int:
 
 
 def _demo(args) -> int:
-    from thick_agents.demo import DEMO_ENV, DEMO_STEPS, run_demo
+    from thick_agents.demo import CONTEXTS_STEPS, CONTEXTS_UPDATES, DEMO_ENV, DEMO_STEPS, run_demo
 
     r = run_demo(out=args.out, steps=args.steps or DEMO_STEPS, seed=args.seed, env_id=args.train_env or DEMO_ENV,
                  eval_episodes=args.eval_episodes, tasks=not args.no_tasks, env_ids=args.env_ids,
-                 max_steps=args.max_steps)
+                 max_steps=args.max_steps, contexts_steps=args.contexts_steps or CONTEXTS_STEPS,
+                 contexts_updates=args.contexts_updates or CONTEXTS_UPDATES)
     return 130 if r["interrupted"] else 0
 
 

@@ -5,8 +5,10 @@
    (``thick train``'s run layout: ``model.zip``, ``replay/``, ``checkpoints/``,
    ``evaluations.npz``, ``learning_curve.png``, ``thick-dreamer_1/``);
 2. evaluates it against a uniformly random policy on the same 50 episodes (``demo.json``);
-3. draws the world model's contexts and predictions on an episode (``contexts.png``, as
-   ``thick viz contexts``; the world model alone is saved as ``world_model.pt``);
+3. trains a THICK world model on KeyRoom's scripted data (``thick bench contexts``'s data)
+   and draws its contexts, context changes, the key pickup and the door opening and the
+   high level's predictions on a solved episode (``contexts.png``, as ``thick viz contexts``;
+   that model is ``world_model_contexts.pt``, the agent's own world model ``world_model.pt``);
 4. plays one random episode of every registered task (``contact_sheet.png``, ``step_rates.json``;
    skip with ``--no-tasks``).
 
@@ -25,7 +27,42 @@ import envs
 from thick_agents.viz import contact_sheet, pick_frames, save_png
 
 DEMO_ENV = "thick/Corridor-v0"
-DEMO_STEPS = 1200
+DEMO_STEPS = 800
+CONTEXTS_ENV = "thick/KeyRoom-Fixed-S5-v0"   # a task whose contexts have events to mark
+CONTEXTS_STEPS, CONTEXTS_UPDATES = 3000, 1000
+
+
+def contexts_demo(out: str | Path = "runs/demo", env_id: str = CONTEXTS_ENV, steps: int = CONTEXTS_STEPS,
+                  updates: int = CONTEXTS_UPDATES, seed: int = 0, progress: bool = True, **overrides) -> dict:
+    """A THICK world model trained on the task's scripted data (``thick bench contexts``'s
+    data and training), saved as ``world_model_contexts.pt``, and ``contexts.png``: one solved
+    episode with its context changes and the task events (key pickup, door) marked.
+    Returns the paths and the model's Table-2 score on the whole dataset."""
+    from benchmarks.contexts_bench import (TABLE2_EVENT, collect_scripted, context_changes, score_events,
+                                           train_world_model)
+    from thick_agents.config import load_preset
+    from thick_agents.viz_contexts import context_figure
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = load_preset("cpu-small", **overrides)
+    data = collect_scripted(env_id, steps, 0.2, seed, cfg.image_size)
+    model = train_world_model(cfg, data.replay, updates, "auto", progress)
+    wm_path = out / "world_model_contexts.pt"
+    model.save(wm_path)
+    changes = [context_changes(model, ep) for ep in data.replay.episodes]
+    score = score_events(changes, data.events, TABLE2_EVENT.get(env_id, "pickup"))
+    # the episode drawn: the first solved one without the detour in which every event happened
+    kinds = list(data.events)
+    pick = next((i for i, ok in enumerate(data.solved) if ok and not data.detours[i]
+                 and all(data.events[k][i].any() for k in kinds)), 0)
+    episode = data.replay.episodes[pick]
+    image, _ = context_figure(model, episode, 0, len(episode["image"]),
+                              events={k: data.events[k][pick] for k in kinds})
+    png = save_png(out / "contexts.png", image)
+    return {"env": env_id, "updates": updates, "dataset_steps": len(data.replay), "episode": pick,
+            "contexts_png": str(png), "world_model": str(wm_path),
+            **{k: score[k] for k in ("table2_event", "table2_pct", "chance_pct", "change_rate")}}
 
 
 def play_random_episode(env_id: str, seed: int = 0, max_steps: int | None = None) -> dict:
@@ -84,14 +121,14 @@ def play_tasks(out: str | Path = "runs/demo", env_ids=None, seed: int = 0, frame
 
 def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int = 0, env_id: str = DEMO_ENV,
              eval_episodes: int = 50, tasks: bool = True, env_ids=None, max_steps: int | None = None,
-             progress_bar: bool = True) -> dict:
+             progress_bar: bool = True, contexts_steps: int = CONTEXTS_STEPS,
+             contexts_updates: int = CONTEXTS_UPDATES) -> dict:
     """The main job (see the module docstring). Returns the paths and the evaluation figures."""
     from rich.console import Console
     from rich.table import Table
 
     from thick_agents.compare import CPU_RECIPE, evaluate_model
     from thick_agents.train import train_agent
-    from thick_agents.viz_contexts import viz_contexts
 
     out = Path(out)
     console = Console()
@@ -107,13 +144,15 @@ def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int =
     random = evaluate_model(None, env_id, eval_episodes, None, seed)
     wm_path = out / "world_model.pt"
     agent.world_model.save(wm_path)
-    contexts = viz_contexts(str(wm_path), env_id, str(out / "contexts.png"), steps=40, seed=seed,
-                            tensorboard_dir=str(out / "viz"))
+    console.print(f"[bold]Contexts[/bold]: a THICK world model on {CONTEXTS_ENV}'s scripted data "
+                  f"({contexts_steps} env steps, {contexts_updates} updates)")
+    contexts = contexts_demo(out, steps=contexts_steps, updates=contexts_updates, seed=seed, progress=progress_bar)
     result = {"env": env_id, "steps": run["steps"], "updates": run["updates"], "train_s": round(train_s, 1),
               "interrupted": run["interrupted"], "eval_episodes": eval_episodes,
               "thick_dreamer": {k: trained[k] for k in ("mean_return", "success_rate")},
               "random": {k: random[k] for k in ("mean_return", "success_rate")},
-              "model": run["model"], "learning_curve": run["learning_curve"], "contexts_png": contexts["png"],
+              "model": run["model"], "learning_curve": run["learning_curve"], "contexts_png": contexts["contexts_png"],
+              "contexts": {k: v for k, v in contexts.items() if k != "contexts_png"},
               "world_model": str(wm_path), "tensorboard": str(out)}
     if tasks:
         result["tasks"] = {k: v for k, v in play_tasks(out, env_ids, seed, max_steps=max_steps,
@@ -128,6 +167,7 @@ def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int =
         table.add_row(name, f"{r['success_rate']:.2f}", f"{r['mean_return']:.2f}")
     console.print(table)
     console.print(f"outputs in {out}/:\n  agent checkpoint  {run['model']}\n  learning curve    {run['learning_curve']}"
-                  f"\n  contexts figure   {contexts['png']}\n  world model       {wm_path}\n  summary           {out / 'demo.json'}"
+                  f"\n  contexts figure   {contexts['contexts_png']} (Table-2 score {contexts['table2_pct']:.0f} % of "
+                  f"key pickups, chance {contexts['chance_pct']:.0f} %)\n  world model       {wm_path}\n  summary           {out / 'demo.json'}"
                   f"\n  TensorBoard       tensorboard --logdir {out}")
     return result

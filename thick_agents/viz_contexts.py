@@ -36,10 +36,12 @@ def _heat(values: np.ndarray, width: int, row_px: int = 6) -> np.ndarray:
 
 
 @torch.no_grad()
-def context_figure(wm, episode: dict, start: int = 0, steps: int = 16) -> tuple[np.ndarray, dict]:
+def context_figure(wm, episode: dict, start: int = 0, steps: int = 16,
+                   events: dict[str, np.ndarray] | None = None) -> tuple[np.ndarray, dict]:
     """Render the figure for ``episode`` (arrays ``(T, ...)`` in the replay's convention)
-    from step ``start`` for ``steps`` steps. Returns ``(image, data)``; ``data`` holds the
-    raw arrays (contexts, change flags, prior over Â) for inspection."""
+    from step ``start`` for ``steps`` steps; ``events`` (name -> bool ``(T,)``, e.g. the key
+    pickup) adds one marked row per event under the context changes. Returns ``(image, data)``;
+    ``data`` holds the raw arrays (contexts, change flags, prior over Â) for inspection."""
     if wm.high_level is None:
         raise ValueError("this world model has no contexts (flat RSSM): train a THICK model")
     wm.eval()
@@ -65,6 +67,11 @@ def context_figure(wm, episode: dict, start: int = 0, steps: int = 16) -> tuple[
         marks[:, t * TILE:(t + 1) * TILE] = (220, 30, 30)
     heat = np.concatenate([_heat(c[t].cpu().numpy(), TILE) for t in range(T)], 1)
     rows += [_label(width, "context c_t (red bar: context change)"), marks, heat]
+    for name, flags in (events or {}).items():
+        bar = np.full((6, width, 3), 255, np.uint8)
+        for t in np.flatnonzero(np.asarray(flags, bool)[sl]):
+            bar[:, t * TILE:(t + 1) * TILE] = (30, 120, 30)
+        rows += [_label(width, f"event: {name} (green)"), bar]
     best = prior.argmax(-1)
     for a in range(nA):
         tiles = []

@@ -42,8 +42,8 @@ API
   - KeyRoom ``door_first``: walk next to the closed door (exploring until it is seen)
     and APPLY there twice (no effect without the key), then fetch the key.
   - EscapeRoom ``door_first``: the same at the locked door, before ring and key.
-  - WaterCrossing ``shore_first``: walk to the nearest shore cell (next to the river,
-    without entering it), then fetch the ring.
+  - WaterCrossing ``water_first``: walk to the nearest shore cell and step into the river
+    twice without the ring (the hero falls in and crawls out: no crossing), then fetch it.
   - WandOfDeath ``zap_first``: ZAP twice (no effect without the wand) from a cell in
     line with the minotaur (the start cell is one), then fetch the wand.
 
@@ -339,23 +339,28 @@ class WaterCrossingPolicy(ScriptedPolicy):
 
     ENV_ID = "thick/WaterCrossing-Ring-v0"
     ACTIONS = ("N", "E", "S", "W", "PICKUP")
-    DETOUR = "shore_first"
-    DETOUR_TEXT = "walk to the nearest shore cell (next to the river, without entering it), then fetch the ring"
+    DETOUR = "water_first"
+    DETOUR_TEXT = ("walk to the nearest shore cell and step into the river twice without the ring (the hero "
+                   "falls in and crawls out, no crossing), then fetch the ring")
+    WATER_STEPS = 2
 
-    def __init__(self, noise: float = 0.0, seed: int | None = None, shore_first: bool = False):
-        self.shore_first = bool(shore_first)
+    def __init__(self, noise: float = 0.0, seed: int | None = None, water_first: bool = False):
+        self.water_first = bool(water_first)
         super().__init__(noise, seed)
 
     def _detour(self, ps) -> int | None:
-        """shore_first: a move towards the nearest land cell next to water (once)."""
-        if not self.shore_first or self._detour_done:
+        """water_first: to the nearest land cell next to water, then a move into the water;
+        ``WATER_STEPS`` times."""
+        if not self.water_first or self._detour_done >= self.WATER_STEPS:
             return None
         ok, water = walkable(ps, levitating=False), set(map(tuple, ps["water"]))
+        ax, ay = ps["agent"]
+        into = [a for a, (dx, dy) in MOVES.items() if (ax + dx, ay + dy) in water]
+        if into and (ax, ay) not in water:
+            self._detour_done += 1
+            return into[0]
         shore = {(x + dx, y + dy) for x, y in water for dx, dy in MOVES.values()}
         shore = {c for c in shore - water if ok(c)}
-        if tuple(ps["agent"]) in shore:
-            self._detour_done = 1
-            return None
         return step_towards(ps, shore, levitating=False)
 
     def _act(self, ps):
@@ -515,7 +520,7 @@ def make_scripted_policy(env_id: str, noise: float = 0.0, seed: int | None = Non
     ``noise``: probability of a uniformly random action instead of the scripted one at
     each call; ``seed``: seed of the policy's random generator (noise and tie-breaking
     fallbacks); ``options``: task-specific (KeyRoom: ``prefer_diagonal``; the detour
-    flag named by the class's ``DETOUR``: ``door_first``, ``shore_first``, ``zap_first``).
+    flag named by the class's ``DETOUR``: ``door_first``, ``water_first``, ``zap_first``).
     Raises ValueError for an id without a scripted policy."""
     cls = _POLICIES.get(env_id)
     if cls is None:
