@@ -115,7 +115,7 @@ class ThickWorldModel(nn.Module):
         kl_h = balanced_kl(posts["logits"], priors["logits"], cfg.kl_balance).mean()   # Eq. 29
         terms["kl_precise"] = kl_h
         kl = kl_h.clamp(min=cfg.kl_free)
-        sparse = torch.zeros((), device=image.device)
+        sparse_term = 0.0                                  # the flat RSSM has no gates to regularise
         if cfg.use_context:
             cnll = self.coarse_heads.nll(self.rssm.coarse_features(posts), image, data["reward"], disc)
             cmeans = {k: v.mean() for k, v in cnll.items()}
@@ -126,7 +126,8 @@ class ThickWorldModel(nn.Module):
             kl = kl + kl_c.clamp(min=cfg.kl_free)
             sparse = sparsity_loss(posts["gate"]).mean()                                # Eq. 30
             terms["sparsity"] = sparse
-        loss = cfg.pred_scale * pred + cfg.kl_scale * kl + self.sparsity_weight() * sparse  # Eq. 9
+            sparse_term = self.sparsity_weight() * sparse
+        loss = cfg.pred_scale * pred + cfg.kl_scale * kl + sparse_term                  # Eq. 9
         logged = {f"wm/{k}": v for k, v in terms.items()}
         logged["wm/pred"], logged["wm/kl"], logged["wm/loss"] = pred, kl, loss
         if cfg.use_context:
