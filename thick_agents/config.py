@@ -53,7 +53,7 @@ class ThickConfig:
                                       # over units, counted twice); "eq30": beta per unit-step (Eq. 30)
     target_change_rate: float = 0.1   # sparsity_scale auto: fraction of steps with a context change
     sparsity_lr: float = 0.003        # sparsity_scale auto: step size on log beta per update
-    sparsity_init: float = 1.0        # sparsity_scale auto: beta at the first update
+    sparsity_init: float = 1.0        # sparsity_scale auto: beta+ and beta- at the start (beta = beta+ - beta- = 0)
     pred_scale: float = 1.0           # beta^pred
     kl_scale: float = 1.0             # beta^KL
     kl_balance: float = 0.8           # beta^bal
