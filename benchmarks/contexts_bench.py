@@ -270,20 +270,28 @@ def train_world_model(cfg, replay, updates: int, device: str, progress: bool):
     return model
 
 
-def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: int = 1250, noise: float = 0.2,
-        preset: str = "cpu-small", seed: int = 0, device: str = "auto", progress: bool = False,
-        detour_fraction: float = 0.5, **overrides) -> dict:
-    """The benchmark (see the module docstring); ``overrides``: preset fields."""
-    kinds = task_events(env_id)
+def train_and_score(env_id: str, cfg, steps: int, updates: int, noise: float = 0.2, seed: int = 0,
+                    device: str = "auto", progress: bool = False, detour_fraction: float = 0.5):
+    """Steps 1-3 of the module docstring: ``(model, data, score)`` with ``score`` as
+    :func:`score_events` returns it (used by :func:`run` and by ``thick demo``)."""
     torch.manual_seed(seed)
-    cfg = load_preset(preset, **overrides)
-    start = time.perf_counter()
     data = collect_scripted(env_id, steps, noise, seed, cfg.image_size, detour_fraction)
     if not data.replay.num_episodes:
         raise ValueError(f"no episode finished within {steps} steps; collect more steps")
     model = train_world_model(cfg, data.replay, updates, device, progress)
     changes = [context_changes(model, ep) for ep in data.replay.episodes]
-    result = score_events(changes, data.events, TABLE2_EVENT.get(env_id, "pickup"))
+    return model, data, score_events(changes, data.events, TABLE2_EVENT.get(env_id, "pickup"))
+
+
+def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: int = 1250, noise: float = 0.2,
+        preset: str = "cpu-small", seed: int = 0, device: str = "auto", progress: bool = False,
+        detour_fraction: float = 0.5, **overrides) -> dict:
+    """The benchmark (see the module docstring); ``overrides``: preset fields."""
+    kinds = task_events(env_id)
+    cfg = load_preset(preset, **overrides)
+    start = time.perf_counter()
+    model, data, result = train_and_score(env_id, cfg, steps, updates, noise, seed, device, progress,
+                                          detour_fraction)
     return {"env": env_id, **result, "events": events_info(result, kinds), "updates": updates,
             "sparsity_scale": round(float(model.sparsity_scale()), 4),
             "dataset_steps": len(data.replay), "episodes": data.replay.num_episodes, "noise": noise,

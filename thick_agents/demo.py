@@ -38,20 +38,16 @@ def contexts_demo(out: str | Path = "runs/demo", env_id: str = CONTEXTS_ENV, ste
     data and training), saved as ``world_model_contexts.pt``, and ``contexts.png``: one solved
     episode with its context changes and the task events (key pickup, door) marked.
     Returns the paths and the model's Table-2 score on the whole dataset."""
-    from benchmarks.contexts_bench import (TABLE2_EVENT, collect_scripted, context_changes, score_events,
-                                           train_world_model)
+    from benchmarks.contexts_bench import train_and_score
     from thick_agents.config import load_preset
     from thick_agents.viz_contexts import context_figure
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = load_preset("cpu-small", **overrides)
-    data = collect_scripted(env_id, steps, 0.2, seed, cfg.image_size)
-    model = train_world_model(cfg, data.replay, updates, "auto", progress)
+    model, data, score = train_and_score(env_id, load_preset("cpu-small", **overrides), steps, updates, seed=seed,
+                                         progress=progress)
     wm_path = out / "world_model_contexts.pt"
     model.save(wm_path)
-    changes = [context_changes(model, ep) for ep in data.replay.episodes]
-    score = score_events(changes, data.events, TABLE2_EVENT.get(env_id, "pickup"))
     # the episode drawn: the first solved one without the detour in which every event happened
     kinds = list(data.events)
     pick = next((i for i, ok in enumerate(data.solved) if ok and not data.detours[i]
