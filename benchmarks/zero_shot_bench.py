@@ -13,8 +13,9 @@ Output: ``{"results": [{"env", "algo", "mean_return", "stderr", "success_rate", 
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
+
+from thick_agents.atomic import write_json
 
 ALGOS = ("planet", "thick-planet")
 
@@ -58,5 +59,5 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int = 5000
                         "seed": seed, "planner": planner or {}, "overrides": overrides or {},
                         "explorer": explorer}}
     Path(out).mkdir(parents=True, exist_ok=True)
-    (Path(out) / "zero_shot.json").write_text(json.dumps(result, indent=1))
+    write_json(Path(out) / "zero_shot.json", result, indent=1)
     return result

@@ -106,7 +106,7 @@ def test_change_rate_leaves_out_episode_starts():
 
 
 def test_auto_mode_adapts_beta_logs_it_and_saves_it(tmp_path):
-    from thick_agents.train_world_model import parse_overrides
+    from thick_agents.config import parse_overrides
 
     over = parse_overrides(["sparsity_scale=auto", "target_change_rate=0.05"])
     assert over == {"sparsity_scale": "auto", "target_change_rate": 0.05}

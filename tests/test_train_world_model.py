@@ -42,7 +42,7 @@ def test_clear_errors(tmp_path, capsys):
     assert main(base + ["--collect", "10", "--preset", "nope"]) == 2
     assert "available presets" in capsys.readouterr().err
     assert main(base + ["--collect", "10", "--set", "not_a_field=1"]) == 2
-    assert "unknown override" in capsys.readouterr().err
+    assert "unknown --set key" in capsys.readouterr().err
     corrupt = tmp_path / "c"
     corrupt.mkdir()
     (corrupt / "world_model.pt").write_bytes(b"garbage")

@@ -4,6 +4,7 @@
                                                     write curves, context PNG, checkpoint, task contact sheet
     thick compare --env ID [--algo A ...] [--steps N] [--seeds K] [--out DIR] [--json]   same-budget comparison
     thick train --algo {thick-dreamer,dreamer,thick-planet,planet} --env ID --preset P --steps N --seed S --logdir DIR
+                [--resume | --overwrite]                       (a run survives kill -9: --resume continues it)
     thick train --algo {thick-planet,planet} --env ID --dataset PATH --updates U   (offline, zero-shot set-up)
     thick collect --env ID --steps N --out DIR [--explorer sticky-random|random|scripted]
     thick eval --model PATH [--env ID] [--episodes N] [--out DIR] [--json]
@@ -23,61 +24,104 @@ import argparse
 import json
 import sys
 
+from thick_agents.config import parse_overrides
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``thick train: error: ... (see thick train --help)``."""
+
+    def error(self, message: str):
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _count(text: str) -> int:
+    """A number of things (steps, updates, episodes, envs): an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"a seed must be >= 0, got {value}")
+    return value
+
+
+def _fraction(text: str) -> float:
+    """A probability or fraction: a number in [0, 1]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must lie in [0, 1], got {value}")
+    return value
+
 
 def _run_options(p: argparse.ArgumentParser, json_help: str = "print one JSON object") -> None:
     """The options every benchmark shares: --seed, --device, --set KEY=VALUE, --json."""
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, ...")
     p.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
     p.add_argument("--json", action="store_true", help=json_help)
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="thick", description="THICK hierarchical world models toolkit")
+    parser = _Parser(prog="thick", description="THICK hierarchical world models toolkit")
     sub = parser.add_subparsers(dest="command", required=True)
 
     demo = sub.add_parser("demo", help="the main job: THICK Dreamer learns thick/Corridor-v0 on CPU (~10 min), "
                                        "evaluated against random; plus a contact sheet of every task")
     demo.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
-    demo.add_argument("--steps", type=int, default=None, help="training env steps (default 800)")
+    demo.add_argument("--steps", type=_count, default=None, help="training env steps (default 800)")
     demo.add_argument("--train-env", default=None, metavar="ID", help="task to train on (default thick/Corridor-v0)")
-    demo.add_argument("--eval-episodes", type=int, default=50)
-    demo.add_argument("--contexts-steps", type=int, default=None,
+    demo.add_argument("--eval-episodes", type=_count, default=50)
+    demo.add_argument("--contexts-steps", type=_count, default=None,
                       help="KeyRoom scripted env steps for the contexts figure (default 3000)")
-    demo.add_argument("--contexts-updates", type=int, default=None,
+    demo.add_argument("--contexts-updates", type=_count, default=None,
                       help="world-model updates for the contexts figure (default 1000)")
     demo.add_argument("--no-tasks", action="store_true", help="skip the random-episode contact sheet of every task")
     demo.add_argument("--env", action="append", dest="env_ids", metavar="ID",
                       help="contact sheet: only this task (repeatable)")
-    demo.add_argument("--seed", type=int, default=0)
-    demo.add_argument("--max-steps", type=int, default=None, help="contact sheet: cap each episode at N steps")
+    demo.add_argument("--seed", type=_seed, default=0)
+    demo.add_argument("--max-steps", type=_count, default=None, help="contact sheet: cap each episode at N steps")
 
     tr = sub.add_parser("train", help="train an agent (rl-zoo-like: preset + --set overrides)")
     tr.add_argument("--algo", default="thick-dreamer", help="thick-dreamer, dreamer, thick-planet or planet")
     tr.add_argument("--env", required=True, metavar="ID")
     tr.add_argument("--preset", default="cpu-small")
-    tr.add_argument("--steps", type=int, default=10_000, help="env steps (default 10000)")
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--steps", type=_count, default=10_000, help="env steps (default 10000)")
+    tr.add_argument("--seed", type=_seed, default=0)
     tr.add_argument("--logdir", default="runs/train")
     tr.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, ...")
-    tr.add_argument("--n-envs", type=int, default=1)
-    tr.add_argument("--eval-every", type=int, default=2000, help="env steps between evaluations")
-    tr.add_argument("--eval-episodes", type=int, default=5)
-    tr.add_argument("--checkpoint-every", type=int, default=5000)
+    tr.add_argument("--n-envs", type=_count, default=1)
+    tr.add_argument("--eval-every", type=_count, default=2000, help="env steps between evaluations")
+    tr.add_argument("--eval-episodes", type=_count, default=5)
+    tr.add_argument("--checkpoint-every", type=_count, default=5000)
     tr.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
-    tr.add_argument("--resume", action="store_true", help="continue the run in --logdir")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --logdir from its newest checkpoint")
+    tr.add_argument("--overwrite", action="store_true", help="replace the run that --logdir holds")
     tr.add_argument("--quiet", action="store_true", help="no progress bar, no stdout logs")
     tr.add_argument("--dataset", default=None, metavar="PATH",
                     help="planners only: train the world model offline on this dataset (thick collect); no env steps")
-    tr.add_argument("--updates", type=int, default=1000, help="with --dataset: world-model updates (default 1000)")
+    tr.add_argument("--updates", type=_count, default=1000, help="with --dataset: world-model updates (default 1000)")
 
     cp = sub.add_parser("compare", help="THICK Dreamer vs DreamerV2 vs SB3 PPO (vs random), same env-step budget")
     cp.add_argument("--env", default="thick/Corridor-v0", metavar="ID")
     cp.add_argument("--algo", action="append", dest="algos", metavar="ALGO",
                     help="thick-dreamer, dreamer, ppo, random (repeatable; default: all four)")
-    cp.add_argument("--steps", type=int, default=800, help="env steps per run (default 800)")
-    cp.add_argument("--seeds", type=int, default=3, help="seeds 0..K-1 per algorithm (default 3)")
-    cp.add_argument("--episodes", type=int, default=20, help="evaluation episodes per run (default 20)")
+    cp.add_argument("--steps", type=_count, default=800, help="env steps per run (default 800)")
+    cp.add_argument("--seeds", type=_count, default=3, help="seeds 0..K-1 per algorithm (default 3)")
+    cp.add_argument("--episodes", type=_count, default=20, help="evaluation episodes per run (default 20)")
     cp.add_argument("--preset", default="cpu-small")
     cp.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE",
                     help="world-model agents: override a field of the preset + CPU recipe")
@@ -87,22 +131,22 @@ def _build_parser() -> argparse.ArgumentParser:
 
     co = sub.add_parser("collect", help="collect an offline dataset with an exploring policy")
     co.add_argument("--env", required=True, metavar="ID")
-    co.add_argument("--steps", type=int, required=True, help="env steps to collect")
+    co.add_argument("--steps", type=_count, required=True, help="env steps to collect")
     co.add_argument("--out", required=True, metavar="DIR", help="dataset folder (appended to if it exists)")
     co.add_argument("--explorer", default="sticky-random", help="sticky-random (default), random or scripted (MiniHack)")
-    co.add_argument("--image-size", type=int, default=64, help="stored image size; match the preset's (cpu-small: 32)")
-    co.add_argument("--repeat-prob", type=float, default=0.8, help="sticky-random: probability to keep the last action")
-    co.add_argument("--noise", type=float, default=0.2, help="scripted: random-action probability")
-    co.add_argument("--seed", type=int, default=0)
+    co.add_argument("--image-size", type=_count, default=64, help="stored image size; match the preset's (cpu-small: 32)")
+    co.add_argument("--repeat-prob", type=_fraction, default=0.8, help="sticky-random: probability to keep the last action")
+    co.add_argument("--noise", type=_fraction, default=0.2, help="scripted: random-action probability")
+    co.add_argument("--seed", type=_seed, default=0)
 
     ev = sub.add_parser("eval", help="evaluate a saved agent (zero-shot for planners); subgoal PNGs for THICK PlaNet")
     ev.add_argument("--model", required=True, metavar="PATH")
     ev.add_argument("--env", default=None, metavar="ID", help="default: the env the agent was made for")
-    ev.add_argument("--episodes", type=int, default=5)
-    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--episodes", type=_count, default=5)
+    ev.add_argument("--seed", type=_seed, default=0)
     ev.add_argument("--out", default=None, metavar="DIR", help="write eval.json and subgoals_ep<k>.png here")
     ev.add_argument("--tensorboard", default=None, metavar="DIR", help="also log the subgoal strips to TensorBoard")
-    ev.add_argument("--max-steps", type=int, default=None)
+    ev.add_argument("--max-steps", type=_count, default=None)
     ev.add_argument("--stochastic", action="store_true", help="sample (MCTS root noise, actor sampling)")
     ev.add_argument("--device", default="auto")
     ev.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE",
@@ -112,46 +156,48 @@ def _build_parser() -> argparse.ArgumentParser:
     en = sub.add_parser("enjoy", help="watch a saved agent; writes an animated GIF")
     en.add_argument("--model", required=True, metavar="PATH")
     en.add_argument("--env", default=None, metavar="ID", help="default: the env the agent was trained on")
-    en.add_argument("--episodes", type=int, default=1)
+    en.add_argument("--episodes", type=_count, default=1)
     en.add_argument("--out", default=None, metavar="FILE.gif")
-    en.add_argument("--seed", type=int, default=0)
+    en.add_argument("--seed", type=_seed, default=0)
     en.add_argument("--stochastic", action="store_true", help="sample actions instead of the mode")
-    en.add_argument("--max-steps", type=int, default=None)
+    en.add_argument("--max-steps", type=_count, default=None)
     en.add_argument("--device", default="auto")
 
     twm = sub.add_parser("train-world-model", help="train both levels of a THICK world model from replay")
     twm.add_argument("--env", required=True, metavar="ID", help="task id, e.g. thick/KeyRoom-Fixed-S5-v0")
     data = twm.add_mutually_exclusive_group(required=True)
     data.add_argument("--dataset", metavar="PATH", help="folder of .npz episodes (image, action, reward, is_first, is_terminal)")
-    data.add_argument("--collect", type=int, metavar="N", help="first collect N steps with a random policy")
+    data.add_argument("--collect", type=_count, metavar="N", help="first collect N steps with a random policy")
     twm.add_argument("--preset", default="cpu-small", help="hyper-parameter preset (default cpu-small)")
-    twm.add_argument("--updates", type=int, default=1000, help="training updates (default 1000)")
+    twm.add_argument("--updates", type=_count, default=1000, help="training updates (default 1000)")
     twm.add_argument("--logdir", default="runs/world_model", help="logs, checkpoint and replay (default runs/world_model)")
     twm.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
-    twm.add_argument("--seed", type=int, default=0)
+    twm.add_argument("--seed", type=_seed, default=0)
     twm.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, ...")
-    twm.add_argument("--checkpoint-every", type=int, default=500)
+    twm.add_argument("--checkpoint-every", type=_count, default=500)
+    twm.add_argument("--overwrite", action="store_true", help="replace a run of another task/preset/dataset in --logdir")
 
     viz = sub.add_parser("viz", help="pictures of what a model learned")
     viz_sub = viz.add_subparsers(dest="viz", required=True)
     vc = viz_sub.add_parser("contexts", help="frames, contexts with change points, high-level predictions (Figs. 5/6)")
-    vc.add_argument("--model", required=True, metavar="PATH", help="a world_model.pt from thick train-world-model")
+    vc.add_argument("--model", required=True, metavar="PATH",
+                    help="a world_model.pt (thick train-world-model) or an agent zip (thick train's model.zip)")
     vc.add_argument("--env", required=True, metavar="ID")
-    vc.add_argument("--steps", type=int, default=16)
+    vc.add_argument("--steps", type=_count, default=16)
     vc.add_argument("--out", default="runs/contexts.png")
-    vc.add_argument("--seed", type=int, default=0)
+    vc.add_argument("--seed", type=_seed, default=0)
     vc.add_argument("--tensorboard", default=None, metavar="DIR", help="also log the figure to TensorBoard")
 
     bench = sub.add_parser("bench", help="benchmarks; each prints one JSON object with --json")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
     benv = bench_sub.add_parser("env", help="steps/s of each task next to its raw backend")
     benv.add_argument("--env", action="append", dest="env_ids", metavar="ID", help="only this task (repeatable)")
-    benv.add_argument("--steps", type=int, default=300, help="steps per round (default 300)")
-    benv.add_argument("--rounds", type=int, default=3, help="alternating raw/wrapped rounds; best kept (default 3)")
+    benv.add_argument("--steps", type=_count, default=300, help="steps per round (default 300)")
+    benv.add_argument("--rounds", type=_count, default=3, help="alternating raw/wrapped rounds; best kept (default 3)")
     benv.add_argument("--json", action="store_true", help="print one JSON object (no progress bar)")
     bwm = bench_sub.add_parser("world-model", help="seconds per update, THICK vs flat RSSM, per preset")
     bwm.add_argument("--preset", action="append", dest="presets", metavar="P", help="preset (repeatable; default cpu-small and minihack)")
-    bwm.add_argument("--updates", type=int, default=3, help="timed updates per model (default 3)")
+    bwm.add_argument("--updates", type=_count, default=3, help="timed updates per model (default 3)")
     bwm.add_argument("--device", default="auto")
     bwm.add_argument("--json", action="store_true", help="print one JSON object")
     bup = bench_sub.add_parser("update", help="seconds per full agent update, THICK vs flat, and learn() steps/s")
@@ -159,8 +205,8 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="dreamer / thick-dreamer (repeatable; default both)")
     bup.add_argument("--preset", action="append", dest="presets", metavar="P", help="preset (repeatable; default cpu-small)")
     bup.add_argument("--env", default="thick/KeyRoom-Fixed-S5-v0", metavar="ID")
-    bup.add_argument("--updates", type=int, default=3)
-    bup.add_argument("--learn-steps", type=int, default=50, help="env steps of learn() timed end to end")
+    bup.add_argument("--updates", type=_count, default=3)
+    bup.add_argument("--learn-steps", type=_count, default=50, help="env steps of learn() timed end to end")
     bup.add_argument("--device", default="auto")
     bup.add_argument("--json", action="store_true", help="print one JSON object")
     bctx = bench_sub.add_parser(
@@ -173,10 +219,10 @@ def _build_parser() -> argparse.ArgumentParser:
     bctx.add_argument("--env", default="thick/KeyRoom-Fixed-S5-v0", metavar="ID",
                       help="thick/KeyRoom-Fixed-S5-v0 (default), thick/WaterCrossing-Ring-v0, "
                            "thick/WandOfDeath-Advanced-v0 or thick/EscapeRoom-v0")
-    bctx.add_argument("--steps", type=int, default=3000, help="dataset size in env steps (default 3000)")
-    bctx.add_argument("--updates", type=int, default=1250, help="world-model updates (default 1250)")
-    bctx.add_argument("--noise", type=float, default=0.2, help="random-action probability of the scripted policy")
-    bctx.add_argument("--detour-fraction", type=float, default=0.5,
+    bctx.add_argument("--steps", type=_count, default=3000, help="dataset size in env steps (default 3000)")
+    bctx.add_argument("--updates", type=_count, default=1250, help="world-model updates (default 1250)")
+    bctx.add_argument("--noise", type=_fraction, default=0.2, help="random-action probability of the scripted policy")
+    bctx.add_argument("--detour-fraction", type=_fraction, default=0.5,
                       help="fraction of episodes in which the policy first tries the item's use without it, e.g. "
                            "APPLY at the door before taking the key (default 0.5)")
     bctx.add_argument("--preset", default="cpu-small")
@@ -186,16 +232,16 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="planet / thick-planet (repeatable; default both)")
     bpl.add_argument("--preset", default="cpu-small")
     bpl.add_argument("--env", default="thick/Door-v0", metavar="ID")
-    bpl.add_argument("--steps", type=int, default=50, help="executed actions per agent (default 50)")
+    bpl.add_argument("--steps", type=_count, default=50, help="executed actions per agent (default 50)")
     bpl.add_argument("--model", action="append", dest="models", metavar="ALGO=PATH",
                      help="time a saved agent instead of an untrained one (repeatable)")
     _run_options(bpl)
     bzs = bench_sub.add_parser("zero-shot", help="PlaNet vs THICK PlaNet zero-shot from one offline dataset")
     bzs.add_argument("--env", action="append", dest="env_ids", metavar="ID",
                      help="task (repeatable; default thick/Door-v0 and thick/Pusher-Sparse-v0)")
-    bzs.add_argument("--steps", type=int, default=5000, help="dataset env steps per task (default 5000)")
-    bzs.add_argument("--updates", type=int, default=500, help="offline world-model updates per agent (default 500)")
-    bzs.add_argument("--episodes", type=int, default=5, help="zero-shot evaluation episodes (default 5)")
+    bzs.add_argument("--steps", type=_count, default=5000, help="dataset env steps per task (default 5000)")
+    bzs.add_argument("--updates", type=_count, default=500, help="offline world-model updates per agent (default 500)")
+    bzs.add_argument("--episodes", type=_count, default=5, help="zero-shot evaluation episodes (default 5)")
     bzs.add_argument("--preset", default="cpu-small")
     bzs.add_argument("--out", default="runs/zero_shot", metavar="DIR", help="datasets, agents, evals (reused)")
     bzs.add_argument("--explorer", default="sticky-random", help="dataset explorer: sticky-random, random, scripted")
@@ -226,7 +272,6 @@ def _emit(args, result: dict, rows: str, line) -> int:
 
 def _bench_zero_shot(args) -> int:
     from benchmarks.zero_shot_bench import bench
-    from thick_agents.train_world_model import parse_overrides
 
     kwargs = {"env_ids": args.env_ids} if args.env_ids else {}
     result = bench(steps=args.steps, updates=args.updates, episodes=args.episodes, preset=args.preset, seed=args.seed,
@@ -249,12 +294,11 @@ def _demo(args) -> int:
 
 def _train(args) -> int:
     from thick_agents.train import train_agent, train_offline
-    from thick_agents.train_world_model import parse_overrides
 
     if args.dataset:
         result = train_offline(args.algo, args.env, args.dataset, args.preset, args.updates, args.seed, args.logdir,
                                args.device, parse_overrides(args.overrides), args.checkpoint_every,
-                               progress_bar=not args.quiet, verbose=0 if args.quiet else 1)
+                               progress_bar=not args.quiet, verbose=0 if args.quiet else 1, overwrite=args.overwrite)
         print(f"agent: {result['model']} ({result['updates']} offline updates on {result['dataset']})\n"
               f"evaluate it zero-shot: thick eval --model {result['model']} --episodes 5 --out {args.logdir}/eval\n"
               f"TensorBoard: tensorboard --logdir {args.logdir}")
@@ -262,7 +306,7 @@ def _train(args) -> int:
     result = train_agent(args.algo, args.env, args.preset, args.steps, args.seed, args.logdir, args.device,
                          parse_overrides(args.overrides), args.n_envs, args.eval_every, args.eval_episodes,
                          args.checkpoint_every, args.resume, progress_bar=not args.quiet,
-                         verbose=0 if args.quiet else 1)
+                         verbose=0 if args.quiet else 1, overwrite=args.overwrite)
     print(f"agent: {result['model']} ({result['steps']} steps, {result['updates']} updates)\n"
           f"replay: {result['replay']}\nlearning curve: {result['learning_curve']}\n"
           f"TensorBoard: tensorboard --logdir {args.logdir}")
@@ -271,7 +315,6 @@ def _train(args) -> int:
 
 def _compare(args) -> int:
     from thick_agents.compare import ALGOS, CPU_RECIPE, compare
-    from thick_agents.train_world_model import parse_overrides
 
     r = compare(args.env, args.algos or ALGOS, args.steps, tuple(range(args.seeds)), args.episodes, args.preset,
                 {**CPU_RECIPE, **parse_overrides(args.overrides)}, args.out, args.device, progress=not args.json)
@@ -299,10 +342,9 @@ def _collect(args) -> int:
 def _eval(args) -> int:
     from thick_agents.evaluate import evaluate_agent
     from thick_agents.train import load_agent
-    from thick_agents.train_world_model import parse_overrides
 
-    agent = load_agent(args.model, device=args.device)
     overrides = parse_overrides(args.overrides)
+    agent = load_agent(args.model, device=args.device)
     if overrides:
         if not hasattr(agent, "set_planner"):
             raise ValueError(f"--set changes planner settings; a {type(agent).__name__} agent has no planner")
@@ -329,11 +371,11 @@ def _enjoy(args) -> int:
 
 
 def _train_world_model(args) -> int:
-    from thick_agents.train_world_model import parse_overrides, train_world_model
+    from thick_agents.train_world_model import train_world_model
 
     result = train_world_model(args.env, args.preset, args.updates, args.logdir, args.dataset,
                                args.collect or 0, args.seed, args.device, parse_overrides(args.overrides),
-                               checkpoint_every=args.checkpoint_every)
+                               checkpoint_every=args.checkpoint_every, overwrite=args.overwrite)
     print(f"world model: {result['checkpoint']}  (updates {result['updates']}, logs in {result['logdir']})")
     return 0
 
@@ -356,7 +398,6 @@ def _bench_world_model(args) -> int:
 
 def _bench_contexts(args) -> int:
     from benchmarks.contexts_bench import run
-    from thick_agents.train_world_model import parse_overrides
 
     result = run(args.env, args.steps, args.updates, args.noise, args.preset, args.seed, args.device,
                  progress=not args.json, detour_fraction=args.detour_fraction, **parse_overrides(args.overrides))
@@ -385,7 +426,6 @@ def _bench_update(args) -> int:
 
 def _bench_plan(args) -> int:
     from benchmarks.plan_bench import bench
-    from thick_agents.train_world_model import parse_overrides
 
     models = {}
     for pair in args.models or []:
@@ -424,6 +464,9 @@ def main(argv: list[str] | None = None) -> int:
         return HANDLERS[(args.command, sub)](args)
     except USER_ERRORS as exc:
         return _fail(name, exc)
+    except KeyboardInterrupt:  # outside the loops that save on Ctrl-C: nothing was under way
+        print(f"thick {name}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from thick_agents.atomic import save_figure, write_json
 from thick_agents.evaluate import stderr
 
 CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_target_update=20, actor_ent=0.1,
@@ -109,7 +110,7 @@ def plot_comparison(summary: list[dict], out: Path, title: str) -> Path:
     ax.set_ylabel("success rate (mean ± s.e. over seeds)")
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(out)
+    save_figure(fig, out)
     plt.close(fig)
     return out
 
@@ -141,9 +142,7 @@ def compare(env_id: str = "thick/Corridor-v0", algos=ALGOS, steps: int = 800, se
         result = evaluate_model(model, env_id, episodes, size, seed)
         runs.append({"algo": algo, "seed": seed, "train_s": round(train_s, 1), **result})
         summary = summarise(runs)
-        tmp = path.with_suffix(".json.tmp")                                  # atomic: Ctrl-C never leaves half a file
-        tmp.write_text(json.dumps({**setup, "runs": runs, "summary": summary}, indent=1))
-        tmp.replace(path)
+        write_json(path, {**setup, "runs": runs, "summary": summary}, indent=1)  # atomic: nothing half-written
     summary = summarise([r for r in runs if r["algo"] in algos and r["seed"] in seeds])
     png = plot_comparison(summary, out / "compare.png", f"{env_id}, {steps} env steps, {len(seeds)} seeds")
     return {**setup, "runs": runs, "summary": summary, "json": str(path), "png": str(png)}

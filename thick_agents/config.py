@@ -146,7 +146,47 @@ _CHOICES = {"hl_action_loss": ("cce", "nll"), "image_size": (32, 64), "gate_inpu
             "reward_transform": ("tanh", "identity"), "subgoal_similarity": ("probs", "log_probs")}
 
 
+_TYPES = {"int": (int,), "float": (float, int), "bool": (bool,), "str": (str,), "float | str": (float, int, str)}
+_TYPE_WORDS = {"int": "an integer", "float": "a number", "bool": "true or false", "str": "a string",
+               "float | str": "a number or a string"}
+# Integer fields that count something and so must be >= 1; the other integers must be >= 0.
+_COUNTS = ("image_size", "batch_size", "seq_len", "context_dim", "deter_dim", "stoch_categoricals", "stoch_classes",
+           "hidden_dim", "cnn_depth", "head_units", "hl_actions", "hl_ap_units", "hl_f_units", "imag_horizon",
+           "lh_critic_units", "actor_units", "critic_units", "slow_target_update", "train_every", "train_steps",
+           "replay_capacity", "cem_horizon", "cem_candidates", "cem_top_k", "cem_iterations", "mcts_simulations")
+_UNIT_INTERVAL = ("kl_balance", "hl_kl_balance", "value_balance", "lambda_", "discount", "mcts_discount",
+                  "slow_target_fraction", "actor_grad_mix", "expl_noise")
+
+
+def _check_types(cfg: "ThickConfig") -> None:
+    """Each field holds its annotated type (integral floats such as 1e3 become ints, ints
+    become floats); a wrong type or range names the field, what it expects and the value."""
+    for f in fields(cfg):
+        value, kind = getattr(cfg, f.name), str(f.type)
+        allowed = _TYPES.get(kind)
+        if allowed is None:
+            continue
+        if kind == "int" and isinstance(value, float) and value.is_integer():
+            value = int(value)
+        ok = isinstance(value, allowed) and (kind == "bool" or not isinstance(value, bool))
+        if not ok:
+            raise TypeError(f"{f.name} must be {_TYPE_WORDS[kind]}, got {value!r} ({type(value).__name__})")
+        if kind == "float" and isinstance(value, int):
+            value = float(value)
+        setattr(cfg, f.name, value)
+        if kind == "int" and value < (1 if f.name in _COUNTS else 0):
+            raise ValueError(f"{f.name} must be {'at least 1' if f.name in _COUNTS else '>= 0'}, got {value}")
+        if kind == "float":
+            if f.name in _UNIT_INTERVAL and not 0.0 <= value <= 1.0:
+                raise ValueError(f"{f.name} must lie in [0, 1], got {value}")
+            if (f.name == "lr" or f.name.endswith("_lr")) and f.name != "sparsity_lr" and value <= 0:
+                raise ValueError(f"{f.name} must be > 0, got {value}")
+            if value < 0 or value != value:
+                raise ValueError(f"{f.name} must be a number >= 0, got {value}")
+
+
 def _validate(cfg: "ThickConfig") -> None:
+    _check_types(cfg)
     for key, choices in _CHOICES.items():
         if getattr(cfg, key) not in choices:
             raise ValueError(f"{key} must be one of {choices}, got {getattr(cfg, key)!r}")
@@ -168,7 +208,11 @@ def _valid_keys() -> list[str]:
 def _check_keys(d: dict, what: str) -> None:
     bad = sorted(set(d) - set(_valid_keys()))
     if bad:
-        raise TypeError(f"unknown {what} key(s) {bad}; valid keys: {', '.join(_valid_keys())}")
+        import difflib
+
+        close = sorted({m for k in bad for m in difflib.get_close_matches(k, _valid_keys(), n=2)})
+        hint = f" (did you mean {', '.join(close)}?)" if close else ""
+        raise TypeError(f"unknown {what} key(s) {bad}{hint}; valid keys: {', '.join(_valid_keys())}")
 
 
 # The values that reproduce models saved before a field existed (checkpoints store their config).
@@ -200,3 +244,28 @@ def load_preset(name: str = "cpu-small", **overrides: Any) -> ThickConfig:
     _check_keys(overrides, "override")
     data.setdefault("name", name)
     return ThickConfig(**{**data, **overrides})
+
+
+def parse_overrides(pairs: list[str] | None) -> dict:
+    """``--set key=value`` pairs -> dict. Values are read as YAML scalars (``1e-4``, ``true``,
+    ``auto``); each key must be a field and each value of the field's type and range, else
+    one ``TypeError``/``ValueError`` line names the field, what it expects and the value."""
+    out = {}
+    for pair in pairs or []:
+        if "=" not in pair:
+            raise ValueError(f"--set expects KEY=VALUE, got {pair!r}")
+        key, value = (part.strip() for part in pair.split("=", 1))
+        parsed = yaml.safe_load(value) if value else None
+        if isinstance(parsed, str):  # YAML 1.1 reads "1e-3" as a string: take numbers as numbers
+            try:
+                parsed = int(parsed) if parsed.lstrip("+-").isdigit() else float(parsed)
+            except ValueError:
+                pass
+        out[key] = parsed
+    _check_keys(out, "--set")
+    for key, value in out.items():
+        try:
+            ThickConfig().replace(**{key: value})
+        except (TypeError, ValueError) as exc:
+            raise type(exc)(f"--set {key}={value!r}: {exc}") from None
+    return out

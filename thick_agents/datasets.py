@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from thick_agents.atomic import write_json
+
 EXPLORERS = ("sticky-random", "random", "scripted")
 
 
@@ -70,11 +72,20 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
     if steps < 1:
         raise ValueError(f"steps must be positive, got {steps}")
     out = Path(out)
+    from thick_agents.collect import action_dim
+    from thick_agents.train import check_env_id
+
+    check_env_id(env_id)
     policy = make_explorer(explorer, env_id, seed, repeat_prob, noise)
     env = gym.make(env_id, image_size=image_size)
     replay = SequenceReplay(capacity=10 ** 12, seed=seed)
     if out.is_dir() and any(out.glob("*.npz")):
-        replay.load(out)                     # appending: keep the numbering of what is there
+        try:
+            _check_appendable(out, env_id, image_size, action_dim(env.action_space))
+            replay.load(out)                 # appending: keep the numbering of what is there
+        except BaseException:
+            env.close()
+            raise
     before = replay.num_episodes
     interrupted = False
     try:
@@ -94,8 +105,29 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
             "steps": replay.num_steps - replay.num_episodes,     # env transitions (a frame per reset too)
             "new_episodes": len(new), "mean_return": float(np.mean(returns)) if returns else None,
             "interrupted": interrupted}
-    (out / "dataset.json").write_text(json.dumps(meta, indent=2))
+    write_json(out / "dataset.json", meta)
     return {**meta, "path": str(out)}
+
+
+def _check_appendable(out: Path, env_id: str, image_size: int, n_actions: int) -> None:
+    """A dataset holds one task at one image size: appending anything else is refused."""
+    meta = read_metadata(out)
+    if meta.get("env_id") not in (None, env_id):
+        raise ValueError(f"{out} holds episodes of {meta['env_id']}, not {env_id}: collect into another --out")
+    if meta.get("image_size") not in (None, image_size):
+        raise ValueError(f"{out} holds {meta['image_size']} px episodes; collect with --image-size "
+                         f"{meta['image_size']} to append, or into another --out")
+    from thick_agents.replay import load_episode
+
+    first = next((p for p in sorted(out.glob("*.npz")) if not p.name.startswith(".")), None)
+    if first is not None:
+        ep = load_episode(first)
+        if ep["image"].shape[1:3] != (image_size, image_size):
+            raise ValueError(f"{out} holds {ep['image'].shape[1]} px episodes; collect with --image-size "
+                             f"{ep['image'].shape[1]} to append, or into another --out")
+        if ep["action"].shape[1] != n_actions:
+            raise ValueError(f"{out} holds episodes with {ep['action'].shape[1]}-wide actions, but {env_id} "
+                             f"needs {n_actions}: were they collected on another task?")
 
 
 def _flush(replay, out: Path, every: int = 20) -> None:
@@ -106,4 +138,12 @@ def _flush(replay, out: Path, every: int = 20) -> None:
 
 def read_metadata(path: str | Path) -> dict:
     meta = Path(path) / "dataset.json"
-    return json.loads(meta.read_text()) if meta.is_file() else {}
+    if not meta.is_file():
+        return {}
+    try:
+        data = json.loads(meta.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{meta} is not readable JSON ({exc}); is {path} a dataset from `thick collect`?") from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"{meta} does not describe a dataset (expected a JSON object)")
+    return data

@@ -16,14 +16,13 @@ Ctrl-C during training keeps the agent (``model.zip``) and its replay, as ``thic
 """
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 
 import envs
+from thick_agents.atomic import write_json
 from thick_agents.viz import contact_sheet, pick_frames, save_png
 
 DEMO_ENV = "thick/Corridor-v0"
@@ -102,7 +101,7 @@ def play_tasks(out: str | Path = "runs/demo", env_ids=None, seed: int = 0, frame
     summary = [{k: (round(v, 3) if isinstance(v, float) else v) for k, v in e.items() if k != "frames"}
                for e in episodes]
     table_path = out / "step_rates.json"
-    table_path.write_text(json.dumps({"random_episodes": summary}, indent=2))
+    write_json(table_path, {"random_episodes": summary})
 
     table = Table(title="Random policy, one episode per task")
     for col in ("id", "steps", "return", "success", "steps/s"):
@@ -133,7 +132,7 @@ def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int =
     start = time.perf_counter()
     run = train_agent("thick-dreamer", env_id, "cpu-small", steps, seed, str(out), "auto", CPU_RECIPE,
                       eval_every=max(steps // 6, 1), eval_episodes=20, checkpoint_every=max(steps // 2, 1),
-                      progress_bar=progress_bar, verbose=0)
+                      progress_bar=progress_bar, verbose=0, overwrite=True)  # the demo always starts afresh
     train_s = time.perf_counter() - start
     agent = run.pop("agent")
     trained = evaluate_model(agent, env_id, eval_episodes, agent.cfg.image_size, seed)
@@ -153,7 +152,7 @@ def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int =
     if tasks:
         result["tasks"] = {k: v for k, v in play_tasks(out, env_ids, seed, max_steps=max_steps,
                                                        console=console).items() if k != "episodes"}
-    (out / "demo.json").write_text(json.dumps(result, indent=2))
+    write_json(out / "demo.json", result)
 
     table = Table(title=f"{env_id}: {eval_episodes} evaluation episodes after {run['steps']} env steps "
                         f"({train_s / 60:.1f} min)")

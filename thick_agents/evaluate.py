@@ -8,12 +8,13 @@ per episode (``out/subgoals_ep<k>.png``) and, with ``tensorboard``, to TensorBoa
 """
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from thick_agents.atomic import write_json
 
 
 def stderr(values) -> float:
@@ -58,7 +59,15 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
     if planner_thick:
         policy.record_subgoals = True
         policy.subgoal_log.clear()
+    from thick_agents.train import check_env_id
+
+    check_env_id(env_id)
     env = gym.make(env_id, **({"image_size": image_size} if image_size else {}))
+    expected = getattr(agent, "action_space", None)
+    if expected is not None and env.action_space != expected:
+        env.close()
+        raise ValueError(f"{env_id}'s action space {env.action_space} differs from the agent's {expected}: "
+                         f"evaluate the agent on the task it was trained for")
     out = Path(out) if out else None
     returns, successes, lengths, pngs, replans = [], [], [], [], []
     action_time, actions_taken = 0.0, 0
@@ -117,5 +126,5 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
         result["high_level_plans_per_episode"] = float(np.mean(replans))
     if out:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "eval.json").write_text(json.dumps(result, indent=2))
+        write_json(out / "eval.json", result)
     return result

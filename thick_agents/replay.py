@@ -14,16 +14,24 @@ on for MiniHack, whose rewards come at the end).
 
 Episodes are stored whole, oldest dropped first beyond ``capacity`` steps; ``save`` writes
 each episode once as ``<index>-<length>.npz`` (plus the unfinished ones), so a run that
-is interrupted and resumed from the folder loses nothing.
+is interrupted and resumed from the folder loses nothing. A replay ``attach``-ed to a
+folder writes each episode the moment it finishes, and ``snapshot`` adds the unfinished
+ones under a tag (``ongoing-<worker>-<tag>.npz``): a training checkpoint records the
+snapshot, and ``load(..., snapshot=...)`` later reads the replay exactly as it was then.
+Every file is written atomically (``atomic.py``): a kill leaves no half episode.
 """
 from __future__ import annotations
 
+import re
 import zipfile
 from pathlib import Path
 from typing import Iterable, Mapping
 
 import numpy as np
 
+from thick_agents.atomic import is_temporary, remove_stale_temporaries, save_npz
+
+_EPISODE_NAME = re.compile(r"(?P<index>\d+)-(?P<length>\d+)\.npz")
 KEYS = ("image", "action", "reward", "is_first", "is_terminal")
 DTYPES = {"image": np.uint8, "action": np.float32, "reward": np.float32, "is_first": bool, "is_terminal": bool}
 
@@ -80,11 +88,28 @@ class SequenceReplay:
         self._first_index = 0  # running index of self.episodes[0] (for file names)
         self._saved_upto = 0  # running index below which episodes are on disk
         self._ongoing: dict[int, dict[str, list]] = {}
+        self.directory: Path | None = None  # set by attach: episodes are written as they finish
+        self._numbered_by: Path | None = None  # the folder whose file numbering this replay continues
 
     # ---- filling ---------------------------------------------------------------------
     def add_episode(self, episode: Mapping[str, np.ndarray]) -> None:
-        self.episodes.append(_as_episode(episode))
+        ep = _as_episode(episode)
+        self._check_matches(ep)
+        self.episodes.append(ep)
+        if self.directory is not None:
+            self.flush()
         self._enforce_capacity()
+
+    def _check_matches(self, ep: dict[str, np.ndarray], source: str = "the episode") -> None:
+        """One replay holds one kind of data: the same image size and action size throughout."""
+        ref = self.episodes[0] if self.episodes else None
+        if ref is None:
+            return
+        for key, what in (("image", "image shape (H, W, 3)"), ("action", "action size")):
+            if ep[key].shape[1:] != ref[key].shape[1:]:
+                raise ValueError(f"{source} has {what} {ep[key].shape[1:]}, but the replay holds "
+                                 f"{ref[key].shape[1:]}: episodes of another image size, task or action "
+                                 f"space cannot be mixed into one replay or dataset")
 
     def add_step(self, step: Mapping[str, np.ndarray], worker: int = 0, last: bool = False) -> None:
         """Stream one step of worker ``worker``; a step with ``is_first`` starts a new
@@ -104,6 +129,24 @@ class SequenceReplay:
 
     def _ongoing_episodes(self) -> list[dict[str, np.ndarray]]:
         return [{k: np.stack(v) for k, v in buf.items()} for buf in self._ongoing.values() if buf["image"]]
+
+    def all_episodes(self) -> list[dict[str, np.ndarray]]:
+        """The finished episodes, then the unfinished ones as they stand."""
+        return self.episodes + self._ongoing_episodes()
+
+    def finish_ongoing(self) -> int:
+        """Close every unfinished episode as it stands (truncated), e.g. when a resumed run
+        resets its envs; an episode of a single frame has no transition and is dropped.
+        Returns the number of transitions kept."""
+        kept = 0
+        for worker in list(self._ongoing):
+            buf = self._ongoing[worker]
+            if len(buf["image"]) < 2:
+                self._ongoing.pop(worker)
+                continue
+            kept += len(buf["image"]) - 1
+            self._finish(worker)
+        return kept
 
     def _enforce_capacity(self) -> None:
         while len(self.episodes) > 1 and self.num_steps > self.capacity:
@@ -152,47 +195,113 @@ class SequenceReplay:
         return {k: np.stack([w[k] for w in windows]) for k in KEYS}
 
     # ---- disk ------------------------------------------------------------------------
-    def save(self, directory: str | Path) -> Path:
-        """Write episodes not yet on disk (and the unfinished ones) to ``directory``."""
-        directory = Path(directory)
+    def attach(self, directory: str | Path) -> "SequenceReplay":
+        """Write every finished episode to ``directory`` the moment it finishes (and those
+        already held but not yet on disk, now)."""
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        if self._numbered_by != self.directory.resolve():  # e.g. loaded from a dataset: copy it all
+            self._saved_upto = self._first_index
+            self._numbered_by = self.directory.resolve()
+        self.flush()
+        return self
+
+    def flush(self, directory: str | Path | None = None) -> None:
+        """Write the finished episodes not yet on disk, each once, as ``<index>-<length>.npz``."""
+        directory = Path(directory) if directory is not None else self.directory
+        if directory is None:
+            raise ValueError("flush needs a folder: pass one or attach the replay first")
         directory.mkdir(parents=True, exist_ok=True)
         for offset, ep in enumerate(self.episodes):
             index = self._first_index + offset
-            if index < self._saved_upto:
-                continue
-            tmp = directory / f".{index:07d}.tmp.npz"
-            np.savez_compressed(tmp, **ep)
-            tmp.replace(directory / f"{index:07d}-{len(ep['image'])}.npz")  # atomic: no half files
+            if index >= self._saved_upto:
+                save_npz(directory / f"{index:07d}-{len(ep['image'])}.npz", **ep)
         self._saved_upto = self._first_index + len(self.episodes)
+
+    def save(self, directory: str | Path) -> Path:
+        """Write episodes not yet on disk (and the unfinished ones) to ``directory``."""
+        directory = Path(directory)
+        self.flush(directory)
+        names = [f"ongoing-{worker}.npz" for worker in self._ongoing if self._ongoing[worker]["image"]]
+        for name, ep in zip(names, self._ongoing_episodes()):
+            save_npz(directory / name, **ep)
         for old in directory.glob("ongoing-*.npz"):
-            old.unlink()
-        for worker, ep in zip(self._ongoing, self._ongoing_episodes()):
-            np.savez_compressed(directory / f"ongoing-{worker}.npz", **ep)
+            if old.name not in names:
+                old.unlink()
         return directory
 
-    def load(self, directory: str | Path) -> "SequenceReplay":
+    def snapshot(self, tag: int | str) -> dict:
+        """Make the attached folder hold this replay as it is now, under ``tag`` (the env
+        step of a checkpoint): finished episodes are on disk already; the unfinished ones
+        are written as ``ongoing-<worker>-<tag>.npz``. Returns what ``load(snapshot=...)``
+        needs to read exactly this state back. Older snapshots' files stay until
+        ``discard_other_snapshots`` (call it once the checkpoint that records this one is
+        safely written)."""
+        if self.directory is None:
+            raise ValueError("snapshot needs an attached folder (replay.attach(directory))")
+        self.flush()
+        names = []
+        for worker, buf in self._ongoing.items():
+            if buf["image"]:
+                name = f"ongoing-{worker}-{tag}.npz"
+                save_npz(self.directory / name, **{k: np.stack(v) for k, v in buf.items()})
+                names.append(name)
+        return {"episodes": self._saved_upto, "ongoing": names, "steps": len(self)}
+
+    @staticmethod
+    def discard_other_snapshots(directory: str | Path, snapshot: dict) -> dict:
+        """Bring ``directory`` back to ``snapshot``: delete the episodes written after it, the
+        unfinished episodes of other snapshots and the leftovers of interrupted writes.
+        Returns what was removed: ``{"episodes": n, "steps": transitions}``."""
+        directory = Path(directory)
+        removed = {"episodes": 0, "steps": 0}
+        if not directory.is_dir():
+            return removed
+        remove_stale_temporaries(directory)
+        for path in directory.glob("*.npz"):
+            match = _EPISODE_NAME.fullmatch(path.name)
+            if match and int(match["index"]) >= snapshot["episodes"]:
+                removed["episodes"] += 1
+                removed["steps"] += int(match["length"]) - 1
+                path.unlink()
+            elif path.name.startswith("ongoing-") and path.name not in snapshot["ongoing"]:
+                path.unlink()
+        return removed
+
+    def load(self, directory: str | Path, snapshot: dict | None = None) -> "SequenceReplay":
         """Add every episode of a folder saved by ``save`` (or any folder of ``.npz``
-        episodes with the keys in ``KEYS``); unfinished ones continue streaming."""
+        episodes with the keys in ``KEYS``); unfinished ones continue streaming. With
+        ``snapshot`` (from ``snapshot``), only what the folder held at that snapshot."""
         directory = Path(directory)
         if not directory.is_dir():
             raise FileNotFoundError(f"no replay/dataset folder at {directory}")
-        files = sorted(p for p in directory.glob("*.npz") if not p.name.startswith(("ongoing-", ".")))
+        files = sorted(p for p in directory.glob("*.npz")
+                       if not p.name.startswith(("ongoing-", ".")) and not is_temporary(p))
+        if snapshot is not None:
+            files = [p for p in files if (m := _EPISODE_NAME.fullmatch(p.name)) and int(m["index"]) < snapshot["episodes"]]
         was_empty = not self.episodes
         for path in files:
-            self.add_episode(load_episode(path))
-        saved = [int(p.name.split("-")[0]) for p in files if p.name.split("-")[0].isdigit()]
+            ep = load_episode(path)
+            self._check_matches(ep, str(path))
+            self.episodes.append(ep)
+        self._enforce_capacity()
+        saved = [int(m["index"]) for p in files if (m := _EPISODE_NAME.fullmatch(p.name))]
         if was_empty and saved and len(saved) == len(files):  # our own folder: resume its numbering
             self._first_index = max(saved) + 1 - len(self.episodes)
             self._saved_upto = max(saved) + 1
-        for path in sorted(directory.glob("ongoing-*.npz")):
+            self._numbered_by = directory.resolve()
+        ongoing = (sorted(directory.glob("ongoing-*.npz")) if snapshot is None
+                   else [directory / name for name in snapshot["ongoing"]])
+        for path in ongoing:
             worker = int(path.stem.split("-")[1])
             ep = load_episode(path)
+            self._check_matches(ep, str(path))
             self._ongoing[worker] = {k: list(ep[k]) for k in KEYS}
         return self
 
     @classmethod
-    def from_directory(cls, directory: str | Path, **kwargs) -> "SequenceReplay":
-        return cls(**kwargs).load(directory)
+    def from_directory(cls, directory: str | Path, snapshot: dict | None = None, **kwargs) -> "SequenceReplay":
+        return cls(**kwargs).load(directory, snapshot=snapshot)
 
     def add_episodes(self, episodes: Iterable[Mapping[str, np.ndarray]]) -> None:
         for ep in episodes:

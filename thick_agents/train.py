@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from thick_agents.atomic import save_figure
+
 ALGOS = {"thick-dreamer": "ThickDreamer", "dreamer": "DreamerV2", "thick-planet": "ThickPlaNet", "planet": "PlaNet"}
 
 
@@ -69,7 +71,7 @@ def plot_learning_curve(evaluations: Path, out: Path, title: str) -> Path | None
     ax.set_title(title)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out)
+    save_figure(fig, out)
     plt.close(fig)
     return out
 
@@ -77,56 +79,138 @@ def plot_learning_curve(evaluations: Path, out: Path, title: str) -> Path | None
 def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 10_000, seed: int = 0,
                 logdir: str = "runs/train", device: str = "auto", overrides: dict | None = None, n_envs: int = 1,
                 eval_every: int = 2000, eval_episodes: int = 5, checkpoint_every: int = 5000, resume: bool = False,
-                progress_bar: bool = True, verbose: int = 1) -> dict:
+                progress_bar: bool = True, verbose: int = 1, overwrite: bool = False) -> dict:
+    """Train ``algo`` on ``env_id`` into the run folder ``logdir`` (``runs.py``): consistent
+    checkpoints of agent and replay, ``resume`` from the newest after any kill, and a new run
+    refused in a folder that holds another unless ``overwrite``."""
     import gymnasium as gym
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.monitor import Monitor
 
     import envs  # noqa: F401
+    from thick_agents.atomic import deferred_interrupt
+    from thick_agents.runs import ResumableEvalCallback, RunCheckpoint, RunDir
 
+    _check_counts(steps=steps, n_envs=n_envs, eval_every=eval_every, eval_episodes=eval_episodes,
+                  checkpoint_every=checkpoint_every)
     cls = algo_class(algo)
-    logdir = Path(logdir)
-    logdir.mkdir(parents=True, exist_ok=True)
-    model_path, replay_dir = logdir / "model.zip", logdir / "replay"
-    if resume and model_path.exists():
-        agent = cls.load(model_path, device=device)
-        agent.set_env(_make_train_env(env_id, agent.cfg.image_size, n_envs, seed))
-        if replay_dir.is_dir():
-            agent.load_replay_buffer(replay_dir)
-        remaining, reset = max(steps - agent.num_timesteps, 0), False
+    check_env_id(env_id)  # an unknown id, preset or field fails here, before anything is written
+    if not resume:
+        from thick_agents.config import load_preset
+
+        load_preset(preset, **(overrides or {}))
+    run = RunDir(logdir)
+    settings = {"algo": algo, "env_id": env_id, "preset": preset, "overrides": overrides or {}, "seed": seed,
+                "steps": steps}
+    manifest = run.read_manifest() if resume else None
+    agent = checkpoint = None
+    if resume:
+        if manifest is None:
+            if not run.model_path.exists():
+                raise FileNotFoundError(f"--resume: {logdir} holds no run (no run.json); start one without --resume")
+            agent, checkpoint = _resume_legacy(cls, run, settings, n_envs, device)
+        else:
+            run.check_resume(manifest, settings)
+            image_size = _config_image_size(manifest)
+            agent, checkpoint, dropped = run.restore(cls, manifest, _make_train_env(env_id, image_size, n_envs, seed),
+                                                     device)
+            if agent is None:
+                print(f"resume: {logdir} has no checkpoint yet; starting its run again from step 0")
+                preset, overrides, seed = manifest["preset"], manifest["overrides"], manifest["seed"]
+                manifest = run.start({**settings, "preset": preset, "overrides": overrides, "seed": seed},
+                                     overwrite=True)
+            else:
+                lost = f"; dropped {dropped['steps']} steps recorded after it" if dropped["steps"] else ""
+                print(f"resume: continuing {logdir} from its checkpoint at step {checkpoint['step']} "
+                      f"({checkpoint['model']}){lost}")
     else:
+        run.start(settings, overwrite=overwrite)
+    if agent is None:
         agent = cls(env_id, preset=preset, n_envs=n_envs, seed=seed, device=device, tensorboard_log=str(logdir),
                     verbose=verbose, **(overrides or {}))
-        remaining, reset = steps, True
+        agent.replay.attach(run.replay_dir)
+    else:
+        agent.tensorboard_log, agent.verbose = str(logdir), verbose
+    if agent.num_timesteps >= steps:
+        print(f"the run already has {agent.num_timesteps} of the {steps} steps asked for; nothing to do")
+    remaining = max(steps - agent.num_timesteps, 0)
     eval_env = Monitor(gym.make(env_id, image_size=agent.cfg.image_size))
     callbacks = CallbackList([
-        EvalCallback(eval_env, n_eval_episodes=eval_episodes, eval_freq=max(eval_every // n_envs, 1),
-                     log_path=str(logdir), best_model_save_path=None, deterministic=True, verbose=0),
-        CheckpointCallback(save_freq=max(checkpoint_every // n_envs, 1), save_path=str(logdir / "checkpoints"),
-                           name_prefix=algo, verbose=0),
+        ResumableEvalCallback(eval_env, logdir, history_upto=agent.num_timesteps if checkpoint else None,
+                              n_eval_episodes=eval_episodes, eval_freq=max(eval_every // n_envs, 1),
+                              best_model_save_path=None, deterministic=True, verbose=0),
+        RunCheckpoint(run, save_freq=max(checkpoint_every // n_envs, 1), name_prefix=algo),
     ])
     interrupted = False
     try:
-        agent.learn(remaining, callback=callbacks, progress_bar=progress_bar, reset_num_timesteps=reset,
-                    tb_log_name=algo)
+        if remaining:
+            agent.learn(remaining, callback=callbacks, progress_bar=progress_bar, reset_num_timesteps=checkpoint is None,
+                        tb_log_name=algo)
     except KeyboardInterrupt:
         interrupted = True
         print(f"\ninterrupted at {agent.num_timesteps} steps: saving the agent and its replay")
     finally:
-        agent.save(model_path)
-        agent.save_replay_buffer(replay_dir)
+        with deferred_interrupt() as pending:       # a second Ctrl-C must not cut the final save short
+            run.save_checkpoint(agent, run.model_path)
+        interrupted = interrupted or bool(pending)
         eval_env.close()
-    curve = plot_learning_curve(logdir / "evaluations.npz", logdir / "learning_curve.png",
+    curve = plot_learning_curve(run.evaluations, run.logdir / "learning_curve.png",
                                 f"{type(agent).__name__} on {env_id} ({agent.cfg.name})")
-    return {"model": str(model_path), "replay": str(replay_dir), "steps": agent.num_timesteps,
+    return {"model": str(run.model_path), "replay": str(run.replay_dir), "steps": agent.num_timesteps,
             "updates": agent._n_updates, "learning_curve": str(curve) if curve else None,
             "interrupted": interrupted, "agent": agent}
 
 
+def _config_image_size(manifest: dict) -> int:
+    from thick_agents.config import load_preset
+
+    return load_preset(manifest["preset"], **(manifest.get("overrides") or {})).image_size
+
+
+def _resume_legacy(cls, run, settings: dict, n_envs: int, device: str):
+    """A run folder from before run.json: its model.zip and every episode in replay/."""
+    from thick_agents.atomic import write_json
+    from thick_agents.runs import RUN_FORMAT, RUN_VERSION, warn
+
+    warn(f"{run.logdir} has no run.json (an older run): resuming from model.zip with all of replay/")
+    agent = cls.load(run.model_path, device=device)
+    agent.set_env(_make_train_env(settings["env_id"], agent.cfg.image_size, n_envs, agent.seed or 0))
+    if run.replay_dir.is_dir():
+        agent.load_replay_buffer(run.replay_dir)
+    else:
+        agent.replay.attach(run.replay_dir)
+    write_json(run.manifest_path, {"format": RUN_FORMAT, "version": RUN_VERSION, **settings, "preset": agent.preset,
+                                   "checkpoint": None})
+    return agent, {"step": agent.num_timesteps, "model": "model.zip"}
+
+
+def _check_counts(**counts) -> None:
+    """Counts the user gives must be at least 1: one line naming the flag otherwise."""
+    for name, value in counts.items():
+        if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be an integer of at least 1, got {value!r}")
+
+
+def check_env_id(env_id: str):
+    """The registered spec of ``env_id``, or one clear line for an unknown id."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+
+    try:
+        return gym.spec(env_id)
+    except gym.error.Error as exc:
+        thick = sorted(k for k in gym.registry if k.startswith("thick/"))
+        raise ValueError(f"unknown env id {env_id!r} ({type(exc).__name__}); the toolkit's tasks are "
+                         f"{', '.join(thick[:6])}, ... ({len(thick)} in all; `thick bench env` lists them)") from None
+
+
 def train_offline(algo: str, env_id: str, dataset: str, preset: str = "cpu-small", updates: int = 1000, seed: int = 0,
                   logdir: str = "runs/offline", device: str = "auto", overrides: dict | None = None,
-                  checkpoint_every: int = 500, progress_bar: bool = True, verbose: int = 1) -> dict:
-    """Train a planner's world model on a dataset only (the paper's zero-shot set-up, Sec. 3.3)."""
+                  checkpoint_every: int = 500, progress_bar: bool = True, verbose: int = 1,
+                  overwrite: bool = False) -> dict:
+    """Train a planner's world model on a dataset only (the paper's zero-shot set-up, Sec. 3.3).
+    A ``logdir`` that already holds an agent is refused unless ``overwrite``."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     from thick_agents.algorithms.planet import PlanningAgent
@@ -139,8 +223,11 @@ def train_offline(algo: str, env_id: str, dataset: str, preset: str = "cpu-small
     if meta.get("env_id") and meta["env_id"] != env_id:
         raise ValueError(f"dataset {dataset} was collected on {meta['env_id']}, not {env_id}")
     logdir = Path(logdir)
-    (logdir / "checkpoints").mkdir(parents=True, exist_ok=True)
     model_path = logdir / "model.zip"
+    if model_path.exists() and not overwrite:
+        raise ValueError(f"{logdir} already holds an agent (model.zip); pass --overwrite to replace it, or choose "
+                         f"another --logdir")
+    (logdir / "checkpoints").mkdir(parents=True, exist_ok=True)
     agent = cls(env_id, preset=preset, seed=seed, device=device, tensorboard_log=str(logdir), verbose=verbose,
                 **(overrides or {}))
 

@@ -3,17 +3,20 @@
 Data flows one way: dataset folder (or a fresh random collection) -> ``SequenceReplay``
 -> ``ThickWorldModel.train_step``. Everything a resumed run needs lives in ``logdir``:
 
-    logdir/replay/            the episodes (npz), written once each
+    logdir/replay/            with --collect: the collected episodes (npz), written once each
     logdir/world_model.pt     weights + optimiser states (``torch.load(weights_only=True)``)
-    logdir/progress.json      updates done so far
+    logdir/progress.json      updates done so far, and the task, preset and dataset they used
     logdir/ (tfevents, progress.csv)   SB3 logger output: every loss term, change rate
 
-A run interrupted (Ctrl-C) writes its checkpoint before it stops; starting the same
-command again resumes from it.
+A ``--dataset`` is read where it lies, at every start. A run interrupted (Ctrl-C, or
+kill -9 between checkpoints) keeps its last checkpoint (written atomically); starting the
+same command again resumes from it. A run of another task, preset or dataset in the same
+logdir is refused unless ``--overwrite``.
 """
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,27 +25,9 @@ import numpy as np
 import torch
 from stable_baselines3.common.utils import get_device  # 'auto': CUDA when present
 
-from thick_agents.config import ThickConfig, load_preset
+from thick_agents.atomic import deferred_interrupt, write_json
+from thick_agents.config import ThickConfig, load_preset, parse_overrides  # noqa: F401 (re-exported)
 from thick_agents.replay import SequenceReplay
-
-
-def parse_overrides(pairs: list[str] | None) -> dict:
-    """``["key=value", ...]`` -> dict, values parsed as YAML scalars (``1e-4``, ``true``)."""
-    import yaml
-
-    out = {}
-    for pair in pairs or []:
-        if "=" not in pair:
-            raise ValueError(f"--set expects key=value, got {pair!r}")
-        key, value = pair.split("=", 1)
-        parsed = yaml.safe_load(value)
-        if isinstance(parsed, str):  # YAML 1.1 reads "1e-3" as a string: take numbers as numbers
-            try:
-                parsed = int(parsed) if parsed.lstrip("+-").isdigit() else float(parsed)
-            except ValueError:
-                pass
-        out[key.strip()] = parsed
-    return out
 
 
 @dataclass
@@ -59,21 +44,59 @@ class WorldModelRun:
     checkpoint_every: int = 500
     progress: bool = True
 
-    def build_replay(self, env) -> SequenceReplay:
+    overwrite: bool = False
+
+    @property
+    def settings(self) -> dict:
+        """What a resumed run must share with the run it continues."""
+        return {"env": self.env_id, "preset": self.cfg.name,
+                "dataset": str(Path(self.dataset).resolve()) if self.dataset else None,
+                "collect": self.collect_steps if not self.dataset else 0}
+
+    def check_logdir(self) -> int:
+        """Updates already done in ``logdir`` (0 for a new run). The same command resumes;
+        a run of another task, preset or dataset is refused unless ``overwrite``."""
+        ckpt, progress_file = self.logdir / "world_model.pt", self.logdir / "progress.json"
+        if not (ckpt.exists() or progress_file.exists()):
+            return 0
+        try:
+            saved = json.loads(progress_file.read_text()) if progress_file.exists() else {}
+        except (OSError, json.JSONDecodeError):
+            saved = {}
+        differs = [f"{key} {saved.get(key)!r} (now {value!r})" for key, value in self.settings.items()
+                   if key in saved and saved[key] != value]
+        if differs and not self.overwrite:
+            raise ValueError(f"{self.logdir} holds a world-model run with another " + ", ".join(differs) +
+                             "; rerun that command to resume it, or pass --overwrite to start afresh here")
+        if self.overwrite:
+            for path in (ckpt, progress_file, self.logdir / "replay"):
+                shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
+            return 0
+        return int(saved.get("updates", 0))
+
+    def build_replay(self, env, resuming: bool) -> SequenceReplay:
+        """A dataset is read where it lies (a resumed run reads it again); a random
+        collection is stored in ``logdir/replay`` once and read from there on resume."""
         replay_dir = self.logdir / "replay"
         replay = SequenceReplay(seq_len=self.cfg.seq_len, batch_size=self.cfg.batch_size,
                                 prioritize_ends=self.cfg.prioritize_ends, seed=self.seed)
-        if replay_dir.is_dir() and any(replay_dir.glob("*.npz")):
-            return replay.load(replay_dir)  # resuming: the data of the interrupted run
         if self.dataset:
             replay.load(self.dataset)
-        if self.collect_steps:
+        elif resuming and replay_dir.is_dir() and any(replay_dir.glob("*.npz")):
+            replay.load(replay_dir)
+        elif self.collect_steps:
             from thick_agents.collect import collect
 
             collect(env, self.collect_steps, replay=replay, seed=self.seed, progress=self.progress)
+            replay.save(replay_dir)
         if len(replay) == 0:
-            raise ValueError("no data: pass --dataset PATH (a folder of .npz episodes) or --collect N")
-        replay.save(replay_dir)
+            raise ValueError(f"no data: {self.dataset or replay_dir} holds no episodes; pass --dataset PATH "
+                             f"(a folder of .npz episodes from `thick collect`) or --collect N")
+        S = self.cfg.image_size
+        shape = replay.all_episodes()[0]["image"].shape[1:3]
+        if shape != (S, S):
+            raise ValueError(f"{self.dataset or replay_dir} holds {shape[0]} px images; preset {self.cfg.name} "
+                             f"uses {S} px (collect with --image-size {S} or --set image_size={shape[0]})")
         return replay
 
     def run(self) -> dict:
@@ -83,24 +106,33 @@ class WorldModelRun:
 
         import envs  # noqa: F401
         from thick_agents.collect import action_dim
+        from thick_agents.train import check_env_id
         from thick_agents.world_model.thick_world_model import ThickWorldModel
 
         torch.manual_seed(self.seed)
         self.logdir.mkdir(parents=True, exist_ok=True)
-        env = gym.make(self.env_id, image_size=self.cfg.image_size)
-        replay = self.build_replay(env)
-        discrete = isinstance(env.action_space, gym.spaces.Discrete)
+        check_env_id(self.env_id)
+        done = self.check_logdir()
         ckpt, progress_file = self.logdir / "world_model.pt", self.logdir / "progress.json"
+        resuming = ckpt.exists()
+        env = gym.make(self.env_id, image_size=self.cfg.image_size)
+        replay = self.build_replay(env, resuming)
+        discrete = isinstance(env.action_space, gym.spaces.Discrete)
+        if replay.all_episodes()[0]["action"].shape[1] != action_dim(env.action_space):
+            raise ValueError(f"{self.dataset} holds actions of width {replay.all_episodes()[0]['action'].shape[1]}; "
+                             f"{self.env_id} needs {action_dim(env.action_space)}: was it collected on another task?")
         model = ThickWorldModel(self.cfg, action_dim(env.action_space), discrete, get_device(self.device))
-        done = 0
-        if ckpt.exists():
+        if resuming:
             model.load_checkpoint(ckpt)
-            done = json.loads(progress_file.read_text())["updates"] if progress_file.exists() else 0
+            print(f"resume: {self.logdir} from update {done} (data: {self.dataset or self.logdir / 'replay'}, "
+                  f"{len(replay)} frames)")
+        else:
+            done = 0
         logger = configure(str(self.logdir), ["stdout", "csv", "tensorboard"] if self.progress else ["csv", "tensorboard"])
 
         def checkpoint():
-            model.save(ckpt)
-            progress_file.write_text(json.dumps({"updates": done, "env": self.env_id, "preset": self.cfg.name}))
+            model.save(ckpt)                                        # atomic, then the count that matches it
+            write_json(progress_file, {"updates": done, **self.settings})
 
         start, metrics = time.perf_counter(), {}
         bar = tqdm(total=self.updates, initial=min(done, self.updates), desc="world model",
@@ -122,7 +154,8 @@ class WorldModelRun:
             print(f"\ninterrupted after {done} updates; checkpoint written to {ckpt}")
         finally:
             bar.close()
-            checkpoint()
+            with deferred_interrupt():
+                checkpoint()
             logger.close()
             env.close()
         return {"updates": done, "checkpoint": str(ckpt), "logdir": str(self.logdir),

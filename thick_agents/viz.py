@@ -67,10 +67,12 @@ def save_png(path: str | Path, rgb: np.ndarray) -> Path:
     """Write an RGB image as PNG (creating parent folders); returns the path."""
     import cv2
 
+    from thick_agents.atomic import atomic_path
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), np.ascontiguousarray(rgb[..., ::-1])):
-        raise OSError(f"could not write {path}")
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), np.ascontiguousarray(rgb[..., ::-1])):
+            raise OSError(f"could not write {path}")
     return path
 
 

@@ -85,6 +85,27 @@ def context_figure(wm, episode: dict, start: int = 0, steps: int = 16,
     return image, {"contexts": c.cpu().numpy(), "changes": changes, "prior": prior}
 
 
+def load_world_model(path: str):
+    """The world model in ``path``: a ``world_model.pt`` (``thick train-world-model``) or an
+    agent zip (``thick train``'s ``model.zip``, whose policy holds one)."""
+    import zipfile
+    from pathlib import Path
+
+    from thick_agents.world_model.thick_world_model import ThickWorldModel
+
+    if Path(path).is_file() and zipfile.is_zipfile(path):
+        try:
+            with zipfile.ZipFile(path) as archive:
+                is_agent = "data" in archive.namelist()
+        except zipfile.BadZipFile:
+            is_agent = False
+        if is_agent:
+            from thick_agents.train import load_agent
+
+            return load_agent(path, device="cpu").world_model
+    return ThickWorldModel.load(path)
+
+
 def viz_contexts(model_path: str, env_id: str, out: str = "runs/contexts.png", steps: int = 16, seed: int = 0,
                  policy: str = "auto", tensorboard_dir: str | None = None) -> dict:
     """Collect ``steps`` env steps (the task's scripted policy where there is one, else random),
@@ -95,9 +116,8 @@ def viz_contexts(model_path: str, env_id: str, out: str = "runs/contexts.png", s
     import envs  # noqa: F401
     from thick_agents.collect import collect
     from thick_agents.viz import save_png
-    from thick_agents.world_model.thick_world_model import ThickWorldModel
 
-    wm = ThickWorldModel.load(model_path)
+    wm = load_world_model(model_path)
     env = gym.make(env_id, image_size=wm.cfg.image_size)
     act = None
     if policy in ("auto", "scripted"):
@@ -110,7 +130,7 @@ def viz_contexts(model_path: str, env_id: str, out: str = "runs/contexts.png", s
                 raise
     replay = collect(env, steps, **({"policy": act} if act else {}), seed=seed)
     # the longest episode collected (tasks with short episodes, e.g. the corridor, end several)
-    episode = max(replay.episodes + replay._ongoing_episodes(), key=lambda e: len(e["image"]))
+    episode = max(replay.all_episodes(), key=lambda e: len(e["image"]))
     image, data = context_figure(wm, episode, 0, min(steps, len(episode["image"])))
     path = save_png(out, image)
     if tensorboard_dir:

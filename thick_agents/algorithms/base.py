@@ -15,6 +15,7 @@ Nothing in a checkpoint is unpickled.
 from __future__ import annotations
 
 import json
+import pickle
 import time
 import zipfile
 from collections import deque
@@ -30,6 +31,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
+from thick_agents.atomic import atomic_path, read_error
 from thick_agents.config import ThickConfig, config_from_saved, load_preset
 from thick_agents.replay import SequenceReplay
 from thick_agents.sb3.policy import ThickPolicy
@@ -138,9 +140,6 @@ class WorldModelAgent(BaseAlgorithm):
         new_obs, rewards, dones, infos = self.env.step(env_actions)
         self.num_timesteps += n
         self._update_info_buffer(infos, dones)
-        callback.update_locals(locals())
-        if not callback.on_step():
-            return False
         for i in range(n):
             final = infos[i].get("terminal_observation") if dones[i] else None
             image = self.policy.preprocess((new_obs[i] if final is None else final)[None])[0]
@@ -151,7 +150,10 @@ class WorldModelAgent(BaseAlgorithm):
                 self._success_buffer.append(bool(infos[i].get("success", infos[i].get("is_success", False))))
         self._start_episodes(new_obs, dones)
         self._last_obs, self._last_episode_starts = new_obs, dones
-        return True
+        # Callbacks run once the step is stored, so a checkpoint at step N holds the
+        # replay up to step N (runs.py); SB3's off-policy loop calls them just before.
+        callback.update_locals(locals())
+        return bool(callback.on_step())
 
     def _explore(self, model_actions: torch.Tensor) -> torch.Tensor:
         """Exploration on top of the behaviour's actions while learning (none: the actor samples)."""
@@ -240,17 +242,47 @@ class WorldModelAgent(BaseAlgorithm):
         self._thick_format = {"format": AGENT_FORMAT, "version": AGENT_VERSION, "algo": type(self).__name__}
         self._observation_space_json = space_to_json(self.observation_space)
         self._action_space_json = space_to_json(self.action_space)
-        super().save(path, exclude=exclude, include=include)
+        if not isinstance(path, (str, Path)):  # a file object: SB3 writes into it
+            return super().save(path, exclude=exclude, include=include)
+        path = Path(path)
+        if not path.suffix:
+            path = path.with_suffix(".zip")  # SB3's convention
+        with atomic_path(path) as tmp:  # a kill mid-save leaves the previous file whole
+            super().save(tmp, exclude=exclude, include=include)
+
+    def set_env(self, env, force_reset: bool = True) -> None:
+        """SB3's ``set_env``; the number of envs may differ from the one trained with (the
+        replay keeps one stream per env, the recurrent state is rebuilt at the next reset)."""
+        env = self._wrap_env(env, self.verbose)
+        self.n_envs = env.num_envs
+        super().set_env(env, force_reset=force_reset)
 
     def save_replay_buffer(self, path: str | Path) -> None:
         """Write the replay as a folder of ``.npz`` episodes (resumable, see ``replay.py``)."""
         self.replay.save(Path(path))
 
-    def load_replay_buffer(self, path: str | Path, truncate_last_traj: bool = True) -> None:
+    def load_replay_buffer(self, path: str | Path, truncate_last_traj: bool = True, snapshot: dict | None = None,
+                           attach: bool = True) -> None:
+        """Read a replay folder (``save_replay_buffer``, a ``thick train`` run's ``replay/`` or a
+        ``thick collect`` dataset). ``truncate_last_traj`` closes the unfinished episodes where
+        they stopped (the envs restart anyway); ``snapshot`` restricts the folder to a
+        checkpoint's state (``runs.py``); ``attach`` writes new episodes into that folder as
+        they finish."""
         cfg = self.cfg
-        self.replay = SequenceReplay.from_directory(Path(path), capacity=cfg.replay_capacity, seq_len=cfg.seq_len,
-                                                    batch_size=cfg.batch_size, prioritize_ends=cfg.prioritize_ends,
-                                                    seed=self.seed)
+        replay = SequenceReplay.from_directory(Path(path), capacity=cfg.replay_capacity, seq_len=cfg.seq_len,
+                                               batch_size=cfg.batch_size, prioritize_ends=cfg.prioritize_ends,
+                                               seed=self.seed, snapshot=snapshot)
+        if len(replay):
+            shape = replay.all_episodes()[0]["image"].shape[1:]
+            expected = (cfg.image_size, cfg.image_size, 3)
+            if shape != expected:
+                raise ValueError(f"{path} holds {shape[0]} px images; this agent's preset uses {cfg.image_size} px "
+                                 f"(collect with --image-size {cfg.image_size} or --set image_size={shape[0]})")
+        if truncate_last_traj:
+            replay.finish_ongoing()
+        if attach:
+            replay.attach(path)
+        self.replay = replay
 
     @classmethod
     def load(cls, path, env=None, device: torch.device | str = "auto", custom_objects: dict | None = None,
@@ -281,8 +313,8 @@ class WorldModelAgent(BaseAlgorithm):
         try:
             data, params, _ = load_from_zip_file(path, device=device, custom_objects={**skip, **(custom_objects or {})},
                                                  print_system_info=print_system_info)
-        except (RuntimeError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            raise ValueError(f"{path}: could not read the agent's parameters: {exc}") from exc
+        except (RuntimeError, ValueError, zipfile.BadZipFile, EOFError, pickle.UnpicklingError) as exc:
+            raise read_error(path, "THICK toolkit agent's parameters", exc) from exc
         observation_space = space_from_json(data["_observation_space_json"])
         action_space = space_from_json(data["_action_space_json"])
         if env is not None:

@@ -101,7 +101,7 @@ class PlanningAgent(WorldModelAgent):
         return self
 
     def _check_dataset(self, replay: SequenceReplay) -> None:
-        episode = replay.episodes[0]
+        episode = replay.all_episodes()[0]  # a dataset may hold only an unfinished episode
         S, A = self.cfg.image_size, self.world_model.action_dim
         if episode["image"].shape[1:] != (S, S, 3):
             raise ValueError(f"dataset images are {episode['image'].shape[1:3]} but the model expects ({S}, {S}); "

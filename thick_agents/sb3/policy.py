@@ -17,8 +17,6 @@ plain torch file read with ``weights_only=True``.
 """
 from __future__ import annotations
 
-import pickle
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +25,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
+from thick_agents.atomic import torch_load, torch_save
 from thick_agents.behavior.actor_critic import ActorCritic
 from thick_agents.collect import action_dim
 from thick_agents.config import ThickConfig
@@ -37,6 +36,26 @@ from thick_agents.world_model.thick_world_model import ThickWorldModel
 POLICY_FORMAT = "thick-policy"
 POLICY_VERSION = 1
 State = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def check_images(obs) -> np.ndarray:
+    """Observations as the envs give them: uint8 pixels in [0, 255]. Integer arrays inside
+    that range are accepted; anything else (floats in [0, 1], NaN, values past 255) raises a
+    ValueError that says what was given, instead of being clipped to a black frame."""
+    obs = np.asarray(obs)
+    if obs.dtype == np.uint8:
+        return obs
+    if np.issubdtype(obs.dtype, np.integer) and obs.size and 0 <= obs.min() and obs.max() <= 255:
+        return obs.astype(np.uint8)
+    if obs.size == 0:
+        raise ValueError("observations are empty")
+    numeric = np.issubdtype(obs.dtype, np.number) and not np.issubdtype(obs.dtype, np.complexfloating)
+    finite = numeric and bool(np.isfinite(obs).all())
+    seen = (f"{obs.dtype} in [{obs.min()}, {obs.max()}]" if finite
+            else f"{obs.dtype} holding NaN or inf" if numeric else f"dtype {obs.dtype}")
+    hint = " (scale floats in [0, 1] by 255 first)" if finite and obs.max() <= 1.0 else ""
+    raise ValueError(f"observations must be uint8 images with values in [0, 255], as the env's observation "
+                     f"space gives them; got {seen}{hint}")
 
 
 class ThickPolicy(BasePolicy):
@@ -88,9 +107,7 @@ class ThickPolicy(BasePolicy):
         from envs.common import resize_frame
 
         S = self.cfg.image_size
-        obs = np.asarray(obs)
-        if obs.dtype != np.uint8:
-            obs = np.clip(obs, 0, 255).astype(np.uint8)
+        obs = check_images(obs)
         if obs.shape[1:3] != (S, S):
             obs = np.stack([resize_frame(o, S) for o in obs])
         return obs
@@ -164,23 +181,17 @@ class ThickPolicy(BasePolicy):
 
     # ---- stand-alone save / load (no pickle) -----------------------------------------
     def save(self, path: str | Path) -> None:
-        torch.save({"format": POLICY_FORMAT, "version": POLICY_VERSION,
+        torch_save({"format": POLICY_FORMAT, "version": POLICY_VERSION,
                     "observation_space": space_to_json(self.observation_space),
                     "action_space": space_to_json(self.action_space), "config": self.config,
-                    "thick": self.thick, "state_dict": self.state_dict()}, str(path))
+                    "thick": self.thick, "state_dict": self.state_dict()}, path)
 
     @classmethod
     def load(cls, path: str | Path, device: torch.device | str = "auto") -> "ThickPolicy":
         from stable_baselines3.common.utils import get_device
 
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"no policy file at {path}")
         device = get_device(device)
-        try:
-            saved = torch.load(str(path), map_location=device, weights_only=True)
-        except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError, OSError) as exc:
-            raise ValueError(f"{path} is not a readable ThickPolicy file (truncated or not a torch file): {exc}") from exc
+        saved = torch_load(path, "ThickPolicy file", device)
         if not isinstance(saved, dict) or saved.get("format") != POLICY_FORMAT:
             raise ValueError(f"{path} is a torch file but not a ThickPolicy (format {POLICY_FORMAT!r} expected); "
                              "to load a whole agent use ThickDreamer.load / DreamerV2.load")

@@ -2,14 +2,13 @@
 one ``train_step`` and checkpoints loadable with ``torch.load(weights_only=True)``."""
 from __future__ import annotations
 
-import pickle
-import zipfile
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
+from thick_agents.atomic import torch_load, torch_save
 from thick_agents.config import ThickConfig, config_from_saved, load_preset
 from thick_agents.nn.conv import ConvEncoder, preprocess_image
 from thick_agents.nn.distributions import balanced_kl
@@ -187,20 +186,13 @@ class ThickWorldModel(nn.Module):
                 "action_dim": self.action_dim, "discrete": self.discrete, "model": self.state_dict(),
                 "opt_low": self.opt_low.state_dict(),
                 "opt_high": self.opt_high.state_dict() if self.opt_high else None}
-        torch.save(ckpt, str(path))
+        torch_save(ckpt, path)
 
     @staticmethod
     def read_checkpoint(path: str | Path, map_location="cpu") -> dict:
         """Load and validate a checkpoint dict with ``weights_only=True``; a missing, truncated,
         corrupt or foreign file raises ``ValueError`` saying what is wrong."""
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"no world-model checkpoint at {path}")
-        try:
-            ckpt = torch.load(str(path), map_location=map_location, weights_only=True)
-        except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError, OSError) as e:
-            raise ValueError(f"{path} is not a readable THICK world-model checkpoint "
-                             f"(truncated, corrupt or not a torch file): {e}") from e
+        ckpt = torch_load(path, "THICK world-model checkpoint", map_location)
         if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"{path} is a torch file but not a THICK world-model checkpoint "
                              f"(expected format={CHECKPOINT_FORMAT!r})")
