@@ -76,7 +76,7 @@ def picked_up(env: gym.Env, info: dict) -> bool:
 
 def in_front_of_boulder(env: gym.Env, info: dict) -> bool:
     """The agent, not levitating, stands where a push moves a boulder into water."""
-    from envs.minihack.scripted import push_cells
+    from thick_envs.minihack.scripted import push_cells
 
     ps = env.unwrapped.privileged_state()
     return not ps["levitating"] and tuple(ps["agent"]) in push_cells(ps)
@@ -165,7 +165,7 @@ def collect_scripted(env_id: str, steps: int, noise: float, seed: int, image_siz
                      detour_fraction: float = 0.5) -> ScriptedData:
     """``steps`` env steps of the task's scripted policy with ``noise``; the detour in a
     ``detour_fraction`` of the episodes (see :class:`RecordEvents`)."""
-    from envs.minihack.scripted import make_scripted_policy
+    from thick_envs.minihack.scripted import make_scripted_policy
     from thick_agents.collect import collect
 
     kinds = task_events(env_id)

@@ -12,7 +12,7 @@ from typing import Iterable
 
 import gymnasium as gym
 
-import envs
+import thick_envs
 
 
 def steps_per_second(env: gym.Env, n_steps: int, seed: int = 0) -> float:
@@ -28,7 +28,7 @@ def steps_per_second(env: gym.Env, n_steps: int, seed: int = 0) -> float:
 
 
 def bench_env(env_id: str, steps: int = 300, warmup: int = 30, rounds: int = 3) -> dict:
-    raw = envs.make_raw_backend(env_id)
+    raw = thick_envs.make_raw_backend(env_id)
     wrapped = gym.make(env_id)
     try:
         steps_per_second(raw, warmup)
@@ -51,10 +51,10 @@ def bench_env(env_id: str, steps: int = 300, warmup: int = 30, rounds: int = 3) 
 
 def run(env_ids: Iterable[str] | None = None, steps: int = 300, warmup: int = 30, rounds: int = 3,
         progress: bool = True) -> dict:
-    ids = list(env_ids or envs.ENV_IDS)
-    unknown = [i for i in ids if i not in envs.TASKS and i not in envs.EXTRA_TASKS]
+    ids = list(env_ids or thick_envs.ENV_IDS)
+    unknown = [i for i in ids if i not in thick_envs.TASKS and i not in envs.EXTRA_TASKS]
     if unknown:
-        raise ValueError(f"unknown env id(s) {unknown}; registered: {list(envs.ENV_IDS)}")
+        raise ValueError(f"unknown env id(s) {unknown}; registered: {list(thick_envs.ENV_IDS)}")
     results = []
     from tqdm import tqdm
 

@@ -4,44 +4,45 @@ Importing this package (or ``thick_agents``) registers every id. Entry points ar
 strings, so MiniHack and Meta-World are imported only when such an env is made.
 
 Observation of every task: ``Box(0, 255, (S, S, 3), uint8)`` with S = ``image_size``
-(default 64). ``info["success"]`` is always present.
+(default 64). ``info["success"]`` is always present, and ``info["is_success"]`` with
+the same value (the key SB3's ``Monitor`` and ``EvalCallback`` read).
 """
 from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
-from envs.common import set_headless_rendering_default
+from .common import set_headless_rendering_default
 
 set_headless_rendering_default()
 
 # id -> (entry point, max_episode_steps, fixed kwargs). Steps are agent steps
 # (action repeat, where a task has one, happens inside the env).
 TASKS: dict[str, tuple[str, int, dict]] = {
-    "thick/EscapeRoom-v0": ("envs.minihack.escape_room:EscapeRoomEnv", 400, {}),
-    "thick/WandOfDeath-Advanced-v0": ("envs.minihack.wand_of_death:WandOfDeathAdvancedEnv", 400, {}),
-    "thick/WaterCrossing-Ring-v0": ("envs.minihack.water_crossing:WaterCrossingRingEnv", 200, {}),
-    "thick/KeyRoom-Fixed-S5-v0": ("envs.minihack.benchmark_tasks:KeyRoomFixedS5Env", 200, {}),
-    "thick/River-v0": ("envs.minihack.benchmark_tasks:RiverEnv", 400, {}),
-    "thick/PinPadThree-v0": ("envs.pinpad:PinPadEnv", 2000, {"n_pads": 3}),
-    "thick/PinPadFour-v0": ("envs.pinpad:PinPadEnv", 2000, {"n_pads": 4}),
-    "thick/PinPadFive-v0": ("envs.pinpad:PinPadEnv", 2000, {"n_pads": 5}),
-    "thick/Pusher-Dense-v0": ("envs.multiworld.pusher:SawyerPusherEnv", 50, {"reward_type": "dense"}),
-    "thick/Pusher-Sparse-v0": ("envs.multiworld.pusher:SawyerPusherEnv", 50, {"reward_type": "sparse"}),
-    "thick/Door-v0": ("envs.multiworld.door:SawyerDoorEnv", 50, {}),
-    "thick/PickUp-v0": ("envs.multiworld.pickup:SawyerPickUpEnv", 50, {}),
+    "thick/EscapeRoom-v0": (f"{__name__}.minihack.escape_room:EscapeRoomEnv", 400, {}),
+    "thick/WandOfDeath-Advanced-v0": (f"{__name__}.minihack.wand_of_death:WandOfDeathAdvancedEnv", 400, {}),
+    "thick/WaterCrossing-Ring-v0": (f"{__name__}.minihack.water_crossing:WaterCrossingRingEnv", 200, {}),
+    "thick/KeyRoom-Fixed-S5-v0": (f"{__name__}.minihack.benchmark_tasks:KeyRoomFixedS5Env", 200, {}),
+    "thick/River-v0": (f"{__name__}.minihack.benchmark_tasks:RiverEnv", 400, {}),
+    "thick/PinPadThree-v0": (f"{__name__}.pinpad:PinPadEnv", 2000, {"n_pads": 3}),
+    "thick/PinPadFour-v0": (f"{__name__}.pinpad:PinPadEnv", 2000, {"n_pads": 4}),
+    "thick/PinPadFive-v0": (f"{__name__}.pinpad:PinPadEnv", 2000, {"n_pads": 5}),
+    "thick/Pusher-Dense-v0": (f"{__name__}.multiworld.pusher:SawyerPusherEnv", 50, {"reward_type": "dense"}),
+    "thick/Pusher-Sparse-v0": (f"{__name__}.multiworld.pusher:SawyerPusherEnv", 50, {"reward_type": "sparse"}),
+    "thick/Door-v0": (f"{__name__}.multiworld.door:SawyerDoorEnv", 50, {}),
+    "thick/PickUp-v0": (f"{__name__}.multiworld.pickup:SawyerPickUpEnv", 50, {}),
 }
 # Not from the paper: small pixel tasks that agents learn within minutes on 2 CPU cores (the
 # demo, the learning tests and the CPU learning comparison). ``length`` sets the horizon.
 EXTRA_TASKS: dict[str, tuple[str, int, dict]] = {
-    "thick/Corridor-v0": ("envs.corridor:TwoGoalCorridorEnv", 8, {"length": 5, "max_steps": 8}),
-    "thick/Corridor-Long-v0": ("envs.corridor:TwoGoalCorridorEnv", 20, {"length": 13, "max_steps": 20}),
+    "thick/Corridor-v0": (f"{__name__}.corridor:TwoGoalCorridorEnv", 8, {"length": 5, "max_steps": 8}),
+    "thick/Corridor-Long-v0": (f"{__name__}.corridor:TwoGoalCorridorEnv", 20, {"length": 13, "max_steps": 20}),
 }
 
 ENV_IDS: tuple[str, ...] = tuple(TASKS)          # the paper's tasks
 EXTRA_IDS: tuple[str, ...] = tuple(EXTRA_TASKS)
-MINIHACK_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith("envs.minihack"))
-PINPAD_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith("envs.pinpad"))
-SAWYER_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith("envs.multiworld"))
+MINIHACK_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith(f"{__name__}.minihack"))
+PINPAD_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith(f"{__name__}.pinpad"))
+SAWYER_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith(f"{__name__}.multiworld"))
 
 
 def _register_all() -> None:

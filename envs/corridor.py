@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.common import image_space, validate_action
+from .common import image_space, validate_action
 
 
 class TwoGoalCorridorEnv(gym.Env):
@@ -50,7 +50,7 @@ class TwoGoalCorridorEnv(gym.Env):
         super().reset(seed=seed)
         self.pos, self.t = self.length // 2, 0
         self.goal = 0 if self.np_random.random() < 0.5 else self.length - 1
-        return self._obs(), {"success": False}
+        return self._obs(), {"success": False, "is_success": False}
 
     def step(self, action):
         action = validate_action(self.action_space, action)
@@ -59,7 +59,7 @@ class TwoGoalCorridorEnv(gym.Env):
         success = self.pos == self.goal
         at_end = self.pos in (0, self.length - 1)
         truncated = self.t >= self.max_steps and not at_end
-        return self._obs(), float(success), at_end, truncated, {"success": bool(success)}
+        return self._obs(), float(success), at_end, truncated, {"success": bool(success), "is_success": bool(success)}
 
     def render(self) -> np.ndarray | None:
         return self._obs() if self.render_mode == "rgb_array" else None

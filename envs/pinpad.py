@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.common import image_space, resize_frame, validate_action
+from .common import image_space, resize_frame, validate_action
 
 # '#' wall, ' ' floor, digit = pad number. Rows are y (top first), columns x.
 LAYOUTS: dict[int, str] = {
@@ -218,7 +218,7 @@ class PinPadEnv(gym.Env):
         return self._obs(), reward, False, False, self._info(success)
 
     def _info(self, success: bool) -> dict[str, Any]:
-        return {"success": success, "sequence": tuple(self.sequence), "tint_steps_left": self.tint_left}
+        return {"success": success, "is_success": success, "sequence": tuple(self.sequence), "tint_steps_left": self.tint_left}
 
     def render(self):
         if self.render_mode == "rgb_array":

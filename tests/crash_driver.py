@@ -172,7 +172,7 @@ def main() -> None:
     import thick_agents.cli  # noqa: F401  (imports only: no torch op runs in the driver)
     import thick_agents.algorithms.dreamer  # noqa: F401
     import thick_agents.train  # noqa: F401
-    import envs  # noqa: F401
+    import thick_envs  # noqa: F401
 
     modes = ["random", "in-save", "in-save", "random", "double-sigint"]
     out = Path(args.out)

@@ -164,7 +164,7 @@ def test_cli_train_then_enjoy_writes_model_curve_and_gif(tmp_path, capsys):
     args += ["--set", "image_size=32"]
     import gymnasium as gym
 
-    gym.register("thick-test/ShortPinPad-v0", entry_point="envs.pinpad:PinPadEnv", max_episode_steps=20)
+    gym.register("thick-test/ShortPinPad-v0", entry_point="thick_envs.pinpad:PinPadEnv", max_episode_steps=20)
     args[args.index("thick/PinPadThree-v0")] = "thick-test/ShortPinPad-v0"
     assert main(args) == 0
     out = capsys.readouterr().out

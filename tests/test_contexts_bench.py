@@ -5,9 +5,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs  # noqa: F401  (registers the thick/ tasks)
+import thick_envs  # noqa: F401  (registers the thick/ tasks)
 from benchmarks.contexts_bench import RecordEvents, run, score, score_events, task_events
-from envs.minihack.scripted import make_scripted_policy
+from thick_envs.minihack.scripted import make_scripted_policy
 
 KEYROOM, ESCAPE = "thick/KeyRoom-Fixed-S5-v0", "thick/EscapeRoom-v0"
 

@@ -8,7 +8,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-import envs
+import thick_envs
 
 EXPECTED = {
     "thick/EscapeRoom-v0": (spaces.Discrete(6), 400),
@@ -34,8 +34,8 @@ ONE_PER_BACKEND = ["thick/KeyRoom-Fixed-S5-v0", "thick/PinPadThree-v0", "thick/P
 
 
 def test_every_task_of_the_paper_is_registered():
-    assert set(envs.ENV_IDS) == set(EXPECTED)
-    assert set(envs.EXTRA_IDS) == set(EXTRA)
+    assert set(thick_envs.ENV_IDS) == set(EXPECTED)
+    assert set(thick_envs.EXTRA_IDS) == set(EXTRA)
     for env_id in ALL_IDS:
         assert env_id in gym.registry
 
@@ -50,10 +50,11 @@ def test_spaces_and_episode_length(env_id):
         assert env.spec.max_episode_steps == max_steps
         obs, info = env.reset(seed=0)
         assert obs.shape == (64, 64, 3) and obs.dtype == np.uint8
-        assert isinstance(info["success"], (bool, np.bool_))
+        assert isinstance(info["success"], (bool, np.bool_)) and info["is_success"] == info["success"]
         obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
         assert env.observation_space.contains(obs)
         assert np.isscalar(reward) and isinstance(info["success"], (bool, np.bool_))
+        assert info["is_success"] == info["success"]  # the key SB3's Monitor / EvalCallback read
     finally:
         env.close()
 
@@ -157,7 +158,7 @@ import sys
 sys.modules["minihack"] = None   # as if not installed: importing it raises ImportError
 sys.modules["metaworld"] = None
 import gymnasium as gym
-import envs
+import thick_envs
 for env_id in ("thick/KeyRoom-Fixed-S5-v0", "thick/Door-v0"):
     try:
         gym.make(env_id)

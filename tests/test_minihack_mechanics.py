@@ -1,6 +1,6 @@
 """Mechanics of the thick/ MiniHack tasks: exits reachable, item logic, prompts,
 ``info["item_picked_up"]``, seeding, spaces; and the scripted policies of
-``envs.minihack.scripted`` (they read ``env.unwrapped.privileged_state()``): solved
+``thick_envs.minihack.scripted`` (they read ``env.unwrapped.privileged_state()``): solved
 without noise, mostly solved with noise."""
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ warnings.filterwarnings("ignore", message=".*pkg_resources.*")
 
 import gymnasium as gym  # noqa: E402
 
-import envs  # noqa: E402,F401  (registers thick/*)
+import thick_envs  # noqa: E402,F401  (registers thick/*)
 
-from envs.minihack.scripted import (  # noqa: E402
+from thick_envs.minihack.scripted import (  # noqa: E402
     ESCAPE_ROOM_SOLUTION,
     SUPPORTED_IDS,
     make_scripted_policy,
@@ -402,7 +402,7 @@ def test_river_walls_give_penalty_and_moves_do_not():
 
 
 # ------------------------------------------------------------------ generic
-@pytest.mark.parametrize("env_id", envs.MINIHACK_IDS)
+@pytest.mark.parametrize("env_id", thick_envs.MINIHACK_IDS)
 def test_seeding_reproducible(env_id):
     env1, env2 = make(env_id, image_size=32), make(env_id, image_size=32)
     rng = np.random.default_rng(0)
@@ -490,7 +490,7 @@ def test_truncation_by_time_limit():
 def test_raw_backend_is_minihack():
     from minihack import MiniHack
 
-    raw = envs.make_raw_backend("thick/EscapeRoom-v0")
+    raw = thick_envs.make_raw_backend("thick/EscapeRoom-v0")
     assert isinstance(raw, MiniHack)
     obs, _ = raw.reset()
     assert obs["pixel_crop"].shape == (80, 80, 3)

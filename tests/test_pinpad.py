@@ -5,8 +5,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs  # noqa: F401  (registers thick/*)
-from envs.pinpad import CELL_PX, MOVES, PAD_COLOURS, STRIP_PX, TINT_STEPS, PinPadEnv
+import thick_envs  # noqa: F401  (registers thick/*)
+from thick_envs.pinpad import CELL_PX, MOVES, PAD_COLOURS, STRIP_PX, TINT_STEPS, PinPadEnv
 
 
 def path_to(grid, start, goal_cells):

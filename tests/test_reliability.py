@@ -106,8 +106,9 @@ def test_resume_continues_from_the_checkpoint_keeps_history_and_ends_at_the_step
     manifest = json.loads((logdir / "run.json").read_text())
     assert manifest["checkpoint"]["step"] == 60
     assert _transitions(logdir / "replay", manifest["checkpoint"]["replay"]) == 60
-    history = np.load(logdir / "evaluations.npz")["timesteps"]
-    assert list(history) == [20, 40, 60]                     # the first run's evaluations kept
+    history = np.load(logdir / "evaluations.npz")
+    assert list(history["timesteps"]) == [20, 40, 60]        # the first run's evaluations kept
+    assert history["successes"].shape == (3, 1)              # SB3's success record, from info["is_success"]
     from thick_agents.train import load_agent
 
     assert load_agent(logdir / "model.zip").num_timesteps == 60

@@ -14,10 +14,10 @@ pytest.importorskip("mujoco")
 
 import gymnasium as gym  # noqa: E402
 
-import envs  # noqa: E402,F401  (registers thick/*)
-from envs.multiworld.door import SUCCESS_ANGLE, SawyerDoorEnv  # noqa: E402
-from envs.multiworld.pickup import SawyerPickUpEnv  # noqa: E402
-from envs.multiworld.pusher import SUCCESS_DISTANCE, SawyerPusherEnv  # noqa: E402
+import thick_envs  # noqa: E402,F401  (registers thick/*)
+from thick_envs.multiworld.door import SUCCESS_ANGLE, SawyerDoorEnv  # noqa: E402
+from thick_envs.multiworld.pickup import SawyerPickUpEnv  # noqa: E402
+from thick_envs.multiworld.pusher import SUCCESS_DISTANCE, SawyerPusherEnv  # noqa: E402
 
 SMALL = 16  # image size for physics-only tests
 
@@ -170,7 +170,7 @@ def test_sparse_reward_is_indicator_of_distance_below_threshold():
 
 
 # --- seeding and observation size -----------------------------------------------------------
-@pytest.mark.parametrize("env_id", envs.SAWYER_IDS)
+@pytest.mark.parametrize("env_id", thick_envs.SAWYER_IDS)
 def test_same_seed_same_actions_same_episode(env_id):
     env = gym.make(env_id, image_size=32)
     assert env.observation_space.shape == (32, 32, 3)

@@ -3,7 +3,7 @@
 ``TwoGoalCorridor`` is the package's ``thick/Corridor`` env (``envs/corridor.py``) at 32x32
 pixels, the image size of the ``cpu-small`` preset, so the tests need no resizing wrapper.
 """
-from envs.corridor import TwoGoalCorridorEnv
+from thick_envs.corridor import TwoGoalCorridorEnv
 
 
 class TwoGoalCorridor(TwoGoalCorridorEnv):

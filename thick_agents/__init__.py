@@ -4,7 +4,7 @@ Importing ``thick_agents`` registers the ``thick/*`` environments.
 """
 from __future__ import annotations
 
-import envs as _envs  # noqa: F401  (registers thick/* ids)
+import thick_envs as _envs  # noqa: F401  (registers thick/* ids)
 
 __version__ = "0.1.0"
 __all__ = ["__version__", "DreamerV2", "ThickDreamer", "PlaNet", "ThickPlaNet", "ThickPolicy", "PlannerPolicy"]

@@ -53,7 +53,7 @@ def evaluate_model(model, env_id: str, episodes: int, image_size: int | None = N
     ``EVAL_SEED + k`` (``thick eval``'s loop)."""
     import gymnasium as gym
 
-    import envs  # noqa: F401
+    import thick_envs  # noqa: F401
     from thick_agents.evaluate import evaluate_agent
 
     if model is None:
@@ -71,7 +71,7 @@ def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overri
     if algo == "ppo":
         from stable_baselines3 import PPO
 
-        import envs  # noqa: F401
+        import thick_envs  # noqa: F401
 
         model = PPO("CnnPolicy", env_id, n_steps=128, batch_size=64, seed=seed, device="cpu", verbose=0)
         return model.learn(steps), None

@@ -54,7 +54,7 @@ def make_explorer(name: str, env_id: str, seed: int = 0, repeat_prob: float = 0.
 
         return random_policy
     if name == "scripted":
-        from envs.minihack.scripted import make_scripted_policy
+        from thick_envs.minihack.scripted import make_scripted_policy
 
         return make_scripted_policy(env_id, noise=noise, seed=seed)
     raise ValueError(f"unknown explorer {name!r}; choose one of {', '.join(EXPLORERS)}")
@@ -65,7 +65,7 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
     """Collect ``steps`` env steps of ``env_id`` with an exploring policy into the folder ``out``."""
     import gymnasium as gym
 
-    import envs  # noqa: F401
+    import thick_envs  # noqa: F401
     from thick_agents.collect import collect
     from thick_agents.replay import SequenceReplay
 

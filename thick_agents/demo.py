@@ -21,7 +21,7 @@ from pathlib import Path
 
 import gymnasium as gym
 
-import envs
+import thick_envs
 from thick_agents.atomic import write_json
 from thick_agents.viz import contact_sheet, pick_frames, save_png
 
@@ -91,7 +91,7 @@ def play_tasks(out: str | Path = "runs/demo", env_ids=None, seed: int = 0, frame
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    ids = list(env_ids or envs.ENV_IDS)
+    ids = list(env_ids or thick_envs.ENV_IDS)
     episodes = []
     for env_id in tqdm(ids, desc="random episodes"):
         episodes.append(play_random_episode(env_id, seed=seed, max_steps=max_steps))

@@ -47,7 +47,7 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
     import gymnasium as gym
     from tqdm import tqdm
 
-    import envs  # noqa: F401
+    import thick_envs  # noqa: F401
     from thick_agents.train import load_agent
 
     agent = load_agent(model, device=device) if isinstance(model, (str, Path)) else model

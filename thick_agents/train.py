@@ -87,7 +87,7 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.monitor import Monitor
 
-    import envs  # noqa: F401
+    import thick_envs  # noqa: F401
     from thick_agents.atomic import deferred_interrupt
     from thick_agents.runs import ResumableEvalCallback, RunCheckpoint, RunDir
 
@@ -195,7 +195,7 @@ def check_env_id(env_id: str):
     """The registered spec of ``env_id``, or one clear line for an unknown id."""
     import gymnasium as gym
 
-    import envs  # noqa: F401
+    import thick_envs  # noqa: F401
 
     try:
         return gym.spec(env_id)
@@ -264,7 +264,7 @@ def enjoy(model: str, env_id: str | None = None, episodes: int = 1, out: str | N
     """Play episodes with a saved agent; write them as an animated GIF (``out``)."""
     import gymnasium as gym
 
-    import envs  # noqa: F401
+    import thick_envs  # noqa: F401
 
     agent = load_agent(model, device=device)
     env_id = env_id or agent.env_id

@@ -104,7 +104,7 @@ class WorldModelRun:
         from stable_baselines3.common.logger import configure
         from tqdm import tqdm
 
-        import envs  # noqa: F401
+        import thick_envs  # noqa: F401
         from thick_agents.collect import action_dim
         from thick_agents.train import check_env_id
         from thick_agents.world_model.thick_world_model import ThickWorldModel

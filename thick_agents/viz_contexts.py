@@ -113,7 +113,7 @@ def viz_contexts(model_path: str, env_id: str, out: str = "runs/contexts.png", s
     draw the figure to ``out`` and, with ``tensorboard_dir``, log it as an image."""
     import gymnasium as gym
 
-    import envs  # noqa: F401
+    import thick_envs  # noqa: F401
     from thick_agents.collect import collect
     from thick_agents.viz import save_png
 
@@ -122,7 +122,7 @@ def viz_contexts(model_path: str, env_id: str, out: str = "runs/contexts.png", s
     act = None
     if policy in ("auto", "scripted"):
         try:
-            from envs.minihack.scripted import make_scripted_policy
+            from thick_envs.minihack.scripted import make_scripted_policy
 
             act = make_scripted_policy(env_id, noise=0.1, seed=seed)
         except (ValueError, ImportError):

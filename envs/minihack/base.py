@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.common import image_space, require, resize_frame, validate_action
+from ..common import image_space, require, resize_frame, validate_action
 
 LEVEL_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "levels")
 
@@ -305,7 +305,7 @@ class MiniHackTaskEnv(gym.Env):
         ys, xs = np.nonzero(chars != ord(" "))
         self._origin = (int(xs.min()), int(ys.min())) if (len(xs) and self.ORIGIN_FROM_BBOX) else (0, 0)
         self._on_reset()
-        return self._observe(), {"success": False, "death": False, "item_picked_up": False}
+        return self._observe(), {"success": False, "is_success": False, "death": False, "item_picked_up": False}
 
     def _on_reset(self) -> None:
         """Hook for subclasses (per-episode state)."""
@@ -344,7 +344,7 @@ class MiniHackTaskEnv(gym.Env):
         if not dead and self._time() == t0:
             reward += -0.01  # NetHackStaircase/MiniHack default constant penalty
         obs = self._observe()
-        info = {"success": bool(success), "death": bool(dead), "item_picked_up": picked}
+        info = {"success": bool(success), "is_success": bool(success), "death": bool(dead), "item_picked_up": picked}
         return obs, reward, bool(dead or success), False, info
 
     def render(self):

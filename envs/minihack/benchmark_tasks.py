@@ -4,7 +4,7 @@ from __future__ import annotations
 import os
 import warnings
 
-from envs.minihack.base import MiniHackTaskEnv, _import_minihack
+from ..minihack.base import MiniHackTaskEnv, _import_minihack
 
 
 class KeyRoomFixedS5Env(MiniHackTaskEnv):

@@ -1,7 +1,7 @@
 """thick/EscapeRoom-v0 (paper Suppl. E.1, Fig. 13a)."""
 from __future__ import annotations
 
-from envs.minihack.base import MiniHackTaskEnv
+from ..minihack.base import MiniHackTaskEnv
 
 
 class EscapeRoomEnv(MiniHackTaskEnv):

@@ -6,7 +6,7 @@ trajectories) and tests. Each policy reads the ground truth of
 every step, so it recovers from any deviation, e.g. the random actions injected by
 ``noise``::
 
-    from envs.minihack.scripted import make_scripted_policy
+    from ..minihack.scripted import make_scripted_policy
 
     env = gym.make("thick/EscapeRoom-v0")
     policy = make_scripted_policy("thick/EscapeRoom-v0", noise=0.1, seed=0)

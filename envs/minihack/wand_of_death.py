@@ -1,7 +1,7 @@
 """thick/WandOfDeath-Advanced-v0 (paper Suppl. E.1, Fig. 9c)."""
 from __future__ import annotations
 
-from envs.minihack.base import MiniHackTaskEnv
+from ..minihack.base import MiniHackTaskEnv
 
 
 class WandOfDeathAdvancedEnv(MiniHackTaskEnv):

@@ -1,7 +1,7 @@
 """thick/WaterCrossing-Ring-v0 (paper Suppl. E.1, Fig. 9a)."""
 from __future__ import annotations
 
-from envs.minihack.base import MiniHackTaskEnv
+from ..minihack.base import MiniHackTaskEnv
 
 
 class WaterCrossingRingEnv(MiniHackTaskEnv):

@@ -47,7 +47,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.common import image_space, require, resize_frame, validate_action
+from ..common import image_space, require, resize_frame, validate_action
 
 # Meta-World's physics: timestep 0.0025 s x frame_skip 5 = 12.5 ms per Meta-World step.
 _MW_STEP_SECONDS = 0.0125
@@ -292,7 +292,7 @@ class SawyerMultiworldEnv(gym.Env):
         self._on_reset()
         obs = self._observe()
         _, info = self._reward_and_info()
-        return obs, info
+        return obs, {**info, "is_success": info["success"]}
 
     def step(self, action):
         if self._needs_reset:
@@ -308,7 +308,7 @@ class SawyerMultiworldEnv(gym.Env):
         self.sim_steps += self.action_repeat
         obs = self._observe()
         reward, info = self._reward_and_info()
-        return obs, float(reward), False, False, info
+        return obs, float(reward), False, False, {**info, "is_success": info["success"]}
 
     def render(self):
         if self.render_mode is None:

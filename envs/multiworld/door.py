@@ -14,7 +14,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from envs.multiworld.base import CameraSpec, SawyerMultiworldEnv
+from ..multiworld.base import CameraSpec, SawyerMultiworldEnv
 
 SUCCESS_ANGLE = 1.0  # radians (~57 degrees): wide open for the hand to pass
 

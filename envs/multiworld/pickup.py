@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from envs.multiworld.base import CameraSpec, SawyerMultiworldEnv
+from ..multiworld.base import CameraSpec, SawyerMultiworldEnv
 
 SUCCESS_DISTANCE = 0.05
 

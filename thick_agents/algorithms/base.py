@@ -18,7 +18,6 @@ import json
 import pickle
 import time
 import zipfile
-from collections import deque
 from pathlib import Path
 from typing import ClassVar
 
@@ -112,7 +111,6 @@ class WorldModelAgent(BaseAlgorithm):
         self._latent = None
         self._steps_since_train = 0
         self._train_metrics: dict[str, list[float]] = {}
-        self._success_buffer: deque = deque(maxlen=self._stats_window_size)
 
     # ---- acting ---------------------------------------------------------------------------
     def _start_episodes(self, obs: np.ndarray, which: np.ndarray) -> None:
@@ -146,8 +144,6 @@ class WorldModelAgent(BaseAlgorithm):
             terminal = bool(dones[i]) and not infos[i].get("TimeLimit.truncated", False)
             self.replay.add_step({"image": image, "action": model_actions[i], "reward": float(rewards[i]),
                                   "is_first": False, "is_terminal": terminal}, worker=i, last=bool(dones[i]))
-            if dones[i]:
-                self._success_buffer.append(bool(infos[i].get("success", infos[i].get("is_success", False))))
         self._start_episodes(new_obs, dones)
         self._last_obs, self._last_episode_starts = new_obs, dones
         # Callbacks run once the step is stored, so a checkpoint at step N holds the
@@ -183,14 +179,14 @@ class WorldModelAgent(BaseAlgorithm):
                 self.train()
 
     # ---- logging --------------------------------------------------------------------------
-    def _dump_logs(self) -> None:
+    def dump_logs(self) -> None:
         elapsed = max((time.time_ns() - self.start_time) / 1e9, 1e-9)
         fps = int((self.num_timesteps - self._num_timesteps_at_start) / elapsed)
         if self.ep_info_buffer:
             self.logger.record("rollout/ep_rew_mean", safe_mean([ep["r"] for ep in self.ep_info_buffer]))
             self.logger.record("rollout/ep_len_mean", safe_mean([ep["l"] for ep in self.ep_info_buffer]))
-        if self._success_buffer:
-            self.logger.record("rollout/success_rate", float(np.mean(self._success_buffer)))
+        if self.ep_success_buffer:  # SB3's, filled from info["is_success"] (every thick/* env reports it)
+            self.logger.record("rollout/success_rate", safe_mean(list(self.ep_success_buffer)))
         self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
         self.logger.record("time/fps", fps)
         self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
@@ -221,13 +217,13 @@ class WorldModelAgent(BaseAlgorithm):
             self._maybe_train(self.env.num_envs)
             if log_interval and self._episode_num - episodes_at_dump >= log_interval:
                 episodes_at_dump = self._episode_num
-                self._dump_logs()
+                self.dump_logs()
         callback.on_training_end()
         return self
 
     # ---- save / load --------------------------------------------------------------------------
     def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + ["replay", "_latent", "_train_metrics", "_success_buffer",
+        return super()._excluded_save_params() + ["replay", "_latent", "_train_metrics",
                                                   "_last_obs", "_last_original_obs", "_last_episode_starts"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

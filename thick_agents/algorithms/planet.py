@@ -96,7 +96,7 @@ class PlanningAgent(WorldModelAgent):
             if not callback.on_step():
                 break
             if log_interval and update % log_interval == 0:
-                self._dump_logs()
+                self.dump_logs()
         callback.on_training_end()
         return self
 

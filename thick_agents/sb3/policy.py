@@ -104,7 +104,7 @@ class ThickPolicy(BasePolicy):
 
     def preprocess(self, obs: np.ndarray) -> np.ndarray:
         """``(n, H, W, 3)`` uint8 -> ``(n, S, S, 3)`` at the model's image size."""
-        from envs.common import resize_frame
+        from thick_envs.common import resize_frame
 
         S = self.cfg.image_size
         obs = check_images(obs)
