@@ -64,7 +64,8 @@ def test_predict_carries_the_latent_state_batched_over_envs(trained):
     env = TwoGoalCorridor()
     obs = np.stack([env.reset(seed=s)[0] for s in range(3)])
     actions, state = agent.predict(obs, deterministic=True)
-    h, c, z, prev_a = state
+    h, c, z, prev_a = state                      # an AgentState is still SB3's tuple of arrays
+    assert state._fields == ("h", "c", "z", "action") and state.h is h
     assert actions.shape == (3,) and h.shape[0] == 3 and prev_a.shape == (3, 2)
     assert c.shape[1] == (4 if isinstance(agent, ThickDreamer) else 0)
     _, state2 = agent.predict(obs, state=state, episode_start=np.zeros(3, bool), deterministic=True)

@@ -92,11 +92,11 @@ def _subgoal_cell(agent, event) -> int:
 
 def _drive(agent, env, obs, state, action: int):
     """Step ``env`` with ``action`` chosen by the test and filter it in the agent as its own
-    previous action (the recurrent state is ``(h, c, z, a_{t-1}, goal_logits, age, has_goal)``).
+    previous action (the recurrent state is a ``PlannerState``: latent, action, subgoal memory).
     Returns ``(obs, state, info, age before the step, replanned)``."""
     obs, _, _, _, info = env.step(action)
-    state = state[:3] + (np.eye(3, dtype=np.float32)[[action]],) + state[4:]
-    age, n = int(state[5][0]), len(agent.policy.subgoal_log)
+    state = state._replace(action=np.eye(3, dtype=np.float32)[[action]])
+    age, n = int(state.goal_age[0]), len(agent.policy.subgoal_log)
     _, state = agent.predict(obs[None], state, np.zeros(1, bool), deterministic=True)
     return obs, state, info, age, len(agent.policy.subgoal_log) > n
 

@@ -134,7 +134,7 @@ class WorldModelAgent(BaseAlgorithm):
             model_actions, self._latent = policy.act_and_pack(post, self._latent, self._last_episode_starts)
             model_actions = self._explore(model_actions).cpu().numpy()
             env_actions = policy.to_env_action(torch.as_tensor(model_actions))
-            self._latent = (*self._latent[:3], model_actions.astype(np.float32), *self._latent[4:])
+            self._latent = self._latent._replace(action=model_actions.astype(np.float32))
         new_obs, rewards, dones, infos = self.env.step(env_actions)
         self.num_timesteps += n
         self._update_info_buffer(infos, dones)

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from thick_agents.planning.mpc import FlatMPC, SubgoalMPC, SubgoalState
+from thick_agents.sb3.states import AgentState, PlannerState
 from thick_agents.sb3.policy import ThickPolicy
 
 
@@ -38,19 +39,18 @@ class PlannerPolicy(ThickPolicy):
         self.record_subgoals = False
         self.subgoal_log: list[dict] = []
 
-    def initial_state(self, n_envs: int) -> tuple:
+    def initial_state(self, n_envs: int) -> AgentState | PlannerState:
         base = super().initial_state(n_envs)
         if not self.thick:
             return base
-        g = SubgoalState.empty(n_envs, self.cfg.stoch_categoricals, self.cfg.stoch_classes)
-        return (*base, g.goal_logits, g.age, g.has_goal)
+        return PlannerState.build(base, SubgoalState.empty(n_envs, self.cfg.stoch_categoricals, self.cfg.stoch_classes))
 
-    def pack_state(self, post, model_action, previous: tuple | None = None) -> tuple:
+    def pack_state(self, post, model_action, previous=None) -> AgentState | PlannerState:
         base = super().pack_state(post, model_action)
         if not self.thick:
             return base
-        extra = previous[4:] if previous is not None and len(previous) == 7 else self.initial_state(len(base[0]))[4:]
-        return (*base, *extra)
+        kept = PlannerState.of(previous) or self.initial_state(len(base.h))
+        return PlannerState.build(base, kept.subgoal)
 
     @torch.no_grad()
     def act(self, post: dict[str, torch.Tensor], deterministic: bool = False) -> torch.Tensor:
@@ -64,11 +64,9 @@ class PlannerPolicy(ThickPolicy):
             action = self.planner.act(post, deterministic)
             return action, self.pack_state(post, action)
         n = post["h"].shape[0]
-        full = state if state is not None and len(state) == 7 else self.initial_state(n)
-        memory = SubgoalState(np.asarray(full[4], np.float32), np.asarray(full[5], np.int64), np.asarray(full[6], bool))
+        memory = (PlannerState.of(state) or self.initial_state(n)).subgoal
         starts = np.ones(n, bool) if state is None else episode_start
         action, memory, events = self.planner.act(post, memory, starts, deterministic)
         if self.record_subgoals:
             self.subgoal_log.extend(events)
-        base = super().pack_state(post, action)
-        return action, (*base, memory.goal_logits, memory.age, memory.has_goal)
+        return action, PlannerState.build(super().pack_state(post, action), memory)

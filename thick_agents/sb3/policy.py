@@ -6,8 +6,9 @@ recurrent convention::
 
     actions, state = policy.predict(obs, state=state, episode_start=starts, deterministic=True)
 
-``state`` is a tuple ``(h, c, z, prev_action)`` of float32 arrays batched over envs
-(``c`` has width 0 for the flat RSSM; ``z`` is ``(n_envs, n_cat, n_cls)``); ``None``
+``state`` is an ``AgentState`` (``sb3/states.py``), a NamedTuple ``(h, c, z, action)`` of
+float32 arrays batched over envs (``c`` has width 0 for the flat RSSM; ``z`` is
+``(n_envs, n_cat, n_cls)``); ``None``
 starts every env afresh, and ``episode_start[i]`` resets env ``i`` (as the world model's
 ``is_first`` does). Observations whose size differs from the model's image size are
 resized with OpenCV (INTER_AREA), so an agent trained at 32x32 runs on a 64x64 env.
@@ -31,11 +32,12 @@ from thick_agents.collect import action_dim
 from thick_agents.config import ThickConfig
 from thick_agents.nn.conv import preprocess_image
 from thick_agents.sb3.spaces import space_from_json, space_to_json
+from thick_agents.sb3.states import AgentState
 from thick_agents.world_model.thick_world_model import ThickWorldModel
 
 POLICY_FORMAT = "thick-policy"
 POLICY_VERSION = 1
-State = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+State = AgentState
 
 
 def check_images(obs) -> np.ndarray:
@@ -98,9 +100,9 @@ class ThickPolicy(BasePolicy):
     # ---- the recurrent filter ----------------------------------------------------------
     def initial_state(self, n_envs: int) -> State:
         rssm = self.world_model.rssm
-        return (np.zeros((n_envs, rssm.H), np.float32), np.zeros((n_envs, rssm.C), np.float32),
-                np.zeros((n_envs, rssm.n_cat, rssm.n_cls), np.float32),
-                np.zeros((n_envs, self.world_model.action_dim), np.float32))
+        return AgentState(h=np.zeros((n_envs, rssm.H), np.float32), c=np.zeros((n_envs, rssm.C), np.float32),
+                          z=np.zeros((n_envs, rssm.n_cat, rssm.n_cls), np.float32),
+                          action=np.zeros((n_envs, self.world_model.action_dim), np.float32))
 
     def preprocess(self, obs: np.ndarray) -> np.ndarray:
         """``(n, H, W, 3)`` uint8 -> ``(n, S, S, 3)`` at the model's image size."""
@@ -118,14 +120,14 @@ class ThickPolicy(BasePolicy):
         """Observe one frame per env: posterior latent ``{c, h, z, ...}`` of ``(n, ...)``."""
         wm = self.world_model
         n = len(obs)
-        h, c, z, prev_a = (self.initial_state(n) if state is None else state)[:4]
+        s = AgentState.of(self.initial_state(n) if state is None else state)
         dev = wm.device
-        latent = {"h": torch.as_tensor(h, device=dev), "c": torch.as_tensor(c, device=dev),
-                  "z": torch.as_tensor(z, device=dev)}
+        latent = {"h": torch.as_tensor(s.h, device=dev), "c": torch.as_tensor(s.c, device=dev),
+                  "z": torch.as_tensor(s.z, device=dev)}
         starts = np.zeros(n, bool) if episode_start is None else np.asarray(episode_start, bool).reshape(n)
         image = torch.as_tensor(self.preprocess(obs), device=dev)
         embed = wm.encoder(preprocess_image(image))
-        post, _ = wm.rssm.obs_step(latent, torch.as_tensor(prev_a, device=dev), embed,
+        post, _ = wm.rssm.obs_step(latent, torch.as_tensor(s.action, device=dev), embed,
                                    torch.as_tensor(starts, device=dev), sample=not deterministic,
                                    noise=False if deterministic else None)  # None: the preset's gate noise
         return post
@@ -137,10 +139,10 @@ class ThickPolicy(BasePolicy):
 
     def pack_state(self, post: dict[str, torch.Tensor], model_action: torch.Tensor | np.ndarray,
                    previous: tuple | None = None) -> State:
-        """The recurrent ``state`` after acting: ``(h, c, z, a)`` (``previous`` is for
-        subclasses that carry more, e.g. a planner's subgoal)."""
+        """The recurrent ``state`` after acting (``previous`` is for subclasses that carry
+        more, e.g. a planner's subgoal)."""
         as_np = lambda t: t.detach().cpu().numpy().astype(np.float32) if torch.is_tensor(t) else np.asarray(t, np.float32)  # noqa: E731
-        return as_np(post["h"]), as_np(post["c"]), as_np(post["z"]), as_np(model_action)
+        return AgentState(h=as_np(post["h"]), c=as_np(post["c"]), z=as_np(post["z"]), action=as_np(model_action))
 
     def act_and_pack(self, post: dict[str, torch.Tensor], state: tuple | None, episode_start: np.ndarray | None,
                      deterministic: bool = False) -> tuple[torch.Tensor, tuple]:
@@ -171,8 +173,8 @@ class ThickPolicy(BasePolicy):
             obs = obs[None]
         if obs.ndim != 4 or obs.shape[-1] != 3:
             raise ValueError(f"expected image observations (H, W, 3) or (n_envs, H, W, 3), got shape {obs.shape}")
-        if state is not None and len(state[0]) != len(obs):
-            raise ValueError(f"state is for {len(state[0])} envs but {len(obs)} observations were given")
+        if state is not None and len(AgentState.of(state).h) != len(obs):
+            raise ValueError(f"state is for {len(AgentState.of(state).h)} envs but {len(obs)} observations were given")
         self.set_training_mode(False)
         post = self.filter(obs, state, episode_start, deterministic)
         model_action, new_state = self.act_and_pack(post, state, episode_start, deterministic)

@@ -1,0 +1,59 @@
+"""The agents' recurrent states, by name (SB3's ``predict(obs, state, episode_start)`` contract).
+
+Both are ``NamedTuple``s, so a state is still the tuple of numpy arrays that SB3's
+recurrent convention passes around (``state[0]`` is ``h``), and fields are read by name
+everywhere in the toolkit. Arrays are batched over envs (first axis).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from thick_agents.planning.mpc import SubgoalState
+
+
+class AgentState(NamedTuple):
+    """Filter state of a world-model agent after acting."""
+
+    h: np.ndarray        # (n, H) deterministic GRU state h_t
+    c: np.ndarray        # (n, C) context c_t (C = 0 for the flat RSSM)
+    z: np.ndarray        # (n, n_cat, n_cls) stochastic state z_t (one-hot samples or modes)
+    action: np.ndarray   # (n, A) the model action a_t just taken (the next filter step's input)
+
+    @classmethod
+    def of(cls, state) -> "AgentState":
+        """Accept any state this toolkit returned (or a plain tuple in its order)."""
+        return state if isinstance(state, AgentState) else cls(*tuple(state)[:4])
+
+
+class PlannerState(NamedTuple):
+    """THICK PlaNet's state: the filter state plus the per-env subgoal memory (``SubgoalState``)."""
+
+    h: np.ndarray
+    c: np.ndarray
+    z: np.ndarray
+    action: np.ndarray
+    goal_logits: np.ndarray  # (n, n_cat, n_cls) l^goal of the current subgoal
+    goal_age: np.ndarray     # (n,) steps since the subgoal was set
+    has_goal: np.ndarray     # (n,) bool
+
+    @classmethod
+    def build(cls, latent: AgentState, subgoal: SubgoalState) -> "PlannerState":
+        return cls(*AgentState.of(latent), subgoal.goal_logits, subgoal.age, subgoal.has_goal)
+
+    @property
+    def latent(self) -> AgentState:
+        return AgentState(self.h, self.c, self.z, self.action)
+
+    @property
+    def subgoal(self) -> SubgoalState:
+        return SubgoalState(np.asarray(self.goal_logits, np.float32), np.asarray(self.goal_age, np.int64),
+                            np.asarray(self.has_goal, bool))
+
+    @classmethod
+    def of(cls, state) -> "PlannerState | None":
+        """A ``PlannerState`` from what ``predict`` returned earlier; None if it holds no subgoal."""
+        if isinstance(state, PlannerState):
+            return state
+        return cls(*state) if state is not None and len(state) == len(cls._fields) else None
