@@ -52,7 +52,7 @@ def bench_env(env_id: str, steps: int = 300, warmup: int = 30, rounds: int = 3) 
 def run(env_ids: Iterable[str] | None = None, steps: int = 300, warmup: int = 30, rounds: int = 3,
         progress: bool = True) -> dict:
     ids = list(env_ids or thick_envs.ENV_IDS)
-    unknown = [i for i in ids if i not in thick_envs.TASKS and i not in envs.EXTRA_TASKS]
+    unknown = [i for i in ids if i not in thick_envs.TASKS and i not in thick_envs.EXTRA_TASKS]
     if unknown:
         raise ValueError(f"unknown env id(s) {unknown}; registered: {list(thick_envs.ENV_IDS)}")
     results = []

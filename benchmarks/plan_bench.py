@@ -15,7 +15,9 @@ import time
 
 import numpy as np
 
-PLANNERS = ("planet", "thick-planet")
+from thick_agents.registry import algo_names
+
+PLANNERS = tuple(reversed(algo_names("planner")))  # flat first: ("planet", "thick-planet")
 
 
 def bench(algos: list[str] | None = None, preset: str = "cpu-small", env_id: str = "thick/Door-v0", steps: int = 50,

@@ -11,13 +11,13 @@ from __future__ import annotations
 import statistics
 import time
 
-ALGO_CLASSES = {"dreamer": "DreamerV2", "thick-dreamer": "ThickDreamer"}
+from thick_agents.registry import ALGORITHMS, algo_class, algo_names
+
+ALGO_CLASSES = {name: ALGORITHMS[name].class_name for name in algo_names("dreamer")}
 
 
 def _agent(algo: str, env_id: str, preset: str, seed: int, device: str, overrides: dict):
-    import thick_agents
-
-    return getattr(thick_agents, ALGO_CLASSES[algo])(env_id, preset=preset, seed=seed, device=device, **overrides)
+    return algo_class(algo)(env_id, preset=preset, seed=seed, device=device, **overrides)
 
 
 def bench(algos: list[str], presets: list[str], env_id: str = "thick/KeyRoom-Fixed-S5-v0", updates: int = 3,

@@ -16,8 +16,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from thick_agents.atomic import write_json
+from thick_agents.registry import algo_names
 
-ALGOS = ("planet", "thick-planet")
+ALGOS = tuple(reversed(algo_names("planner")))  # flat first: ("planet", "thick-planet")
 
 
 def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int = 5000, updates: int = 500,

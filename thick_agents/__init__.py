@@ -11,10 +11,10 @@ __all__ = ["__version__", "DreamerV2", "ThickDreamer", "PlaNet", "ThickPlaNet", 
 
 
 def __getattr__(name):  # lazy: `import thick_agents` only registers envs, torch loads on use
-    if name in ("DreamerV2", "ThickDreamer", "PlaNet", "ThickPlaNet"):
-        from thick_agents import algorithms
+    from thick_agents.registry import CLASS_NAMES, class_by_name
 
-        return getattr(algorithms, name)
+    if name in CLASS_NAMES:
+        return class_by_name(name)
     if name == "ThickPolicy":
         from thick_agents.sb3 import ThickPolicy
 

@@ -25,6 +25,7 @@ import json
 import sys
 
 from thick_agents.config import parse_overrides
+from thick_agents.registry import algo_names
 
 
 class _Parser(argparse.ArgumentParser):
@@ -96,7 +97,7 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--max-steps", type=_count, default=None, help="contact sheet: cap each episode at N steps")
 
     tr = sub.add_parser("train", help="train an agent (rl-zoo-like: preset + --set overrides)")
-    tr.add_argument("--algo", default="thick-dreamer", help="thick-dreamer, dreamer, thick-planet or planet")
+    tr.add_argument("--algo", default="thick-dreamer", help=f"one of {', '.join(algo_names())}")
     tr.add_argument("--env", required=True, metavar="ID")
     tr.add_argument("--preset", default="cpu-small")
     tr.add_argument("--steps", type=_count, default=10_000, help="env steps (default 10000)")

@@ -25,11 +25,12 @@ from pathlib import Path
 import numpy as np
 
 from thick_agents.atomic import save_figure, write_json
+from thick_agents.registry import algo_names
 from thick_agents.evaluate import stderr
 
 CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_target_update=20, actor_ent=0.1,
                   prefill=200, seq_len=16)
-WORLD_MODEL_ALGOS = ("thick-dreamer", "dreamer")
+WORLD_MODEL_ALGOS = algo_names("dreamer")
 ALGOS = (*WORLD_MODEL_ALGOS, "ppo", "random")
 EVAL_SEED = 10_000
 

@@ -22,21 +22,13 @@ import numpy as np
 
 from thick_agents.atomic import save_figure
 
-ALGOS = {"thick-dreamer": "ThickDreamer", "dreamer": "DreamerV2", "thick-planet": "ThickPlaNet", "planet": "PlaNet"}
+from thick_agents.registry import ALGORITHMS, algo_class, class_by_name  # noqa: F401 (algo_class re-exported)
 
-
-def algo_class(name: str):
-    import thick_agents
-
-    if name not in ALGOS:
-        raise ValueError(f"unknown --algo {name!r}; choose one of {', '.join(ALGOS)}")
-    return getattr(thick_agents, ALGOS[name])
+ALGOS = {name: s.class_name for name, s in ALGORITHMS.items()}  # kept for scripts that read it
 
 
 def load_agent(path: str | Path, env=None, device: str = "auto"):
     """Load any THICK toolkit agent zip, whatever its class."""
-    import thick_agents
-
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no agent checkpoint at {path}")
@@ -48,7 +40,7 @@ def load_agent(path: str | Path, env=None, device: str = "auto"):
     name = fmt.get("algo") if isinstance(fmt, dict) else None
     if name not in ALGOS.values():
         raise ValueError(f"{path} is not a THICK toolkit agent (algo {name!r})")
-    return getattr(thick_agents, name).load(path, env=env, device=device)
+    return class_by_name(name).load(path, env=env, device=device)
 
 
 def plot_learning_curve(evaluations: Path, out: Path, title: str) -> Path | None:
