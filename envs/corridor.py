@@ -22,6 +22,32 @@ from .common import image_space, validate_action
 
 
 class TwoGoalCorridorEnv(gym.Env):
+    """## Description
+    A 1-D corridor of ``length`` cells drawn across the image; the goal (green) is at the
+    left or the right end, drawn at random each episode. Not a task of the paper: a pixel
+    task world-model agents learn in minutes on a CPU (the demo, the learning tests).
+
+    ## Action Space
+    ``Discrete(2)``: 0 left, 1 right.
+
+    ## Observation Space
+    ``Box(0, 255, (S, S, 3), uint8)``: the camera image, S = ``image_size`` (default 64).
+
+    ## Rewards
+    +1 on reaching the goal end, 0 otherwise.
+
+    ## Starting State
+    The agent (white) in the middle cell; the goal side uniformly at random.
+
+    ## Episode End
+    Terminates at either end of the corridor (``info["success"]`` / ``info["is_success"]``
+    True at the goal end); truncated after ``max_steps`` steps.
+
+    ## Arguments
+    ``length`` (cells, odd; 5 for ``thick/Corridor-v0``, 13 for ``thick/Corridor-Long-v0``),
+    ``max_steps``, ``image_size``, ``render_mode`` (``"rgb_array"`` or None).
+    """
+
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, length: int = 5, max_steps: int = 8, image_size: int = 64, render_mode: str | None = None):

@@ -1,29 +1,38 @@
 """VisualPinPad (Hafner et al., Director; THICK paper Sec. 3): activate pads in order.
 
+## Description
 A 16 x 14 walled grid holds N = 3, 4 or 5 coloured pads (4 x 4 blocks of cells, or
-3 x 4 for five pads); the agent is a black cell.
+3 x 4 for five pads); the agent is a black cell. The task: step on the pads in the order
+1, 2, ..., N.
 
-Spaces
-    observation  ``Box(0, 255, (S, S, 3), uint8)``; the scene is drawn at 4 px per cell
-                 (64 x 56 px) above an 8 px strip that shows the pads visited so far
-                 (the last N distinct steps of the sequence), then resized to S x S
-                 with OpenCV's INTER_AREA (S = ``image_size``, default 64: no resize).
-                 The pad the agent stands on is drawn brighter.
-    action       ``Discrete(5)``: 0 noop, 1 up, 2 down, 3 right, 4 left. Moving into a
-                 wall leaves the agent in place.
-Reward
-    +10 on the step at which the pads visited so far end with 1, 2, ..., N (stepping on
-    a pad appends it to the sequence; staying on, or re-entering, the same pad counts
-    once). Otherwise 0.
-Dynamics after a success
-    For 10 steps the screen is tinted (the agent is frozen, actions are ignored, reward
-    0); then the agent respawns at a random free (non-pad) cell and the sequence clears.
-Termination / truncation
-    Never terminates (a continual task); truncation comes from Gymnasium's TimeLimit,
-    2000 steps by default, settable with ``gym.make(id, max_episode_steps=L)``.
-Info
-    ``success`` (bool, True on the rewarded step), ``sequence`` (tuple of pad numbers
-    visited since the last clear), ``tint_steps_left`` (int).
+## Action Space
+``Discrete(5)``: 0 noop, 1 up, 2 down, 3 right, 4 left. Moving into a wall leaves the
+agent in place.
+
+## Observation Space
+``Box(0, 255, (S, S, 3), uint8)``; the scene is drawn at 4 px per cell (64 x 56 px) above
+an 8 px strip that shows the pads visited so far (the last N distinct steps of the
+sequence), then resized to S x S with OpenCV's INTER_AREA (S = ``image_size``, default
+64: no resize). The pad the agent stands on is drawn brighter.
+
+## Rewards
++10 on the step at which the pads visited so far end with 1, 2, ..., N (stepping on a
+pad appends it to the sequence; staying on, or re-entering, the same pad counts once).
+Otherwise 0. After a success, for 10 steps the screen is tinted (the agent is frozen,
+actions are ignored, reward 0); then the agent respawns at a random free (non-pad) cell
+and the sequence clears.
+
+## Starting State
+The agent at a random free (non-pad) cell; the sequence empty.
+
+## Episode End
+Never terminates (a continual task); truncation comes from Gymnasium's TimeLimit, 2000
+steps by default, settable with ``gym.make(id, max_episode_steps=L)``. Info: ``success``
+and ``is_success`` (bool, True on the rewarded step), ``sequence`` (tuple of pad numbers
+visited since the last clear), ``tint_steps_left`` (int).
+
+## Arguments
+``n_pads`` (3, 4 or 5), ``image_size`` (S), ``render_mode`` (``"rgb_array"`` or None).
 """
 from __future__ import annotations
 

@@ -178,3 +178,19 @@ def test_missing_optional_dependency_names_the_extra():
     assert "thick/KeyRoom-Fixed-S5-v0 -> " in out and "thick-toolkit[minihack]" in out
     assert "thick/Door-v0 -> " in out and "thick-toolkit[metaworld]" in out
     assert "pinpad ok" in out
+
+
+GYMNASIUM_SECTIONS = ("## Description", "## Action Space", "## Observation Space", "## Rewards", "## Starting State",
+                      "## Episode End", "## Arguments")
+
+
+@pytest.mark.parametrize("entry_point", sorted({ep for ep, _, _ in {**thick_envs.TASKS, **thick_envs.EXTRA_TASKS}.values()}))
+def test_every_env_class_documents_itself_in_gymnasiums_sections(entry_point):
+    """``help(gym.make(id).unwrapped)`` shows Gymnasium's sections for every task."""
+    import importlib
+
+    module, name = entry_point.split(":")
+    cls = getattr(importlib.import_module(module), name)
+    doc = cls.__doc__ or ""
+    missing = [s for s in GYMNASIUM_SECTIONS if s not in doc]
+    assert not missing, (entry_point, missing)

@@ -20,7 +20,30 @@ SUCCESS_ANGLE = 1.0  # radians (~57 degrees): wide open for the hand to pass
 
 
 class SawyerDoorEnv(SawyerMultiworldEnv):
-    """Sawyer opens a door. Actions: ``Box(-1, 1, (3,))`` = (dx, dy, dz) of the hand."""
+    """## Description
+    Sawyer opens a door (Suppl. E.2), on Meta-World's ``door-open-v3``; gripper held closed,
+    action repeat 2 (one agent step = 2 Meta-World steps).
+
+    ## Action Space
+    ``Box(-1, 1, (3,), float32)``: (dx, dy, dz) of the hand per step.
+
+    ## Observation Space
+    ``Box(0, 255, (S, S, 3), uint8)``: the camera image, S = ``image_size`` (default 64).
+
+    ## Rewards
+    The door's opening angle in radians (0 closed, 2 at the joint limit).
+
+    ## Starting State
+    Fixed: door closed, hand in front of it.
+
+    ## Episode End
+    Never terminates; truncated after 50 steps. ``info``: ``door_angle``, ``success`` =
+    ``is_success`` (angle >= 1 rad).
+
+    ## Arguments
+    ``image_size`` (S), ``render_mode`` (``"rgb_array"`` or None), ``render_size`` (the
+    offscreen render's size before the resize to S; default the task's).
+    """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 40}
     mw_env_name = "door-open-v3"

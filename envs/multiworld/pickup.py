@@ -26,7 +26,31 @@ def binarize_gripper(command: float) -> float:
 
 
 class SawyerPickUpEnv(SawyerMultiworldEnv):
-    """Sawyer picks up a block. Actions: ``Box(-1, 1, (3,))`` = (dy, dz, gripper)."""
+    """## Description
+    Sawyer lifts a block to a goal in the air (Suppl. E.2), on Meta-World's
+    ``pick-place-v3``; the hand's x is fixed, action repeat 2, the goal drawn as a sphere.
+
+    ## Action Space
+    ``Box(-1, 1, (3,), float32)``: (dy, dz, gripper); the gripper command is binarised
+    (close if > 0, else open).
+
+    ## Observation Space
+    ``Box(0, 255, (S, S, 3), uint8)``: the camera image, S = ``image_size`` (default 64).
+
+    ## Rewards
+    Eq. 34: ``1 - delta_t / delta_1``, delta_t the block-goal distance in the y-z plane.
+
+    ## Starting State
+    Fixed: the block on the table below the hand; the goal above and beyond it.
+
+    ## Episode End
+    Never terminates; truncated after 50 steps. ``info``: ``success`` = ``is_success``
+    (delta_t < 0.05), ``distance``, ``initial_distance``.
+
+    ## Arguments
+    ``image_size`` (S), ``render_mode`` (``"rgb_array"`` or None), ``render_size`` (the
+    offscreen render's size before the resize to S; default the task's).
+    """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 40}
     mw_env_name = "pick-place-v3"

@@ -21,7 +21,31 @@ SUCCESS_DISTANCE = 0.025
 
 
 class SawyerPusherEnv(SawyerMultiworldEnv):
-    """Sawyer pushes a puck to a goal. Actions: ``Box(-1, 1, (2,))`` = (dx, dy) of the hand."""
+    """## Description
+    Sawyer pushes a puck onto a fixed goal (Suppl. E.2), on Meta-World's ``push-v3``; the
+    gripper is held closed and the hand's height fixed at the puck's.
+
+    ## Action Space
+    ``Box(-1, 1, (2,), float32)``: (dx, dy) of the hand (mocap) per step.
+
+    ## Observation Space
+    ``Box(0, 255, (S, S, 3), uint8)``: the camera image, S = ``image_size`` (default 64).
+
+    ## Rewards
+    Eq. 34 with delta_t the puck-goal x-y distance: dense ``1 - delta_t / delta_1``; sparse
+    ``1`` iff ``delta_t < 0.025`` else 0.
+
+    ## Starting State
+    Fixed: hand low in front of the puck, the puck between the hand and the goal.
+
+    ## Episode End
+    Never terminates; truncated after 50 steps (the registration's ``max_episode_steps``).
+    ``info``: ``success`` = ``is_success`` (delta_t < 0.025), ``distance``, ``initial_distance``.
+
+    ## Arguments
+    ``image_size`` (S), ``render_mode`` (``"rgb_array"`` or None), ``render_size`` (the
+    offscreen render's size before the resize to S; default the task's), ``reward_type`` (``"dense"`` or ``"sparse"``).
+    """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 80}
     mw_env_name = "push-v3"
