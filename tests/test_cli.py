@@ -73,3 +73,15 @@ def test_compare_summarises_seeds_saves_each_run_and_resumes(tmp_path, capsys):
     capsys.readouterr()
     assert main(["compare", "--algo", "sac", "--out", str(tmp_path)]) == 2
     assert "unknown algorithms" in capsys.readouterr().err
+
+
+def test_config_show_prints_the_resolved_preset(capsys):
+    import yaml
+
+    from thick_agents.config import load_preset
+
+    assert main(["config", "show", "minihack", "--set", "lr=3e-4"]) == 0
+    shown = yaml.safe_load(capsys.readouterr().out)
+    assert shown == load_preset("minihack", lr=3e-4).to_dict() and shown["lr"] == 3e-4
+    assert main(["config", "show", "nope"]) == 2
+    assert "available presets" in capsys.readouterr().err

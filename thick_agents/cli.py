@@ -11,6 +11,7 @@
     thick enjoy --model PATH [--env ID] [--episodes N] [--out FILE.gif]
     thick train-world-model --env ID (--dataset PATH | --collect N) --preset P --updates U
     thick viz contexts --model world_model.pt --env ID [--steps N] [--out PNG]
+    thick config show [PRESET] [--set KEY=VALUE ...] [--json]   the resolved hyper-parameters
     thick bench env [--env ID ...] [--steps N] [--json]
     thick bench world-model [--preset P ...] [--updates N] [--json]
     thick bench update [--algo A ...] [--preset P ...] [--json]
@@ -189,6 +190,13 @@ def _build_parser() -> argparse.ArgumentParser:
     vc.add_argument("--seed", type=_seed, default=0)
     vc.add_argument("--tensorboard", default=None, metavar="DIR", help="also log the figure to TensorBoard")
 
+    conf = sub.add_parser("config", help="show a preset's resolved hyper-parameters")
+    conf_sub = conf.add_subparsers(dest="config", required=True)
+    cshow = conf_sub.add_parser("show", help="print every field of PRESET (with --set overrides applied) as YAML")
+    cshow.add_argument("preset", nargs="?", default="cpu-small", help="cpu-small (default), minihack, pinpad, multiworld")
+    cshow.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE", help="override a preset field")
+    cshow.add_argument("--json", action="store_true", help="print one JSON object instead")
+
     bench = sub.add_parser("bench", help="benchmarks; each prints one JSON object with --json")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
     benv = bench_sub.add_parser("env", help="steps/s of each task next to its raw backend")
@@ -253,7 +261,8 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def _fail(command: str, exc: Exception) -> int:
-    print(f"thick {command}: {exc}", file=sys.stderr)
+    text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc  # KeyError's str() adds quotes
+    print(f"thick {command}: {text}", file=sys.stderr)
     return 2
 
 
@@ -381,6 +390,16 @@ def _train_world_model(args) -> int:
     return 0
 
 
+def _config_show(args) -> int:
+    import yaml
+
+    from thick_agents.config import load_preset
+
+    cfg = load_preset(args.preset, **parse_overrides(args.overrides)).to_dict()
+    print(json.dumps(cfg) if args.json else yaml.safe_dump(cfg, sort_keys=False).rstrip())
+    return 0
+
+
 def _viz_contexts(args) -> int:
     from thick_agents.viz_contexts import viz_contexts
 
@@ -450,7 +469,7 @@ def _bench_env(args) -> int:
 
 HANDLERS = {
     ("demo", None): _demo, ("compare", None): _compare, ("train", None): _train, ("enjoy", None): _enjoy,
-    ("train-world-model", None): _train_world_model, ("viz", "contexts"): _viz_contexts,
+    ("train-world-model", None): _train_world_model, ("viz", "contexts"): _viz_contexts, ("config", "show"): _config_show,
     ("bench", "world-model"): _bench_world_model, ("bench", "contexts"): _bench_contexts, ("bench", "env"): _bench_env,
     ("bench", "update"): _bench_update, ("bench", "plan"): _bench_plan, ("bench", "zero-shot"): _bench_zero_shot, ("collect", None): _collect,
     ("eval", None): _eval,
@@ -459,12 +478,15 @@ HANDLERS = {
 
 def main(argv: list[str] | None = None) -> int:
     args = _build_parser().parse_args(argv)
-    sub = getattr(args, "bench", None) or getattr(args, "viz", None)
+    sub = getattr(args, "bench", None) or getattr(args, "viz", None) or getattr(args, "config", None)
     name = " ".join(filter(None, [args.command, sub]))
     try:
         return HANDLERS[(args.command, sub)](args)
     except USER_ERRORS as exc:
         return _fail(name, exc)
+    except BrokenPipeError:  # `thick ... | head`: the reader went away
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:  # outside the loops that save on Ctrl-C: nothing was under way
         print(f"thick {name}: interrupted", file=sys.stderr)
         return 130
