@@ -28,6 +28,7 @@ from thick_agents.nn.distributions import onehot_st
 from thick_agents.nn.mlp import MLP
 from thick_agents.nn.optim import adam
 from thick_agents.world_model.abstract import abstract_predict
+from thick_agents.world_model.thick_world_model import _to_floats
 
 
 @dataclass
@@ -201,6 +202,7 @@ class ActorCritic(nn.Module):
             self.long_critic, self.slow_long_critic = _critic(coarse_feat_dim, cfg.lh_critic_layers, cfg.lh_critic_units)
             self.long_critic_opt = opt(self.long_critic.parameters(), cfg.lh_critic_lr)
         self.register_buffer("updates", torch.zeros((), dtype=torch.long))
+        self._updates_host = None  # (buffer, its _version, its value): ``updates`` known on the host
 
     @classmethod
     def for_world_model(cls, wm, thick: bool | None = None, cfg: BehaviorConfig | dict | None = None,
@@ -260,27 +262,29 @@ class ActorCritic(nn.Module):
                     "action": torch.stack(actions, 1), "reward": out["reward"], "discount": disc, "weight": weight}
 
     @torch.no_grad()
-    def long_value(self, wm, traj: dict) -> tuple[torch.Tensor, dict]:
+    def long_value(self, wm, traj: dict, float_metrics: bool = True) -> tuple[torch.Tensor, dict]:
         """V^long (Eq. 19) for the imagined states s_0..s_{H-1} of ``traj`` -> ``(N, H)``, with one
-        temporal abstract prediction each (Alg. 1, Â sampled from the prior P_θ) and the slow v_χ."""
+        temporal abstract prediction each (Alg. 1, Â sampled from the prior P_θ) and the slow v_χ.
+        The metrics are python floats, or detached 0-d tensors with ``float_metrics=False``."""
         cfg = self.cfg
+        # (N, H, ...) views: the high level's first concatenation packs them into (N, H, C + Z) rows,
+        # the same rows, in the same order, as flattening the starts to (N·H, ...) first
         c, z = traj["c"][:, :-1].detach(), traj["z"][:, :-1].detach()
         N, H = c.shape[:2]
-        c, z = c.flatten(0, 1), z.flatten(0, 1)
         A = onehot_st(wm.high_level.prior_logits(c, z).unsqueeze(-2), True).squeeze(-2)  # Alg. 1 line 2
         out = abstract_predict(wm, c, z, A, sample=cfg.abstract_sample)                 # Alg. 1 lines 3-9
         dt = out["delta"].clamp(1.0, cfg.max_delta)
         disc = cfg.discount * out["discount"] if "discount" in out else torch.full_like(out["reward"], cfg.discount)
         v = self.slow_long_critic(torch.cat([out["c"], out["z"].flatten(-2)], -1)).squeeze(-1)
         v_long = long_horizon_value(out["reward_gamma"], dt, out["reward"], disc, v, cfg.discount)  # Eq. 19
-        mets = {"delta_mean": float(dt.mean()), "long_value_slow": float(v.mean()),
-                "hl_reward_gamma": float(out["reward_gamma"].mean())}
-        return v_long.reshape(N, H), mets
+        mets = {"delta_mean": dt.mean(), "long_value_slow": v.mean(), "hl_reward_gamma": out["reward_gamma"].mean()}
+        return v_long.reshape(N, H), (_to_floats(mets) if float_metrics else mets)
 
     # --------------------------------------------------------------------------- training
     def train_step(self, wm, posts: dict, is_terminal: torch.Tensor | None = None) -> dict[str, float]:
         """One actor and critic update from the posteriors ``posts`` (dict of ``(B, T, ...)``, e.g.
-        from ``wm.observe``). Returns logging metrics (``ac/...``)."""
+        from ``wm.observe``). Returns logging metrics (``ac/...``, python floats), gathered as 0-d
+        tensors and converted once at the end (one host synchronisation on an accelerator)."""
         cfg = self.cfg
         dyn = self.actor_grad in ("dynamics", "both")
         traj = self.imagine(wm, posts, is_terminal, grad=dyn)
@@ -288,12 +292,12 @@ class ActorCritic(nn.Module):
         with torch.set_grad_enabled(dyn):
             v_slow = self.slow_critic(feat).squeeze(-1)                                        # (N, H+1)
             v_lam = lambda_return(traj["reward"][:, :-1], v_slow, traj["discount"][:, :-1], cfg.lambda_)  # Eq. 33
-        mets: dict[str, float] = {}
+        mets: dict[str, torch.Tensor | float] = {}
         if self.thick:
-            v_long, lmets = self.long_value(wm, traj)                                          # Eq. 19
+            v_long, lmets = self.long_value(wm, traj, float_metrics=False)                     # Eq. 19
             target = mix_values(v_lam.detach(), v_long, cfg.value_balance)                     # Eq. 20
             mets.update({f"ac/{k}": val for k, val in lmets.items()})
-            mets["ac/v_long"] = float(v_long.mean())
+            mets["ac/v_long"] = v_long.mean()
             actor_target = mix_values(v_lam, v_long, cfg.value_balance) if cfg.actor_target == "mixed" else v_lam
         else:
             target, actor_target = v_lam.detach(), v_lam
@@ -313,7 +317,7 @@ class ActorCritic(nn.Module):
         grads = torch.autograd.grad(actor_loss, params)  # only the actor: no .grad on the world model
         for p, g in zip(params, grads):
             p.grad = g
-        mets["ac/actor_grad_norm"] = float(nn.utils.clip_grad_norm_(params, cfg.grad_clip))
+        mets["ac/actor_grad_norm"] = nn.utils.clip_grad_norm_(params, cfg.grad_clip)
         self.actor_opt.step()
         self.actor_opt.zero_grad(set_to_none=True)
 
@@ -323,33 +327,45 @@ class ActorCritic(nn.Module):
         if self.thick:
             mets["ac/long_critic_loss"] = self._regress(self.long_critic, self.long_critic_opt,
                                                         traj["coarse_feat"][:, :-1], tgt, w, "long_critic", mets)
-        self._update_slow()
-        mets.update({"ac/actor_loss": float(actor_loss.detach()), "ac/actor_ent": float(ent.detach().mean()),
-                     "ac/v_lambda": float(v_lam.detach().mean()), "ac/target": float(tgt.mean()),
-                     "ac/critic_slow": float(v_slow.detach().mean()),
-                     "ac/imag_reward": float(traj["reward"].detach().mean()),
-                     "ac/imag_discount": float(traj["discount"].detach().mean()),
-                     "ac/updates": float(self.updates)})
-        return mets
+        updates = self._update_slow()
+        mets.update({"ac/actor_loss": actor_loss.detach(), "ac/actor_ent": ent.detach().mean(),
+                     "ac/v_lambda": v_lam.detach().mean(), "ac/target": tgt.mean(),
+                     "ac/critic_slow": v_slow.detach().mean(),
+                     "ac/imag_reward": traj["reward"].detach().mean(),
+                     "ac/imag_discount": traj["discount"].detach().mean(),
+                     "ac/updates": float(updates)})
+        return _to_floats(mets)   # one conversion for the whole step
 
-    def _regress(self, net, opt, x, target, w, name, mets) -> float:
+    def _regress(self, net, opt, x, target, w, name, mets) -> torch.Tensor:
         v = net(x.detach()).squeeze(-1)
         loss = (w * 0.5 * (v - target) ** 2).mean()                                            # Eq. 21
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        mets[f"ac/{name}_grad_norm"] = float(nn.utils.clip_grad_norm_(net.parameters(), self.cfg.grad_clip))
+        mets[f"ac/{name}_grad_norm"] = nn.utils.clip_grad_norm_(net.parameters(), self.cfg.grad_clip)
         opt.step()
         opt.zero_grad(set_to_none=True)
-        mets[f"ac/{name}"] = float(v.detach().mean())
-        return float(loss.detach())
+        mets[f"ac/{name}"] = v.detach().mean()
+        return loss.detach()
 
     @torch.no_grad()
-    def _update_slow(self) -> None:
+    def _count_update(self) -> int:
+        """``updates += 1``; returns the new count, kept on the host too, so that the count is
+        read from the device only when it was set from outside (a new or loaded module, an
+        in-place change), which the buffer's identity and version counter tell."""
+        u, known = self.updates, self._updates_host
+        n = known[2] if known is not None and known[0] is u and known[1] == u._version else int(u)
+        u += 1
+        self._updates_host = (u, u._version, n + 1)
+        return n + 1
+
+    @torch.no_grad()
+    def _update_slow(self) -> int:
         """Slow copies ← fraction · critic + (1 - fraction) · slow, after every
-        ``slow_target_update``-th update (Suppl. D.4); they start as exact copies."""
-        self.updates += 1
-        if int(self.updates) % self.cfg.slow_target_update:
-            return
+        ``slow_target_update``-th update (Suppl. D.4); they start as exact copies. Returns the
+        number of updates so far."""
+        updates = self._count_update()
+        if updates % self.cfg.slow_target_update:
+            return updates
         mix = self.cfg.slow_target_fraction
         pairs = [(self.critic, self.slow_critic)]
         if self.thick:
@@ -357,3 +373,4 @@ class ActorCritic(nn.Module):
         for src, dst in pairs:
             for s, d in zip(src.parameters(), dst.parameters()):
                 d.mul_(1 - mix).add_(mix * s)
+        return updates

@@ -112,18 +112,19 @@ class CRSSM(nn.Module):
                      noise: bool | None = None):
         """c_t = g(a_{t-1}, c_{t-1}, z_{t-1}) (Eq. 2). ``action (B, A)``, ``c_prev (B, C)``,
         ``z_prev (B, n_cat, n_cls)`` -> ``(c (B, C), gate (B, C))``. Works for any leading dims."""
-        c, gate, _ = self._context(action, c_prev, z_prev.flatten(-2), noise)
+        c, gate, _ = self._context(action, c_prev, z_prev.flatten(-2), noise, gru_input=False)
         return c, gate
 
-    def _context(self, action, c_prev, z_prev_flat, noise):
+    def _context(self, action, c_prev, z_prev_flat, noise, gru_input: bool = True):
         """Eq. 2 -> ``(c_t, Λ_t, GRU input)``: the GRU input is ``[e, c_t]`` with the shared
-        embedding ``e`` (``gate_input="embedding"``), else ``elu(Linear([a, c_t, z]))``."""
+        embedding ``e`` (``gate_input="embedding"``), else ``elu(Linear([a, c_t, z]))``; None
+        with ``gru_input=False`` (no GRU step follows: nothing of it is computed)."""
         if self.gate_input == "embedding":
             e = self.gru_in(torch.cat([action, z_prev_flat], -1))
             c, gate = self.cell.forward_xc(torch.cat([e, c_prev], -1), c_prev, noise)
-            return c, gate, torch.cat([e, c], -1)
+            return c, gate, (torch.cat([e, c], -1) if gru_input else None)
         c, gate = self.cell.forward_xc(torch.cat([action, z_prev_flat, c_prev], -1), c_prev, noise)
-        return c, gate, self.gru_in(torch.cat([action, c, z_prev_flat], -1))
+        return c, gate, (self.gru_in(torch.cat([action, c, z_prev_flat], -1)) if gru_input else None)
 
     def coarse_prior(self, action: torch.Tensor, c: torch.Tensor, z_prev: torch.Tensor) -> torch.Tensor:
         """p^c(ẑ_t | a_{t-1}, c_t, z_{t-1}) logits ``(..., n_cat, n_cls)`` (Eq. 5)."""
@@ -163,9 +164,18 @@ class CRSSM(nn.Module):
         previous state and action to zero. Returns ``(posterior s_t, prior s_t)``."""
         if is_first is not None:
             keep = (~is_first.bool()).to(action.dtype)
-            # only c, h and z of the previous state enter the prior step, so only they are reset
-            state = {k: state[k] * keep.view(-1, *([1] * (state[k].dim() - 1))) for k in ("c", "h", "z")}
-            action = action * keep[:, None]
+            state, action = self._reset(state, keep), action * keep[:, None]
+        return self._filter(state, action, embed, sample, noise)
+
+    @staticmethod
+    def _reset(state: State, keep: torch.Tensor) -> State:
+        """The previous state zeroed where ``keep (B,)`` is 0; only c, h and z of it enter the
+        prior step, so only they are reset."""
+        return {k: state[k] * keep.view(-1, *([1] * (state[k].dim() - 1))) for k in ("c", "h", "z")}
+
+    def _filter(self, state: State, action: torch.Tensor, embed: torch.Tensor, sample: bool,
+                noise: bool | None) -> tuple[State, State]:
+        """``obs_step`` after the reset: prior step, then the posterior (Eq. 4)."""
         prior = self.img_step(state, action, sample, noise)
         logits = self._logits(self.post_net, torch.cat([prior["c"], prior["h"], embed], -1))  # Eq. 4
         post = {"c": prior["c"], "h": prior["h"], "logits": logits, "z": onehot_st(logits, sample)}
@@ -184,9 +194,12 @@ class CRSSM(nn.Module):
         B, T = embed.shape[:2]
         if state is None:
             state = self.initial(B, embed.device)
+        # obs_step's reset of the actions, for all steps at once (the same products)
+        keep = (~is_first.bool()).to(actions.dtype)
+        actions = actions * keep[..., None]
         posts, priors = [], []
         for t in range(T):  # the RSSM scan: the only loop over time
-            state, prior = self.obs_step(state, actions[:, t], embed[:, t], is_first[:, t], sample, noise)
+            state, prior = self._filter(self._reset(state, keep[:, t]), actions[:, t], embed[:, t], sample, noise)
             posts.append(state)
             priors.append(prior)
         return _stack(posts), _stack(priors)

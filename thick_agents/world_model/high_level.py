@@ -76,14 +76,15 @@ class HighLevel(nn.Module):
 
     def loss(self, c: torch.Tensor, z: torch.Tensor, actions: torch.Tensor, changes: torch.Tensor,
              rewards: torch.Tensor, is_first: torch.Tensor, is_terminal: torch.Tensor | None,
-             gamma: float, scales: dict[str, float], kl_balance: float = 0.8):
+             gamma: float, scales: dict[str, float], kl_balance: float = 0.8, float_metrics: bool = True):
         """High-level loss (Eq. 18) on one batch of low-level posteriors.
 
         c ``(B, T, C)``, z ``(B, T, n_cat, n_cls)``, actions ``(B, T, A)`` with ``actions[:, t]`` =
         a_{t-1} (DreamerV2 storage), changes/is_first/is_terminal ``(B, T)`` bool, rewards ``(B, T)``;
         ``is_terminal=None`` disables terminations in the segmentation.
         ``scales``: alpha_action, alpha_state, alpha_time, alpha_reward, alpha_kl.
-        Returns ``(loss, metrics, segments)``.
+        Returns ``(loss, metrics, segments)``: the metrics python floats (one conversion), or with
+        ``float_metrics=False`` detached 0-d tensors, for a caller that converts once per update.
         """
         c, z, actions, rewards = c.detach(), z.detach(), actions.detach(), rewards.detach()
         seg: Segments = segment(changes, rewards, gamma, is_terminal, is_first)      # Alg. 2
@@ -114,9 +115,12 @@ class HighLevel(nn.Module):
         logged["hl/loss"] = loss
         logged["hl/valid_frac"] = m.mean()
         logged["hl/mean_delta"] = (seg.delta.to(c.dtype) * m).sum() / n
-        names = list(logged)
-        vals = torch.stack([v.detach().reshape(()) for v in logged.values()]).tolist()  # one conversion
-        return loss, dict(zip(names, vals)), seg
+        logged = {k: v.detach() for k, v in logged.items()}
+        if float_metrics:
+            from thick_agents.world_model.thick_world_model import _to_floats  # (imports this module)
+
+            logged = _to_floats(logged)                                               # one conversion
+        return loss, logged, seg
 
 
 def _gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:

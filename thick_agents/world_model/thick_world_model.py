@@ -132,7 +132,8 @@ class ThickWorldModel(nn.Module):
         if cfg.use_context:
             logged["wm/change_rate"] = change_rate(posts["gate"], data["is_first"])
             logged["wm/gate_mean"] = posts["gate"].mean()
-            logged["wm/sparsity_scale"] = torch.as_tensor(self.sparsity_scale(), dtype=torch.float32)
+            beta = self.sparsity_scale()   # a tensor (adapted) or the preset's number, logged as float32
+            logged["wm/sparsity_scale"] = beta.float() if torch.is_tensor(beta) else float(np.float32(beta))
         return loss, logged, posts
 
     def sparsity_scale(self) -> torch.Tensor | float:
@@ -144,14 +145,15 @@ class ThickWorldModel(nn.Module):
         return sparsity_weight(self.sparsity_scale(), self.rssm.C, self.cfg.sparsity_convention,
                                adaptive=self.sparsity is not None)
 
-    def high_level_loss(self, data: dict[str, torch.Tensor], posts: State):
-        """Eq. 18 on detached low-level posteriors. Returns ``(loss, metrics, segments)``."""
+    def high_level_loss(self, data: dict[str, torch.Tensor], posts: State, float_metrics: bool = True):
+        """Eq. 18 on detached low-level posteriors. Returns ``(loss, metrics, segments)``; the
+        metrics are python floats, or detached 0-d tensors with ``float_metrics=False``."""
         cfg = self.cfg
         changes = context_changed(posts["gate"])
         scales = {k: getattr(cfg, k) for k in ("alpha_action", "alpha_state", "alpha_time", "alpha_reward", "alpha_kl")}
         return self.high_level.loss(posts["c"], posts["z"], data["action"], changes, data["reward"],
                                     data["is_first"], data["is_terminal"] if cfg.use_terminations else None,
-                                    cfg.discount, scales, cfg.hl_kl_balance)
+                                    cfg.discount, scales, cfg.hl_kl_balance, float_metrics=float_metrics)
 
     def train_step(self, batch: dict, state: State | None = None, return_posts: bool = False):
         """One update of both levels on a batch (see class docstring). Returns logging metrics:
@@ -166,15 +168,15 @@ class ThickWorldModel(nn.Module):
         self.opt_low.step()
         if self.sparsity is not None:                       # sparsity_scale auto: one dual step
             self.sparsity.update(logged["wm/change_rate"])
-        hl_metrics = {}
         if self.high_level is not None:
-            hl_loss, hl_metrics, _ = self.high_level_loss(data, {k: v.detach() for k, v in posts.items()})
+            hl_loss, hl_metrics, _ = self.high_level_loss(data, {k: v.detach() for k, v in posts.items()},
+                                                          float_metrics=False)
             self.opt_high.zero_grad(set_to_none=True)
             hl_loss.backward()
             logged["hl/grad_norm"] = nn.utils.clip_grad_norm_(self.high_level.parameters(), self.cfg.grad_clip)
             self.opt_high.step()
-        metrics = _to_floats(logged)   # every low-level tensor in one conversion
-        metrics.update(hl_metrics)
+            logged.update(hl_metrics)
+        metrics = _to_floats(logged)   # every metric of both levels in one conversion (one sync)
         if return_posts:
             return metrics, {k: v.detach() for k, v in posts.items()}
         return metrics
@@ -225,7 +227,11 @@ class ThickWorldModel(nn.Module):
         return model
 
 
-def _to_floats(tensors: dict[str, torch.Tensor]) -> dict[str, float]:
-    """Scalar tensors -> python floats with one stacked conversion (one sync on an accelerator)."""
-    vals = torch.stack([t.detach().reshape(()).float() for t in tensors.values()]).tolist()
-    return dict(zip(tensors, vals))
+def _to_floats(values: dict[str, torch.Tensor | float]) -> dict[str, float]:
+    """Metrics -> python floats, in the same order: the scalar tensors (float32 or integer, on
+    one device) with one stacked conversion (one sync on an accelerator), python numbers as
+    they are. ``float(t)`` of each tensor would give the same values, with a sync each."""
+    keys = [k for k, v in values.items() if torch.is_tensor(v)]
+    vals = torch.stack([values[k].detach().reshape(()).float() for k in keys]).tolist() if keys else []
+    conv = dict(zip(keys, vals))
+    return {k: conv[k] if k in conv else float(v) for k, v in values.items()}
