@@ -15,6 +15,7 @@
     thick bench env [--env ID ...] [--steps N] [--json]
     thick bench world-model [--preset P ...] [--updates N] [--json]
     thick bench update [--algo A ...] [--preset P ...] [--json]
+    thick bench floor [--preset P ...] [--algo A ...] [--device D] [--updates N] [--json]
     thick bench contexts --env ID [--steps N] [--updates U] [--noise P] [--json]
     thick bench plan [--algo planet --algo thick-planet] [--preset P] [--env ID] [--steps N] [--json]
     thick bench zero-shot [--env ID ...] [--steps N] [--updates U] [--episodes E] [--planner K=V ...] [--json]
@@ -218,6 +219,14 @@ def _build_parser() -> argparse.ArgumentParser:
     bup.add_argument("--learn-steps", type=_count, default=50, help="env steps of learn() timed end to end")
     bup.add_argument("--device", default="auto")
     bup.add_argument("--json", action="store_true", help="print one JSON object")
+    bfl = bench_sub.add_parser("floor", help="FLOPs per full update, the machine's matmul peak, s/update and x_floor")
+    bfl.add_argument("--preset", action="append", dest="presets", metavar="P", help="preset (repeatable; default cpu-small)")
+    bfl.add_argument("--algo", action="append", dest="algos", metavar="A",
+                     help="dreamer / thick-dreamer (repeatable; default both)")
+    bfl.add_argument("--env", default="thick/KeyRoom-Fixed-S5-v0", metavar="ID")
+    bfl.add_argument("--updates", type=_count, default=5, help="timed updates per agent (default 5)")
+    bfl.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda")
+    bfl.add_argument("--json", action="store_true", help="print one JSON object")
     bctx = bench_sub.add_parser(
         "contexts", help="context changes at the task-relevant events t* (item pickups; EscapeRoom: in front of "
                          "the boulder), against chance (paper Table 2)",
@@ -444,6 +453,16 @@ def _bench_update(args) -> int:
                                                     f"s/update  {r['env_steps_per_s']:.1f} env steps/s")
 
 
+def _bench_floor(args) -> int:
+    from benchmarks.floor_bench import run
+
+    result = run(args.presets or ["cpu-small"], args.algos or ["dreamer", "thick-dreamer"], args.device, args.updates,
+                 args.env)
+    return _emit(args, result, "results", lambda r: f"{r['preset']:10s} {r['algo']:14s} {r['gflop']:8.1f} GFLOP  "
+                                                    f"{r['s_per_update']:.3f} s/update  x{r['x_floor']:.2f} the floor "
+                                                    f"(peak {result['peak_gflops']:.0f} GFLOP/s)")
+
+
 def _bench_plan(args) -> int:
     from benchmarks.plan_bench import bench
 
@@ -471,7 +490,7 @@ HANDLERS = {
     ("demo", None): _demo, ("compare", None): _compare, ("train", None): _train, ("enjoy", None): _enjoy,
     ("train-world-model", None): _train_world_model, ("viz", "contexts"): _viz_contexts, ("config", "show"): _config_show,
     ("bench", "world-model"): _bench_world_model, ("bench", "contexts"): _bench_contexts, ("bench", "env"): _bench_env,
-    ("bench", "update"): _bench_update, ("bench", "plan"): _bench_plan, ("bench", "zero-shot"): _bench_zero_shot, ("collect", None): _collect,
+    ("bench", "update"): _bench_update, ("bench", "floor"): _bench_floor, ("bench", "plan"): _bench_plan, ("bench", "zero-shot"): _bench_zero_shot, ("collect", None): _collect,
     ("eval", None): _eval,
 }
 
