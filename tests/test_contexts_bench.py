@@ -1,4 +1,4 @@
-"""``thick bench contexts`` (benchmarks/contexts_bench.py, paper Table 2): the scoring on
+"""``thick bench contexts`` (thick_agents/benchmarks/contexts_bench.py, paper Table 2): the scoring on
 hand-made change masks, the events recorded on real MiniHack episodes, the KeyRoom
 door-first detour and the JSON contract of ``run``."""
 import gymnasium as gym
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import thick_envs  # noqa: F401  (registers the thick/ tasks)
-from benchmarks.contexts_bench import RecordEvents, run, score, score_events, task_events
+from thick_agents.benchmarks.contexts_bench import RecordEvents, run, score, score_events, task_events
 from thick_envs.minihack.scripted import make_scripted_policy
 
 KEYROOM, ESCAPE = "thick/KeyRoom-Fixed-S5-v0", "thick/EscapeRoom-v0"
@@ -147,7 +147,7 @@ def test_cli_parses_detour_fraction():
 
 def test_event_kinds_once_and_onset_mark_the_right_steps():
     """A flag seen on steps 2, 3, 5 of an episode: every step, its onsets (2, 5), or once (2)."""
-    from benchmarks.contexts_bench import EventKind
+    from thick_agents.benchmarks.contexts_bench import EventKind
 
     class Flags(gym.Env):
         observation_space, action_space = gym.spaces.Discrete(1), gym.spaces.Discrete(1)

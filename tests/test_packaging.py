@@ -29,7 +29,7 @@ def test_the_package_list_in_pyproject_matches_the_tree():
     listed = set(config["packages"])
     mapped = {name: folder for name, folder in config["package-dir"].items()}
     on_disk = set()
-    for top in ("thick_agents", "benchmarks", *mapped):
+    for top in ("thick_agents", *mapped):
         folder = ROOT / mapped.get(top, top)
         for init in folder.rglob("__init__.py"):
             rel = init.parent.relative_to(folder).parts

@@ -81,7 +81,7 @@ def test_viz_contexts_draws_frames_contexts_and_one_row_per_high_level_action(tm
 
 
 def test_bench_update_json_contract():
-    from benchmarks.update_bench import bench
+    from thick_agents.benchmarks.update_bench import bench
 
     small = {"batch_size": 2, "seq_len": 6, "train_every": 3, "imag_horizon": 3}
     result = bench(["dreamer", "thick-dreamer"], ["cpu-small"], "thick/PinPadThree-v0", updates=1, learn_steps=6,

@@ -169,7 +169,7 @@ def test_one_update_is_pinned(algo):
 
 
 def test_floor_bench_shape_and_arithmetic():
-    from benchmarks.floor_bench import run
+    from thick_agents.benchmarks.floor_bench import run
 
     tiny = dict(batch_size=2, seq_len=8, cnn_depth=4, deter_dim=16, hidden_dim=16, stoch_categoricals=4,
                 stoch_classes=4, context_dim=4, head_units=16, head_layers=1, hl_ap_units=16, hl_ap_layers=1,

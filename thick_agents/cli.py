@@ -290,7 +290,7 @@ def _emit(args, result: dict, rows: str, line) -> int:
 
 
 def _bench_zero_shot(args) -> int:
-    from benchmarks.zero_shot_bench import bench
+    from thick_agents.benchmarks.zero_shot_bench import bench
 
     kwargs = {"env_ids": args.env_ids} if args.env_ids else {}
     result = bench(steps=args.steps, updates=args.updates, episodes=args.episodes, preset=args.preset, seed=args.seed,
@@ -418,7 +418,7 @@ def _viz_contexts(args) -> int:
 
 
 def _bench_world_model(args) -> int:
-    from benchmarks.world_model_bench import run
+    from thick_agents.benchmarks.world_model_bench import run
 
     return _emit(args, run(args.presets, args.updates, args.device), "results",
                  lambda r: f"{r['preset']:10s} THICK {r['thick_s_per_update']:.3f} s/update  flat "
@@ -426,7 +426,7 @@ def _bench_world_model(args) -> int:
 
 
 def _bench_contexts(args) -> int:
-    from benchmarks.contexts_bench import run
+    from thick_agents.benchmarks.contexts_bench import run
 
     result = run(args.env, args.steps, args.updates, args.noise, args.preset, args.seed, args.device,
                  progress=not args.json, detour_fraction=args.detour_fraction, **parse_overrides(args.overrides))
@@ -445,7 +445,7 @@ def _contexts_summary(result: dict) -> str:
 
 
 def _bench_update(args) -> int:
-    from benchmarks.update_bench import bench
+    from thick_agents.benchmarks.update_bench import bench
 
     result = bench(args.algos or ["dreamer", "thick-dreamer"], args.presets or ["cpu-small"], args.env,
                    args.updates, args.learn_steps, args.device)
@@ -454,7 +454,7 @@ def _bench_update(args) -> int:
 
 
 def _bench_floor(args) -> int:
-    from benchmarks.floor_bench import run
+    from thick_agents.benchmarks.floor_bench import run
 
     result = run(args.presets or ["cpu-small"], args.algos or ["dreamer", "thick-dreamer"], args.device, args.updates,
                  args.env)
@@ -464,7 +464,7 @@ def _bench_floor(args) -> int:
 
 
 def _bench_plan(args) -> int:
-    from benchmarks.plan_bench import bench
+    from thick_agents.benchmarks.plan_bench import bench
 
     models = {}
     for pair in args.models or []:
@@ -479,7 +479,7 @@ def _bench_plan(args) -> int:
 
 
 def _bench_env(args) -> int:
-    from benchmarks.env_bench import run
+    from thick_agents.benchmarks.env_bench import run
 
     result = run(args.env_ids, steps=args.steps, rounds=args.rounds, progress=not args.json)
     return _emit(args, result, "envs", lambda r: f"{r['id']:32s} raw {r['raw_steps_per_s']:8.1f}/s  env "

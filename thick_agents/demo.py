@@ -37,7 +37,7 @@ def contexts_demo(out: str | Path = "runs/demo", env_id: str = CONTEXTS_ENV, ste
     data and training), saved as ``world_model_contexts.pt``, and ``contexts.png``: one solved
     episode with its context changes and the task events (key pickup, door) marked.
     Returns the paths and the model's Table-2 score on the whole dataset."""
-    from benchmarks.contexts_bench import train_and_score
+    from thick_agents.benchmarks.contexts_bench import train_and_score
     from thick_agents.config import load_preset
     from thick_agents.viz_contexts import context_figure
 

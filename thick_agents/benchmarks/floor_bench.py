@@ -18,7 +18,7 @@ import time
 
 import torch
 
-from benchmarks.update_bench import ALGO_CLASSES, _agent
+from thick_agents.benchmarks.update_bench import ALGO_CLASSES, _agent
 
 PEAK_SIZES = (1024, 2048, 3072)
 PEAK_REPEATS = 5
