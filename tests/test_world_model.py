@@ -35,7 +35,11 @@ def test_presets_load_and_override():
     assert (mh.context_dim, mh.deter_dim, mh.stoch_categoricals, mh.hl_f_units) == (16, 256, 32, 1024)
     assert load_preset("pinpad").sparsity_scale == 1.0 and load_preset("pinpad").hl_actions == 5
     mw = load_preset("multiworld")
-    assert (mw.sparsity_scale, mw.hl_action_loss, mw.alpha_action, mw.alpha_time) == (25.0, "nll", 0.1, 0.1)
+    assert (mw.sparsity_scale, mw.alpha_action, mw.alpha_time) == (25.0, 0.1, 0.1)
+    # a config saved with the retired hl_action_loss field still loads
+    from thick_agents.config import config_from_saved
+
+    assert config_from_saved({**mw.to_dict(), "hl_action_loss": "nll"}) == mw
     assert load_preset("cpu-small", sparsity_scale=5.0).sparsity_scale == 5.0
     with pytest.raises(TypeError, match="sparsity_scale"):
         load_preset("cpu-small", sparsty_scale=5.0)
@@ -193,7 +197,7 @@ def test_high_level_gradients_stay_out_of_low_level():
 
 def test_train_step_metrics_and_continuous_actions():
     torch.manual_seed(0)
-    wm = ThickWorldModel(tiny(hl_action_loss="nll"), action_dim=2, discrete=False)
+    wm = ThickWorldModel(tiny(), action_dim=2, discrete=False)  # continuous: Gaussian NLL for â (Table 1, MW)
     m = wm.train_step(random_batch(np.random.default_rng(5), A=2, discrete=False))
     for k in ("wm/pred_image", "wm/pred_reward", "wm/pred_discount", "wm/pred_coarse_image", "wm/kl_precise",
               "wm/kl_coarse", "wm/sparsity", "wm/change_rate", "hl/state", "hl/action", "hl/kl"):

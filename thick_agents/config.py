@@ -74,7 +74,6 @@ class ThickConfig:
     hl_f_layers: int = 5              # F_theta layers x features
     hl_f_units: int = 1024
     use_terminations: bool = False    # d_t in the segmentation (Eq. 10)
-    hl_action_loss: str = "cce"       # "cce" (discrete) or "nll" (Gaussian, continuous)
     alpha_action: float = 1.0
     alpha_state: float = 1.0
     alpha_time: float = 1.0
@@ -141,7 +140,7 @@ class ThickConfig:
         return dataclasses.asdict(self)
 
 
-_CHOICES = {"hl_action_loss": ("cce", "nll"), "image_size": (32, 64), "gate_input": ("embedding", "raw"),
+_CHOICES = {"image_size": (32, 64), "gate_input": ("embedding", "raw"),
             "gate_grad": ("exact", "surrogate"), "sparsity_convention": ("release", "eq30"),
             "reward_transform": ("tanh", "identity"), "subgoal_similarity": ("probs", "log_probs")}
 
@@ -220,9 +219,16 @@ LEGACY_DEFAULTS = {"subgoal_similarity": "log_probs", "gate_noise_always": False
                    "sparsity_convention": "eq30", "decoupled_weight_decay": False, "reward_transform": "identity"}
 
 
+# Fields that older saved configs hold and that no longer exist (their effect is fixed now):
+# hl_action_loss -- the high level's action loss follows the action space (CCE for discrete,
+# Gaussian NLL for continuous actions: Table 1's column), so the field was never read.
+RETIRED_FIELDS = ("hl_action_loss",)
+
+
 def config_from_saved(d: dict) -> ThickConfig:
     """The config of a saved model: fields it lacks take the value that reproduces the model
-    as it was saved (``LEGACY_DEFAULTS``), not today's default."""
+    as it was saved (``LEGACY_DEFAULTS``), not today's default; retired fields are dropped."""
+    d = {k: v for k, v in d.items() if k not in RETIRED_FIELDS}
     return ThickConfig(**{**{k: v for k, v in LEGACY_DEFAULTS.items() if k not in d}, **d})
 
 

@@ -132,7 +132,7 @@ def _check_appendable(out: Path, env_id: str, image_size: int, n_actions: int) -
 
 def _flush(replay, out: Path, every: int = 20) -> None:
     """Write finished episodes every ``every`` of them (nothing lost on a crash or Ctrl-C)."""
-    if replay.num_episodes - replay._saved_upto + replay._first_index >= every:
+    if replay.unsaved_episodes >= every:
         replay.save(out)
 
 

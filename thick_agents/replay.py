@@ -158,6 +158,11 @@ class SequenceReplay:
         return sum(len(e["image"]) for e in self.episodes)
 
     @property
+    def unsaved_episodes(self) -> int:
+        """Finished episodes held but not yet written by ``flush``/``save``."""
+        return self._first_index + len(self.episodes) - self._saved_upto
+
+    @property
     def num_episodes(self) -> int:
         return len(self.episodes)
 

@@ -12,7 +12,7 @@ import numpy as np
 LABEL_PX = 18
 
 
-def _label(width: int, text: str) -> np.ndarray:
+def label_strip(width: int, text: str) -> np.ndarray:
     import cv2
 
     strip = np.full((LABEL_PX, width, 3), 255, np.uint8)
@@ -39,7 +39,7 @@ def contact_sheet(rows: Sequence[tuple[str, Sequence[np.ndarray]]], tile: int = 
             row[:, i * (tile + gap) : i * (tile + gap) + tile] = cv2.resize(
                 np.asarray(frame, np.uint8), (tile, tile), interpolation=cv2.INTER_NEAREST
             )
-        blocks += [_label(width, title), row, np.full((gap * 2, width, 3), 255, np.uint8)]
+        blocks += [label_strip(width, title), row, np.full((gap * 2, width, 3), 255, np.uint8)]
     return np.concatenate(blocks, axis=0)
 
 

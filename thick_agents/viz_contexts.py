@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from thick_agents.viz import LABEL_PX, _label, decode_coarse
+from thick_agents.viz import decode_coarse, label_strip
 
 TILE = 48
 
@@ -61,17 +61,17 @@ def context_figure(wm, episode: dict, start: int = 0, steps: int = 16,
     T = len(frames)
     width = T * TILE
     cols = [_tile(f) for f in frames]
-    rows = [_label(width, "input i_t"), np.concatenate(cols, 1)]
+    rows = [label_strip(width, "input i_t"), np.concatenate(cols, 1)]
     marks = np.full((6, width, 3), 255, np.uint8)
     for t in np.flatnonzero(changes):
         marks[:, t * TILE:(t + 1) * TILE] = (220, 30, 30)
     heat = np.concatenate([_heat(c[t].cpu().numpy(), TILE) for t in range(T)], 1)
-    rows += [_label(width, "context c_t (red bar: context change)"), marks, heat]
+    rows += [label_strip(width, "context c_t (red bar: context change)"), marks, heat]
     for name, flags in (events or {}).items():
         bar = np.full((6, width, 3), 255, np.uint8)
         for t in np.flatnonzero(np.asarray(flags, bool)[sl]):
             bar[:, t * TILE:(t + 1) * TILE] = (30, 120, 30)
-        rows += [_label(width, f"event: {name} (green)"), bar]
+        rows += [label_strip(width, f"event: {name} (green)"), bar]
     best = prior.argmax(-1)
     for a in range(nA):
         tiles = []
@@ -80,7 +80,7 @@ def context_figure(wm, episode: dict, start: int = 0, steps: int = 16,
             if best[t] == a:
                 tile[:2], tile[-2:], tile[:, :2], tile[:, -2:] = (220, 30, 30), (220, 30, 30), (220, 30, 30), (220, 30, 30)
             tiles.append(tile)
-        rows += [_label(width, f"high level, A={a}: predicted state before the next change"), np.concatenate(tiles, 1)]
+        rows += [label_strip(width, f"high level, A={a}: predicted state before the next change"), np.concatenate(tiles, 1)]
     image = np.concatenate(rows, 0)
     return image, {"contexts": c.cpu().numpy(), "changes": changes, "prior": prior}
 

@@ -123,7 +123,7 @@ class PlanningAgent(WorldModelAgent):
         self.config.update(settings)
         self.policy.config.update(settings)
         self.policy.cfg = self.policy.cfg.replace(**settings)
-        self.policy._build_behaviour()
+        self.policy.build_behaviour()
 
     # ---- save / load ---------------------------------------------------------------------
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

@@ -41,7 +41,6 @@ hl_ap_units: 128
 hl_f_layers: 3
 hl_f_units: 256
 use_terminations: true
-hl_action_loss: cce
 alpha_action: 1.0
 alpha_state: 1.0
 alpha_time: 1.0

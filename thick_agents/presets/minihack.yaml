@@ -40,7 +40,6 @@ hl_ap_units: 200
 hl_f_layers: 5
 hl_f_units: 1024
 use_terminations: true       # Table 1 (MH)
-hl_action_loss: cce
 alpha_action: 1.0
 alpha_state: 1.0
 alpha_time: 1.0

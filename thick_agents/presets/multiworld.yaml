@@ -40,7 +40,7 @@ hl_ap_units: 200
 hl_f_layers: 5
 hl_f_units: 1024
 use_terminations: false      # Table 1 (MW)
-hl_action_loss: nll          # Table 1 (MW): Gaussian NLL, continuous actions
+# high-level action loss: Gaussian NLL (Table 1, MW), chosen by the continuous action space
 alpha_action: 0.1            # Table 1 (MW)
 alpha_state: 1.0
 alpha_time: 0.1              # Table 1 (MW)

@@ -26,7 +26,7 @@ from thick_agents.sb3.policy import ThickPolicy
 class PlannerPolicy(ThickPolicy):
     """World-model filter + model-predictive planner (see the module docstring)."""
 
-    def _build_behaviour(self) -> None:
+    def build_behaviour(self) -> None:
         cfg = self.cfg
         common = dict(horizon=cfg.cem_horizon, candidates=cfg.cem_candidates, top_k=cfg.cem_top_k,
                       iterations=cfg.cem_iterations, continuation=cfg.cem_continuation)

@@ -77,9 +77,9 @@ class ThickPolicy(BasePolicy):
         self.cfg = cfg
         self.discrete = isinstance(action_space, spaces.Discrete)
         self.world_model = ThickWorldModel(cfg, action_dim(action_space), self.discrete)
-        self._build_behaviour()
+        self.build_behaviour()
 
-    def _build_behaviour(self) -> None:
+    def build_behaviour(self) -> None:
         """What turns a latent state into an action: here the actor (Dreamer agents)."""
         self.actor_critic = ActorCritic.for_world_model(self.world_model, thick=self.thick)
 
