@@ -13,6 +13,7 @@ import argparse
 import pytest
 
 from thick_agents import cli
+from thick_agents.commands import common
 
 ENV = "thick/Corridor-v0"
 
@@ -40,7 +41,7 @@ READS = {
     ("train",): ("--dataset", ["--algo", "planet", "--env", ENV, "--logdir", "{tmp}/run"]),
     ("train-world-model",): ("--dataset", ["--env", ENV, "--logdir", "{tmp}/wm"]),
 }
-BAD_VALUES = {cli._count: ("abc", "0"), cli._seed: ("x1", "-1"), cli._fraction: ("half", "1.5")}
+BAD_VALUES = {common.count_arg: ("abc", "0"), common.seed_arg: ("x1", "-1"), common.fraction_arg: ("half", "1.5")}
 
 
 def _cases():

@@ -1,0 +1,167 @@
+"""``thick bench ...``: the benchmarks, each one JSON object with ``--json``."""
+from __future__ import annotations
+
+import json
+
+from thick_agents.commands.common import add_device, add_preset, add_run_options, count_arg, emit, fraction_arg
+from thick_agents.config import parse_overrides
+
+
+def register(sub) -> None:
+    """Add this command's parser to the ``thick`` subparsers ``sub``."""
+    bench = sub.add_parser("bench", help="benchmarks; each prints one JSON object with --json")
+    bench_sub = bench.add_subparsers(dest="bench", required=True)
+    benv = bench_sub.add_parser("env", help="steps/s of each task next to its raw backend")
+    benv.add_argument("--env", action="append", dest="env_ids", metavar="ID", help="only this task (repeatable)")
+    benv.add_argument("--steps", type=count_arg, default=300, help="steps per round (default 300)")
+    benv.add_argument("--rounds", type=count_arg, default=3, help="alternating raw/wrapped rounds; best kept (default 3)")
+    benv.add_argument("--json", action="store_true", help="print one JSON object (no progress bar)")
+    bwm = bench_sub.add_parser("world-model", help="seconds per update, THICK vs flat RSSM, per preset")
+    bwm.add_argument("--preset", action="append", dest="presets", metavar="P", help="preset (repeatable; default cpu-small and minihack)")
+    bwm.add_argument("--updates", type=count_arg, default=3, help="timed updates per model (default 3)")
+    add_device(bwm)
+    bwm.add_argument("--json", action="store_true", help="print one JSON object")
+    bup = bench_sub.add_parser("update", help="seconds per full agent update, THICK vs flat, and learn() steps/s")
+    bup.add_argument("--algo", action="append", dest="algos", metavar="A",
+                     help="dreamer / thick-dreamer (repeatable; default both)")
+    bup.add_argument("--preset", action="append", dest="presets", metavar="P", help="preset (repeatable; default cpu-small)")
+    bup.add_argument("--env", default="thick/KeyRoom-Fixed-S5-v0", metavar="ID")
+    bup.add_argument("--updates", type=count_arg, default=3)
+    bup.add_argument("--learn-steps", type=count_arg, default=50, help="env steps of learn() timed end to end")
+    add_device(bup)
+    bup.add_argument("--json", action="store_true", help="print one JSON object")
+    bfl = bench_sub.add_parser("floor", help="FLOPs per full update, the machine's matmul peak, s/update and x_floor")
+    bfl.add_argument("--preset", action="append", dest="presets", metavar="P", help="preset (repeatable; default cpu-small)")
+    bfl.add_argument("--algo", action="append", dest="algos", metavar="A",
+                     help="dreamer / thick-dreamer (repeatable; default both)")
+    bfl.add_argument("--env", default="thick/KeyRoom-Fixed-S5-v0", metavar="ID")
+    bfl.add_argument("--updates", type=count_arg, default=5, help="timed updates per agent (default 5)")
+    add_device(bfl)
+    bfl.add_argument("--json", action="store_true", help="print one JSON object")
+    bctx = bench_sub.add_parser(
+        "contexts", help="context changes at the task-relevant events t* (item pickups; EscapeRoom: in front of "
+                         "the boulder), against chance (paper Table 2)",
+        description="Train a THICK world model on scripted data and report the % of events t* with a context "
+                    "change within ±1 step (table2_pct; EscapeRoom: the boulder event, pickups too), the chance "
+                    "level of random changes at the measured change rate (chance_pct), the events and the "
+                    "dataset's mix.")
+    bctx.add_argument("--env", default="thick/KeyRoom-Fixed-S5-v0", metavar="ID",
+                      help="thick/KeyRoom-Fixed-S5-v0 (default), thick/WaterCrossing-Ring-v0, "
+                           "thick/WandOfDeath-Advanced-v0 or thick/EscapeRoom-v0")
+    bctx.add_argument("--steps", type=count_arg, default=3000, help="dataset size in env steps (default 3000)")
+    bctx.add_argument("--updates", type=count_arg, default=1250, help="world-model updates (default 1250)")
+    bctx.add_argument("--noise", type=fraction_arg, default=0.2, help="random-action probability of the scripted policy")
+    bctx.add_argument("--detour-fraction", type=fraction_arg, default=0.5,
+                      help="fraction of episodes in which the policy first tries the item's use without it, e.g. "
+                           "APPLY at the door before taking the key (default 0.5)")
+    add_preset(bctx)
+    add_run_options(bctx, "print one JSON object (no progress bar)")
+    bpl = bench_sub.add_parser("plan", help="seconds per executed action, PlaNet vs THICK PlaNet")
+    bpl.add_argument("--algo", action="append", dest="algos", metavar="A",
+                     help="planet / thick-planet (repeatable; default both)")
+    add_preset(bpl)
+    bpl.add_argument("--env", default="thick/Door-v0", metavar="ID")
+    bpl.add_argument("--steps", type=count_arg, default=50, help="executed actions per agent (default 50)")
+    bpl.add_argument("--model", action="append", dest="models", metavar="ALGO=PATH",
+                     help="time a saved agent instead of an untrained one (repeatable)")
+    add_run_options(bpl)
+    bzs = bench_sub.add_parser("zero-shot", help="PlaNet vs THICK PlaNet zero-shot from one offline dataset")
+    bzs.add_argument("--env", action="append", dest="env_ids", metavar="ID",
+                     help="task (repeatable; default thick/Door-v0 and thick/Pusher-Sparse-v0)")
+    bzs.add_argument("--steps", type=count_arg, default=5000, help="dataset env steps per task (default 5000)")
+    bzs.add_argument("--updates", type=count_arg, default=500, help="offline world-model updates per agent (default 500)")
+    bzs.add_argument("--episodes", type=count_arg, default=5, help="zero-shot evaluation episodes (default 5)")
+    add_preset(bzs)
+    bzs.add_argument("--out", default="runs/zero_shot", metavar="DIR", help="datasets, agents, evals (reused)")
+    bzs.add_argument("--explorer", default="sticky-random", help="dataset explorer: sticky-random, random, scripted")
+    bzs.add_argument("--planner", action="append", dest="planner", metavar="KEY=VALUE",
+                     help="planner setting for both agents, e.g. cem_candidates=200 (default: the preset's)")
+    add_run_options(bzs, "print one JSON object (no progress bars)")
+    benv.set_defaults(run=bench_env)
+    bwm.set_defaults(run=bench_world_model)
+    bup.set_defaults(run=bench_update)
+    bfl.set_defaults(run=bench_floor)
+    bctx.set_defaults(run=bench_contexts)
+    bpl.set_defaults(run=bench_plan)
+    bzs.set_defaults(run=bench_zero_shot)
+
+
+def bench_env(args) -> int:
+    from thick_agents.benchmarks.env_bench import run
+
+    result = run(args.env_ids, steps=args.steps, rounds=args.rounds, progress=not args.json)
+    return emit(args, result, "envs", lambda r: f"{r['id']:32s} raw {r['raw_steps_per_s']:8.1f}/s  env "
+                                                 f"{r['steps_per_s']:8.1f}/s  overhead x{r['overhead']:.3f}")
+
+
+def bench_world_model(args) -> int:
+    from thick_agents.benchmarks.world_model_bench import run
+
+    return emit(args, run(args.presets, args.updates, args.device), "results",
+                 lambda r: f"{r['preset']:10s} THICK {r['thick_s_per_update']:.3f} s/update  flat "
+                           f"{r['flat_s_per_update']:.3f} s/update  ratio {r['ratio']:.2f}")
+
+
+def bench_update(args) -> int:
+    from thick_agents.benchmarks.update_bench import bench
+
+    result = bench(args.algos or ["dreamer", "thick-dreamer"], args.presets or ["cpu-small"], args.env,
+                   args.updates, args.learn_steps, args.device)
+    return emit(args, result, "results", lambda r: f"{r['preset']:10s} {r['algo']:14s} {r['s_per_update']:.3f} "
+                                                    f"s/update  {r['env_steps_per_s']:.1f} env steps/s")
+
+
+def bench_floor(args) -> int:
+    from thick_agents.benchmarks.floor_bench import run
+
+    result = run(args.presets or ["cpu-small"], args.algos or ["dreamer", "thick-dreamer"], args.device, args.updates,
+                 args.env)
+    return emit(args, result, "results", lambda r: f"{r['preset']:10s} {r['algo']:14s} {r['gflop']:8.1f} GFLOP  "
+                                                    f"{r['s_per_update']:.3f} s/update  x{r['x_floor']:.2f} the floor "
+                                                    f"(peak {result['peak_gflops']:.0f} GFLOP/s)")
+
+
+def bench_contexts(args) -> int:
+    from thick_agents.benchmarks.contexts_bench import run
+
+    result = run(args.env, args.steps, args.updates, args.noise, args.preset, args.seed, args.device,
+                 progress=not args.json, detour_fraction=args.detour_fraction, **parse_overrides(args.overrides))
+    print(json.dumps(result) if args.json else contexts_summary(result))
+    return 0
+
+
+def contexts_summary(result: dict) -> str:
+    events = "; ".join(f"{kind}{' (Table 2)' if kind == result['table2_event'] else ''}: {e['change_pct']:.1f} % "
+                       f"of {e['count']} with a context change within ±1 step (chance {e['chance_pct']:.1f} %)"
+                       for kind, e in result["events"].items())
+    d = result["dataset"]
+    return (f"{result['env']}: {events}; change rate {result['change_rate']:.3f} ({result['updates']} updates, "
+            f"{result['dataset_steps']} steps, {d['solved_episodes']}/{d['episodes']} episodes solved, "
+            f"{d['detour_episodes']} with the detour)")
+
+
+def bench_plan(args) -> int:
+    from thick_agents.benchmarks.plan_bench import bench
+
+    models = {}
+    for pair in args.models or []:
+        if "=" not in pair:
+            raise ValueError(f"--model expects ALGO=PATH, got {pair!r}")
+        algo, path = pair.split("=", 1)
+        models[algo] = path
+    result = bench(args.algos, args.preset, args.env, args.steps, args.device, args.seed, models,
+                   parse_overrides(args.overrides))
+    return emit(args, result, "results", lambda r: f"{r['algo']:13s} {r['s_per_action']:.3f} s/action "
+                                                    f"({r['episode_50_steps_s']:.0f} s per 50-step episode)")
+
+
+def bench_zero_shot(args) -> int:
+    from thick_agents.benchmarks.zero_shot_bench import bench
+
+    kwargs = {"env_ids": args.env_ids} if args.env_ids else {}
+    result = bench(steps=args.steps, updates=args.updates, episodes=args.episodes, preset=args.preset, seed=args.seed,
+                   out=args.out, planner=parse_overrides(args.planner), overrides=parse_overrides(args.overrides),
+                   device=args.device, progress=not args.json, explorer=args.explorer, **kwargs)
+    return emit(args, result, "results", lambda r: f"{r['env']:24s} {r['algo']:13s} return {r['mean_return']:.3f} "
+                                                    f"± {r['stderr']:.3f}, success {r['success_rate']:.2f}, "
+                                                    f"{r['s_per_action']:.2f} s/action")

@@ -1,0 +1,28 @@
+"""``thick collect``: an offline dataset from an exploring policy."""
+from __future__ import annotations
+
+from thick_agents.commands.common import add_seed, count_arg, fraction_arg
+
+
+def register(sub) -> None:
+    """Add this command's parser to the ``thick`` subparsers ``sub``."""
+    co = sub.add_parser("collect", help="collect an offline dataset with an exploring policy")
+    co.add_argument("--env", required=True, metavar="ID")
+    co.add_argument("--steps", type=count_arg, required=True, help="env steps to collect")
+    co.add_argument("--out", required=True, metavar="DIR", help="dataset folder (appended to if it exists)")
+    co.add_argument("--explorer", default="sticky-random", help="sticky-random (default), random or scripted (MiniHack)")
+    co.add_argument("--image-size", type=count_arg, default=64, help="stored image size; match the preset's (cpu-small: 32)")
+    co.add_argument("--repeat-prob", type=fraction_arg, default=0.8, help="sticky-random: probability to keep the last action")
+    co.add_argument("--noise", type=fraction_arg, default=0.2, help="scripted: random-action probability")
+    add_seed(co)
+    co.set_defaults(run=collect)
+
+
+def collect(args) -> int:
+    from thick_agents.datasets import collect_dataset
+
+    r = collect_dataset(args.env, args.steps, args.out, args.explorer, args.image_size, args.seed,
+                        args.repeat_prob, args.noise)
+    print(f"dataset: {r['path']}  ({r['episodes']} episodes, {r['steps']} steps, explorer {r['explorer']}, "
+          f"mean return of the new episodes {r['mean_return']})")
+    return 130 if r["interrupted"] else 0
