@@ -118,7 +118,7 @@ NEW_KEYS = {"chance_pct": float, "pickup_chance_pct": float, "table2_event": str
 
 
 def test_run_json_contract():
-    from thick_agents.cli import _contexts_summary
+    from thick_agents.commands.bench import contexts_summary as _contexts_summary
 
     result = run(ESCAPE, steps=150, updates=2, device="cpu", batch_size=2, seq_len=8)
     for key, kind in {**OLD_KEYS, **NEW_KEYS}.items():

@@ -17,7 +17,7 @@ import torch
 from tests.test_agents import TINY
 from thick_agents.atomic import atomic_path, remove_stale_temporaries, write_json
 from thick_agents.cli import main
-from thick_agents.replay import SequenceReplay
+from thick_agents.data.replay import SequenceReplay
 
 ENV = "thick/Corridor-v0"
 SMALL = {**TINY, "prefill": 12, "seq_len": 8, "train_every": 6}

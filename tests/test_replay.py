@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from thick_agents.replay import SequenceReplay, load_episode
+from thick_agents.data.replay import SequenceReplay, load_episode
 
 
 def make_episode(length, start_value=0, terminal=True, size=4):
@@ -125,7 +125,7 @@ def test_corrupt_or_foreign_files_give_clear_errors(tmp_path):
 def test_collect_follows_the_step_convention():
     import gymnasium as gym
 
-    from thick_agents.collect import collect
+    from thick_agents.data.collect import collect
 
     env = gym.make("thick/PinPadThree-v0", max_episode_steps=30)
     replay = collect(env, steps=70, seed=0)

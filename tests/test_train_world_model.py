@@ -26,7 +26,7 @@ def test_collect_train_checkpoint_and_resume(tmp_path, capsys):
 
 
 def test_train_from_a_saved_dataset(tmp_path):
-    from thick_agents.collect import collect
+    from thick_agents.data.collect import collect
 
     collect("thick/PinPadFour-v0", 50, seed=1, image_size=32).save(tmp_path / "data")
     logdir = tmp_path / "wm"
@@ -64,7 +64,7 @@ def test_bench_world_model_json_contract(capsys):
 def test_viz_contexts_draws_frames_contexts_and_one_row_per_high_level_action(tmp_path, capsys):
     import cv2
 
-    from thick_agents.viz_contexts import TILE
+    from thick_agents.viz.contexts import TILE
 
     logdir = tmp_path / "wm"
     assert main(["train-world-model", "--env", "thick/PinPadThree-v0", "--collect", "40", "--updates", "1",

@@ -39,7 +39,7 @@ def contexts_demo(out: str | Path = "runs/demo", env_id: str = CONTEXTS_ENV, ste
     Returns the paths and the model's Table-2 score on the whole dataset."""
     from thick_agents.benchmarks.contexts_bench import train_and_score
     from thick_agents.config import load_preset
-    from thick_agents.viz_contexts import context_figure
+    from thick_agents.viz.contexts import context_figure
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

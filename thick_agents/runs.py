@@ -30,7 +30,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from thick_agents.atomic import commit, remove_stale_temporaries, write_json
-from thick_agents.replay import SequenceReplay
+from thick_agents.data.replay import SequenceReplay
 
 RUN_FORMAT = "thick-run"
 RUN_VERSION = 1

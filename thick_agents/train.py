@@ -206,7 +206,7 @@ def train_offline(algo: str, env_id: str, dataset: str, preset: str = "cpu-small
     from stable_baselines3.common.callbacks import BaseCallback
 
     from thick_agents.algorithms.planet import PlanningAgent
-    from thick_agents.datasets import read_metadata
+    from thick_agents.data.datasets import read_metadata
 
     cls = algo_class(algo)
     if not issubclass(cls, PlanningAgent):

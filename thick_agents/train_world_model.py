@@ -27,7 +27,7 @@ from stable_baselines3.common.utils import get_device  # 'auto': CUDA when prese
 
 from thick_agents.atomic import deferred_interrupt, write_json
 from thick_agents.config import ThickConfig, load_preset, parse_overrides  # noqa: F401 (re-exported)
-from thick_agents.replay import SequenceReplay
+from thick_agents.data.replay import SequenceReplay
 
 
 @dataclass
@@ -85,7 +85,7 @@ class WorldModelRun:
         elif resuming and replay_dir.is_dir() and any(replay_dir.glob("*.npz")):
             replay.load(replay_dir)
         elif self.collect_steps:
-            from thick_agents.collect import collect
+            from thick_agents.data.collect import collect
 
             collect(env, self.collect_steps, replay=replay, seed=self.seed, progress=self.progress)
             replay.save(replay_dir)
@@ -105,7 +105,7 @@ class WorldModelRun:
         from tqdm import tqdm
 
         import thick_envs  # noqa: F401
-        from thick_agents.collect import action_dim
+        from thick_agents.data.collect import action_dim
         from thick_agents.train import check_env_id
         from thick_agents.world_model.thick_world_model import ThickWorldModel
 

@@ -32,7 +32,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from thick_agents.atomic import atomic_path, read_error
 from thick_agents.config import ThickConfig, config_from_saved, load_preset
-from thick_agents.replay import SequenceReplay
+from thick_agents.data.replay import SequenceReplay
 from thick_agents.sb3.policy import ThickPolicy
 from thick_agents.sb3.spaces import space_from_json, space_to_json
 

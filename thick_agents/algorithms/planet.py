@@ -22,7 +22,7 @@ from typing import ClassVar
 import torch
 
 from thick_agents.algorithms.base import WorldModelAgent
-from thick_agents.replay import SequenceReplay
+from thick_agents.data.replay import SequenceReplay
 from thick_agents.sb3.planner_policy import PlannerPolicy
 
 

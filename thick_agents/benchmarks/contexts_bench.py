@@ -166,7 +166,7 @@ def collect_scripted(env_id: str, steps: int, noise: float, seed: int, image_siz
     """``steps`` env steps of the task's scripted policy with ``noise``; the detour in a
     ``detour_fraction`` of the episodes (see :class:`RecordEvents`)."""
     from thick_envs.minihack.scripted import make_scripted_policy
-    from thick_agents.collect import collect
+    from thick_agents.data.collect import collect
 
     kinds = task_events(env_id)
     policy = make_scripted_policy(env_id, noise=noise, seed=seed)

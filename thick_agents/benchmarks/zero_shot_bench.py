@@ -2,7 +2,7 @@
 
 The paper's Sec. 3.3 set-up at CPU scale: for each task one dataset is collected by an exploring
 policy (``explorer``, default sticky-random; ``thick collect``; not Plan2Explore, see
-``thick_agents.datasets``), both
+``thick_agents.data.datasets``), both
 agents train their world models on it for the same number of updates (``thick train --dataset``),
 and both are evaluated zero-shot on the same episode seeds (``thick eval``). Everything is kept
 under ``out/<task>/`` and reused when the command is run again (delete a folder to redo it).
@@ -26,7 +26,7 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int = 5000
           planner: dict | None = None, overrides: dict | None = None, device: str = "auto",
           progress: bool = True, explorer: str = "sticky-random") -> dict:
     from thick_agents.config import load_preset
-    from thick_agents.datasets import collect_dataset
+    from thick_agents.data.datasets import collect_dataset
     from thick_agents.evaluate import evaluate_agent
     from thick_agents.train import load_agent, train_offline
 

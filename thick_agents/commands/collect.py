@@ -19,7 +19,7 @@ def register(sub) -> None:
 
 
 def collect(args) -> int:
-    from thick_agents.datasets import collect_dataset
+    from thick_agents.data.datasets import collect_dataset
 
     r = collect_dataset(args.env, args.steps, args.out, args.explorer, args.image_size, args.seed,
                         args.repeat_prob, args.noise)

@@ -20,7 +20,7 @@ def register(sub) -> None:
 
 
 def viz_contexts(args) -> int:
-    from thick_agents.viz_contexts import viz_contexts
+    from thick_agents.viz.contexts import viz_contexts
 
     result = viz_contexts(args.model, args.env, args.out, args.steps, args.seed, tensorboard_dir=args.tensorboard)
     print(f"contexts figure: {result['png']} ({result['changes']} context changes in {result['steps']} steps)")

@@ -28,7 +28,7 @@ from stable_baselines3.common.policies import BasePolicy
 
 from thick_agents.atomic import torch_load, torch_save
 from thick_agents.behavior.actor_critic import ActorCritic
-from thick_agents.collect import action_dim
+from thick_agents.data.collect import action_dim
 from thick_agents.config import ThickConfig
 from thick_agents.nn.conv import preprocess_image
 from thick_agents.sb3.spaces import space_from_json, space_to_json
@@ -160,7 +160,7 @@ class ThickPolicy(BasePolicy):
 
     def to_model_action(self, env_action: np.ndarray) -> np.ndarray:
         """Inverse of ``to_env_action`` (for actions not chosen by the actor, e.g. prefill)."""
-        from thick_agents.collect import encode_action
+        from thick_agents.data.collect import encode_action
 
         rows = np.asarray(env_action).reshape(-1) if self.discrete else np.asarray(env_action, np.float32)
         return np.stack([encode_action(self.action_space, a) for a in rows])

@@ -50,7 +50,7 @@ def make_explorer(name: str, env_id: str, seed: int = 0, repeat_prob: float = 0.
     if name == "sticky-random":
         return StickyRandomPolicy(repeat_prob, seed)
     if name == "random":
-        from thick_agents.collect import random_policy
+        from thick_agents.data.collect import random_policy
 
         return random_policy
     if name == "scripted":
@@ -66,13 +66,13 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
     import gymnasium as gym
 
     import thick_envs  # noqa: F401
-    from thick_agents.collect import collect
-    from thick_agents.replay import SequenceReplay
+    from thick_agents.data.collect import collect
+    from thick_agents.data.replay import SequenceReplay
 
     if steps < 1:
         raise ValueError(f"steps must be positive, got {steps}")
     out = Path(out)
-    from thick_agents.collect import action_dim
+    from thick_agents.data.collect import action_dim
     from thick_agents.train import check_env_id
 
     check_env_id(env_id)
@@ -117,7 +117,7 @@ def _check_appendable(out: Path, env_id: str, image_size: int, n_actions: int) -
     if meta.get("image_size") not in (None, image_size):
         raise ValueError(f"{out} holds {meta['image_size']} px episodes; collect with --image-size "
                          f"{meta['image_size']} to append, or into another --out")
-    from thick_agents.replay import load_episode
+    from thick_agents.data.replay import load_episode
 
     first = next((p for p in sorted(out.glob("*.npz")) if not p.name.startswith(".")), None)
     if first is not None:

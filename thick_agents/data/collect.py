@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from thick_agents.replay import SequenceReplay
+from thick_agents.data.replay import SequenceReplay
 
 Policy = Callable[[np.ndarray, gym.Env], Any]
 

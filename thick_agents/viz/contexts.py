@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from thick_agents.viz import decode_coarse, label_strip
+from thick_agents.viz.images import decode_coarse, label_strip
 
 TILE = 48
 
@@ -114,8 +114,8 @@ def viz_contexts(model_path: str, env_id: str, out: str = "runs/contexts.png", s
     import gymnasium as gym
 
     import thick_envs  # noqa: F401
-    from thick_agents.collect import collect
-    from thick_agents.viz import save_png
+    from thick_agents.data.collect import collect
+    from thick_agents.viz.images import save_png
 
     wm = load_world_model(model_path)
     env = gym.make(env_id, image_size=wm.cfg.image_size)
