@@ -104,9 +104,10 @@ def _kill(pid: int, mode: str, logdir: Path, rng: random.Random) -> dict:
         hit_write = bool(_temporaries(logdir))
         os.kill(pid, signal.SIGKILL)
     elif mode == "in-save":
-        skip, seen, deadline = rng.randint(0, 6), 0, time.perf_counter() + 30
+        skip, seen, deadline = rng.randint(0, 3), 0, time.perf_counter() + 30
         while time.perf_counter() < deadline:
-            if _temporaries(logdir):
+            mid_run = (logdir / "checkpoints").is_dir() and any((logdir / "checkpoints").iterdir())
+            if mid_run and _temporaries(logdir):  # a write after the first checkpoint
                 seen += 1
                 if seen > skip:
                     hit_write = True

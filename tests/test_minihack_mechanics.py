@@ -88,7 +88,7 @@ def episode(env, policy, seed):
 # ------------------------------------------------------------------ EscapeRoom
 def test_escape_room_solution_reaches_exit(escape):
     _, info = escape.reset(seed=0)
-    assert info == {"success": False, "death": False, "item_picked_up": False}
+    assert info == {"success": False, "is_success": False, "death": False, "item_picked_up": False}
     out = run(escape, ESCAPE_SOLUTION)
     assert len(out) == len(ESCAPE_SOLUTION)
     obs, r, terminated, truncated, info = out[-1]

@@ -115,6 +115,10 @@ class RunDir:
         SequenceReplay.discard_other_snapshots(self.replay_dir, snapshot)               # (4)
         return manifest["checkpoint"]
 
+    def remove_temporaries(self) -> int:
+        """Delete what interrupted writes left behind (a resumed run starts with this)."""
+        return sum(remove_stale_temporaries(folder) for folder in (self.logdir, self.checkpoint_dir, self.replay_dir))
+
     def restore(self, cls, manifest: dict, env, device: str):
         """The agent and replay of the newest checkpoint; ``None`` if the run never reached one.
         Returns ``(agent, checkpoint, dropped)`` where ``dropped`` counts what was recorded
@@ -124,8 +128,6 @@ class RunDir:
             return None, None, None
         model = self.logdir / checkpoint["model"]
         dropped = SequenceReplay.discard_other_snapshots(self.replay_dir, checkpoint["replay"])
-        for folder in (self.logdir, self.checkpoint_dir):
-            remove_stale_temporaries(folder)
         agent = cls.load(model, env=env, device=device)
         agent.load_replay_buffer(self.replay_dir, snapshot=checkpoint["replay"])
         return agent, checkpoint, dropped

@@ -97,6 +97,7 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
     manifest = run.read_manifest() if resume else None
     agent = checkpoint = None
     if resume:
+        run.remove_temporaries()
         if manifest is None:
             if not run.model_path.exists():
                 raise FileNotFoundError(f"--resume: {logdir} holds no run (no run.json); start one without --resume")
