@@ -66,6 +66,13 @@ def _cases():
             yield pytest.param(path, others + [flag, "{tmp}/notes.txt"], id=f"{' '.join(path)}:{flag}:wrong-kind")
 
 
+def test_every_subcommand_runs_a_function():
+    import types
+
+    for path, parser in LEAVES.items():
+        assert isinstance(parser.get_default("run"), types.FunctionType), path
+
+
 def test_every_subcommand_is_fuzzed():
     assert {p[0] for p in LEAVES} >= {"demo", "train", "compare", "collect", "eval", "enjoy", "train-world-model",
                                       "viz", "bench"}

@@ -15,10 +15,10 @@ def register(sub) -> None:
     co.add_argument("--repeat-prob", type=fraction_arg, default=0.8, help="sticky-random: probability to keep the last action")
     co.add_argument("--noise", type=fraction_arg, default=0.2, help="scripted: random-action probability")
     add_seed(co)
-    co.set_defaults(run=collect)
+    co.set_defaults(run=run)
 
 
-def collect(args) -> int:
+def run(args) -> int:
     from thick_agents.data.datasets import collect_dataset
 
     r = collect_dataset(args.env, args.steps, args.out, args.explorer, args.image_size, args.seed,

@@ -21,10 +21,10 @@ def register(sub) -> None:
     cp.add_argument("--out", default="runs/compare", metavar="DIR")
     add_device(cp)
     cp.add_argument("--json", action="store_true", help="print the result as one JSON object")
-    cp.set_defaults(run=compare)
+    cp.set_defaults(run=run)
 
 
-def compare(args) -> int:
+def run(args) -> int:
     from thick_agents.compare import ALGOS, CPU_RECIPE, compare
 
     r = compare(args.env, args.algos or ALGOS, args.steps, tuple(range(args.seeds)), args.episodes, args.preset,

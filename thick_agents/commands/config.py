@@ -15,10 +15,10 @@ def register(sub) -> None:
     cshow.add_argument("preset", nargs="?", default="cpu-small", help="cpu-small (default), minihack, pinpad, multiworld")
     add_overrides(cshow)
     cshow.add_argument("--json", action="store_true", help="print one JSON object instead")
-    cshow.set_defaults(run=config_show)
+    cshow.set_defaults(run=run)
 
 
-def config_show(args) -> int:
+def run(args) -> int:
     import yaml
 
     from thick_agents.config import load_preset

@@ -21,10 +21,10 @@ def register(sub) -> None:
                       help="contact sheet: only this task (repeatable)")
     add_seed(demo)
     demo.add_argument("--max-steps", type=count_arg, default=None, help="contact sheet: cap each episode at N steps")
-    demo.set_defaults(run=demo)
+    demo.set_defaults(run=run)
 
 
-def demo(args) -> int:
+def run(args) -> int:
     from thick_agents.demo import CONTEXTS_STEPS, CONTEXTS_UPDATES, DEMO_ENV, DEMO_STEPS, run_demo
 
     r = run_demo(out=args.out, steps=args.steps or DEMO_STEPS, seed=args.seed, env_id=args.train_env or DEMO_ENV,

@@ -15,10 +15,10 @@ def register(sub) -> None:
     en.add_argument("--stochastic", action="store_true", help="sample actions instead of the mode")
     en.add_argument("--max-steps", type=count_arg, default=None)
     add_device(en)
-    en.set_defaults(run=enjoy)
+    en.set_defaults(run=run)
 
 
-def enjoy(args) -> int:
+def run(args) -> int:
     from thick_agents.train import enjoy
 
     result = enjoy(args.model, args.env, args.episodes, args.out, args.seed, not args.stochastic,

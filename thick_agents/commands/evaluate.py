@@ -21,10 +21,10 @@ def register(sub) -> None:
     add_device(ev)
     add_overrides(ev, "change planner settings of the loaded agent, e.g. cem_candidates=200")
     ev.add_argument("--json", action="store_true", help="print one JSON object")
-    ev.set_defaults(run=eval)
+    ev.set_defaults(run=run)
 
 
-def eval(args) -> int:
+def run(args) -> int:
     from thick_agents.evaluate import evaluate_agent
     from thick_agents.train import load_agent
 

@@ -27,10 +27,10 @@ def register(sub) -> None:
     tr.add_argument("--dataset", default=None, metavar="PATH",
                     help="planners only: train the world model offline on this dataset (thick collect); no env steps")
     tr.add_argument("--updates", type=count_arg, default=1000, help="with --dataset: world-model updates (default 1000)")
-    tr.set_defaults(run=train)
+    tr.set_defaults(run=run)
 
 
-def train(args) -> int:
+def run(args) -> int:
     from thick_agents.train import train_agent, train_offline
 
     if args.dataset:

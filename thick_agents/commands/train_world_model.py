@@ -20,10 +20,10 @@ def register(sub) -> None:
     add_device(twm)
     twm.add_argument("--checkpoint-every", type=count_arg, default=500)
     twm.add_argument("--overwrite", action="store_true", help="replace a run of another task/preset/dataset in --logdir")
-    twm.set_defaults(run=train_world_model)
+    twm.set_defaults(run=run)
 
 
-def train_world_model(args) -> int:
+def run(args) -> int:
     from thick_agents.train_world_model import train_world_model
 
     result = train_world_model(args.env, args.preset, args.updates, args.logdir, args.dataset,

@@ -16,10 +16,10 @@ def register(sub) -> None:
     vc.add_argument("--out", default="runs/contexts.png")
     add_seed(vc)
     vc.add_argument("--tensorboard", default=None, metavar="DIR", help="also log the figure to TensorBoard")
-    vc.set_defaults(run=viz_contexts)
+    vc.set_defaults(run=run)
 
 
-def viz_contexts(args) -> int:
+def run(args) -> int:
     from thick_agents.viz.contexts import viz_contexts
 
     result = viz_contexts(args.model, args.env, args.out, args.steps, args.seed, tensorboard_dir=args.tensorboard)
