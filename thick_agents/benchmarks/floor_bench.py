@@ -18,7 +18,7 @@ import time
 
 import torch
 
-from thick_agents.benchmarks.update_bench import ALGO_CLASSES, _agent
+from thick_agents.benchmarks.update_bench import ready_agents
 
 PEAK_SIZES = (1024, 2048, 3072)
 PEAK_REPEATS = 5
@@ -83,19 +83,12 @@ def run(presets=("cpu-small",), algos=("dreamer", "thick-dreamer"), device="auto
     "gflop", "s_per_update", "x_floor", ...}], "thick_over_flat_s": {preset: r},
     "thick_over_flat_flops": {preset: r}}`` (the ratios only where both algorithms ran)."""
     presets, algos = list(presets), list(algos)
-    unknown = [a for a in algos if a not in ALGO_CLASSES]
-    if unknown:
-        raise ValueError(f"unknown algo {unknown}; choose from {list(ALGO_CLASSES)}")
     if updates < 1:
         raise ValueError(f"updates must be >= 1, got {updates}")
     peak, peak_device = None, None
     rows = []
     for preset in presets:
-        agents = {}
-        for algo in algos:
-            agent = _agent(algo, env_id, preset, seed, device, {**(overrides or {}), "prefill": 1})
-            agent.learn(agent.cfg.seq_len + 1)  # fills the replay (and runs the first updates)
-            agents[algo] = agent
+        agents = ready_agents(algos, env_id, preset, seed, device, overrides)
         dev = torch.device(next(iter(agents.values())).device)
         if peak is None or dev != peak_device:
             peak, peak_device = _sig(matmul_peak_gflops(dev)), dev

@@ -20,19 +20,25 @@ def _agent(algo: str, env_id: str, preset: str, seed: int, device: str, override
     return algo_class(algo)(env_id, preset=preset, seed=seed, device=device, **overrides)
 
 
-def bench(algos: list[str], presets: list[str], env_id: str = "thick/KeyRoom-Fixed-S5-v0", updates: int = 3,
-          learn_steps: int = 50, device: str = "auto", seed: int = 0, overrides: dict | None = None) -> dict:
+def ready_agents(algos, env_id: str, preset: str, seed: int, device: str, overrides: dict | None) -> dict:
+    """One agent per algorithm with a filled replay, ready to ``train()``: a prefill of one
+    step, then ``learn(seq_len + 1)`` (which also runs the first updates)."""
     unknown = [a for a in algos if a not in ALGO_CLASSES]
     if unknown:
         raise ValueError(f"unknown --algo {unknown}; choose from {list(ALGO_CLASSES)}")
+    agents = {}
+    for algo in algos:
+        agent = _agent(algo, env_id, preset, seed, device, {**(overrides or {}), "prefill": 1})
+        agent.learn(agent.cfg.seq_len + 1)
+        agents[algo] = agent
+    return agents
+
+
+def bench(algos: list[str], presets: list[str], env_id: str = "thick/KeyRoom-Fixed-S5-v0", updates: int = 3,
+          learn_steps: int = 50, device: str = "auto", seed: int = 0, overrides: dict | None = None) -> dict:
     results = []
     for preset in presets:
-        agents = {}
-        for algo in algos:
-            # a prefill of one batch, so that learn() below trains from its first steps
-            agent = _agent(algo, env_id, preset, seed, device, {**(overrides or {}), "prefill": 1})
-            agent.learn(agent.cfg.seq_len + 1)  # fills the replay (and runs the first updates)
-            agents[algo] = agent
+        agents = ready_agents(algos, env_id, preset, seed, device, overrides)
         times = {a: [] for a in algos}
         for _ in range(updates):
             for algo, agent in agents.items():

@@ -18,36 +18,30 @@ class Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+def _typed(text: str, convert, expected: str, ok, out_of_range: str):
+    """``convert(text)``, or argparse's one-line error naming what was expected."""
+    try:
+        value = convert(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+    if not ok(value):
+        raise argparse.ArgumentTypeError(f"{out_of_range}, got {value}")
+    return value
+
+
 def count_arg(text: str) -> int:
     """A number of things (steps, updates, episodes, envs): an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
+    return _typed(text, int, "an integer >= 1", lambda v: v >= 1, "must be at least 1")
 
 
 def seed_arg(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"a seed must be >= 0, got {value}")
-    return value
+    """A random seed: an integer >= 0."""
+    return _typed(text, int, "an integer >= 0", lambda v: v >= 0, "a seed must be >= 0")
 
 
 def fraction_arg(text: str) -> float:
     """A probability or fraction: a number in [0, 1]."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must lie in [0, 1], got {value}")
-    return value
+    return _typed(text, float, "a number in [0, 1]", lambda v: 0.0 <= v <= 1.0, "must lie in [0, 1]")
 
 
 def add_seed(p: argparse.ArgumentParser) -> None:
