@@ -119,16 +119,16 @@ class RunDir:
         """Delete what interrupted writes left behind (a resumed run starts with this)."""
         return sum(remove_stale_temporaries(folder) for folder in (self.logdir, self.checkpoint_dir, self.replay_dir))
 
-    def restore(self, cls, manifest: dict, env, device: str):
-        """The agent and replay of the newest checkpoint; ``None`` if the run never reached one.
-        Returns ``(agent, checkpoint, dropped)`` where ``dropped`` counts what was recorded
-        after the checkpoint and is thrown away now."""
+    def restore(self, cls, manifest: dict, make_env, device: str):
+        """The agent (on ``make_env()``) and replay of the newest checkpoint; ``None`` if the run
+        never reached one. Returns ``(agent, checkpoint, dropped)`` where ``dropped`` counts
+        what was recorded after the checkpoint and is thrown away now."""
         checkpoint = manifest.get("checkpoint")
         if not checkpoint:
             return None, None, None
         model = self.logdir / checkpoint["model"]
         dropped = SequenceReplay.discard_other_snapshots(self.replay_dir, checkpoint["replay"])
-        agent = cls.load(model, env=env, device=device)
+        agent = cls.load(model, env=make_env(), device=device)
         agent.load_replay_buffer(self.replay_dir, snapshot=checkpoint["replay"])
         return agent, checkpoint, dropped
 

@@ -105,13 +105,12 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
         else:
             run.check_resume(manifest, settings)
             image_size = _config_image_size(manifest)
-            agent, checkpoint, dropped = run.restore(cls, manifest, _make_train_env(env_id, image_size, n_envs, seed),
-                                                     device)
+            agent, checkpoint, dropped = run.restore(
+                cls, manifest, lambda: _make_train_env(env_id, image_size, n_envs, seed), device)
             if agent is None:
                 print(f"resume: {logdir} has no checkpoint yet; starting its run again from step 0")
                 preset, overrides, seed = manifest["preset"], manifest["overrides"], manifest["seed"]
-                manifest = run.start({**settings, "preset": preset, "overrides": overrides, "seed": seed},
-                                     overwrite=True)
+                run.start({**settings, "preset": preset, "overrides": overrides, "seed": seed}, overwrite=True)
             else:
                 lost = f"; dropped {dropped['steps']} steps recorded after it" if dropped["steps"] else ""
                 print(f"resume: continuing {logdir} from its checkpoint at step {checkpoint['step']} "
