@@ -138,3 +138,17 @@ def test_thick_planet_sets_reaches_and_replans_subgoals(thick_planet):
 def test_set_planner_rejects_unknown_settings(thick_planet):
     with pytest.raises(ValueError, match="not planner settings"):
         thick_planet.set_planner(lr=1.0)
+
+
+def test_set_planner_changes_the_one_config_and_a_save_keeps_it(thick_planet, tmp_path):
+    """agent.cfg, policy.cfg and the saved zip agree after set_planner (one config object)."""
+    before = thick_planet.cfg.replan_inhibit
+    thick_planet.set_planner(replan_inhibit=before + 2)
+    try:
+        assert thick_planet.cfg is thick_planet.policy.cfg and thick_planet.cfg.replan_inhibit == before + 2
+        assert thick_planet.policy.config["replan_inhibit"] == before + 2
+        thick_planet.save(tmp_path / "agent.zip")
+        loaded = type(thick_planet).load(tmp_path / "agent.zip")
+        assert loaded.cfg.replan_inhibit == before + 2 and loaded.policy.planner.inhibit == before + 2
+    finally:
+        thick_planet.set_planner(replan_inhibit=before)

@@ -90,7 +90,10 @@ class WorldModelAgent(BaseAlgorithm):
     # ---- model --------------------------------------------------------------------------
     @property
     def cfg(self) -> ThickConfig:
-        return ThickConfig(**self.config)
+        """The agent's config: its policy's (the one object ``set_planner`` changes); before the
+        policy exists, the JSON copy ``config`` that SB3's zip stores."""
+        policy = getattr(self, "policy", None)
+        return policy.cfg if policy is not None else ThickConfig(**self.config)
 
     @property
     def world_model(self):
@@ -236,6 +239,7 @@ class WorldModelAgent(BaseAlgorithm):
     def save(self, path, exclude=None, include=None) -> None:
         # JSON copies of what SB3 would otherwise only store pickled
         self._thick_format = {"format": AGENT_FORMAT, "version": AGENT_VERSION, "algo": type(self).__name__}
+        self.config = self.cfg.to_dict()  # the JSON copy SB3 stores follows the policy's config
         self._observation_space_json = space_to_json(self.observation_space)
         self._action_space_json = space_to_json(self.action_space)
         if not isinstance(path, (str, Path)):  # a file object: SB3 writes into it

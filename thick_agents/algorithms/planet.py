@@ -120,9 +120,7 @@ class PlanningAgent(WorldModelAgent):
         bad = sorted(set(settings) - set(self.PLANNER_KEYS))
         if bad:
             raise ValueError(f"not planner settings: {bad}; choose from {', '.join(self.PLANNER_KEYS)}")
-        self.config.update(settings)
-        self.policy.config.update(settings)
-        self.policy.cfg = self.policy.cfg.replace(**settings)
+        self.policy.cfg = self.policy.cfg.replace(**settings)   # the one config object; save() copies it
         self.policy.build_behaviour()
 
     # ---- save / load ---------------------------------------------------------------------

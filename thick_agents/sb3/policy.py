@@ -29,7 +29,7 @@ from stable_baselines3.common.policies import BasePolicy
 from thick_agents.atomic import torch_load, torch_save
 from thick_agents.behavior.actor_critic import ActorCritic
 from thick_agents.data.collect import action_dim
-from thick_agents.config import ThickConfig
+from thick_agents.config import config_from_saved
 from thick_agents.nn.conv import preprocess_image
 from thick_agents.sb3.spaces import space_from_json, space_to_json
 from thick_agents.sb3.states import AgentState
@@ -71,13 +71,17 @@ class ThickPolicy(BasePolicy):
             raise ValueError(f"ThickPolicy needs (H, W, 3) uint8 image observations, got {observation_space}")
         if not isinstance(action_space, (spaces.Discrete, spaces.Box)):
             raise ValueError(f"ThickPolicy supports Discrete and 1-D Box action spaces, got {action_space}")
-        self.config = dict(config)
         self.thick = bool(thick)
-        cfg = ThickConfig(**{**self.config, "use_context": self.thick})  # flat RSSM for DreamerV2
-        self.cfg = cfg
+        # the one config object of the agent (flat RSSM for DreamerV2); saved files may predate a field
+        self.cfg = cfg = config_from_saved({**dict(config), "use_context": self.thick})
         self.discrete = isinstance(action_space, spaces.Discrete)
         self.world_model = ThickWorldModel(cfg, action_dim(action_space), self.discrete)
         self.build_behaviour()
+
+    @property
+    def config(self) -> dict:
+        """``cfg`` as a plain dict (what the policy file and SB3's constructor parameters hold)."""
+        return self.cfg.to_dict()
 
     def build_behaviour(self) -> None:
         """What turns a latent state into an action: here the actor (Dreamer agents)."""
