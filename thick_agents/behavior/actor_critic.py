@@ -281,13 +281,19 @@ class ActorCritic(nn.Module):
         return v_long.reshape(N, H), (_to_floats(mets) if float_metrics else mets)
 
     # --------------------------------------------------------------------------- training
-    def train_step(self, wm, posts: dict, is_terminal: torch.Tensor | None = None) -> dict[str, float]:
+    def train_step(self, wm, posts: dict, is_terminal: torch.Tensor | None = None,
+                   reward_fn=None) -> dict[str, float]:
         """One actor and critic update from the posteriors ``posts`` (dict of ``(B, T, ...)``, e.g.
         from ``wm.observe``). Returns logging metrics (``ac/...``, python floats), gathered as 0-d
-        tensors and converted once at the end (one host synchronisation on an accelerator)."""
+        tensors and converted once at the end (one host synchronisation on an accelerator).
+        ``reward_fn(traj) -> (N, H+1)`` replaces the reward head's r̂_t (e.g. Plan2Explore's
+        intrinsic reward; DreamerV2's ``reward_fn`` argument)."""
         cfg = self.cfg
         dyn = self.actor_grad in ("dynamics", "both")
         traj = self.imagine(wm, posts, is_terminal, grad=dyn)
+        if reward_fn is not None:
+            with torch.set_grad_enabled(dyn):
+                traj["reward"] = reward_fn(traj)
         feat, weight = traj["feat"], traj["weight"]
         with torch.set_grad_enabled(dyn):
             v_slow = self.slow_critic(feat).squeeze(-1)                                        # (N, H+1)
