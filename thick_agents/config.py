@@ -122,6 +122,18 @@ class ThickConfig:
                                       # averaged (release); "log_probs" cosine of flattened log-softmax
     mcts_simulations: int = 100
     mcts_discount: float = 0.997
+    # --- Plan2Explore (DreamerV2's expl.py / configs.yaml defaults) ------------------------
+    disag_models: int = 10            # ensemble of one-step predictors; their disagreement is the reward
+    disag_target: str = "stoch"       # what they predict: z_{t+1} ("stoch"), h_{t+1} ("deter"), s_{t+1} ("feat")
+    disag_layers: int = 4             # each an ELU MLP (DreamerV2 expl_head: 4 x 400, MSE)
+    disag_units: int = 400
+    disag_lr: float = 3e-4            # DreamerV2 expl_opt (Adam, eps 1e-5, clip 100, wd 1e-6)
+    disag_action_cond: bool = True    # the predictors read [s_t, a_t] (False: s_t only)
+    disag_offset: int = 1             # predict the target this many steps ahead
+    disag_log: bool = False           # reward log(disagreement)
+    disag_stat: str = "std"           # across members: "std" (DreamerV2's code) or "var" (Sekar et al. 2020)
+    expl_intr_scale: float = 1.0      # reward = intr_scale * disagreement + extr_scale * reward head
+    expl_extr_scale: float = 0.0
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -142,7 +154,8 @@ class ThickConfig:
 
 _CHOICES = {"image_size": (32, 64), "gate_input": ("embedding", "raw"),
             "gate_grad": ("exact", "surrogate"), "sparsity_convention": ("release", "eq30"),
-            "reward_transform": ("tanh", "identity"), "subgoal_similarity": ("probs", "log_probs")}
+            "reward_transform": ("tanh", "identity"), "subgoal_similarity": ("probs", "log_probs"),
+            "disag_target": ("stoch", "deter", "feat"), "disag_stat": ("std", "var")}
 
 
 _TYPES = {"int": (int,), "float": (float, int), "bool": (bool,), "str": (str,), "float | str": (float, int, str)}
@@ -152,7 +165,8 @@ _TYPE_WORDS = {"int": "an integer", "float": "a number", "bool": "true or false"
 _COUNTS = ("image_size", "batch_size", "seq_len", "context_dim", "deter_dim", "stoch_categoricals", "stoch_classes",
            "hidden_dim", "cnn_depth", "head_units", "hl_actions", "hl_ap_units", "hl_f_units", "imag_horizon",
            "lh_critic_units", "actor_units", "critic_units", "slow_target_update", "train_every", "train_steps",
-           "replay_capacity", "cem_horizon", "cem_candidates", "cem_top_k", "cem_iterations", "mcts_simulations")
+           "replay_capacity", "cem_horizon", "cem_candidates", "cem_top_k", "cem_iterations", "mcts_simulations",
+           "disag_models", "disag_units", "disag_offset")
 _UNIT_INTERVAL = ("kl_balance", "hl_kl_balance", "value_balance", "lambda_", "discount", "mcts_discount",
                   "slow_target_fraction", "actor_grad_mix", "expl_noise")
 

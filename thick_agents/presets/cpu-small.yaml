@@ -67,3 +67,16 @@ critic_lr: 3.0e-4
 train_every: 5
 prefill: 500
 replay_capacity: 200000
+# Plan2Explore (DreamerV2's expl.py / configs.yaml: ensemble of 10 predicting z_(t+1) from [s_t, a_t],
+# disagreement = std across members, intrinsic scale 1, extrinsic 0) with 2 x 128 MLPs as the rest of this preset
+disag_models: 10
+disag_target: stoch
+disag_layers: 2
+disag_units: 128
+disag_lr: 3.0e-4
+disag_action_cond: true
+disag_offset: 1
+disag_log: false
+disag_stat: std
+expl_intr_scale: 1.0
+expl_extr_scale: 0.0
