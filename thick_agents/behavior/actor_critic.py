@@ -179,10 +179,12 @@ class ActorCritic(nn.Module):
     features [c, z] (+ slow copy), each with its own Adam optimiser.
 
     feat_dim: size of s = [c, h, z]; coarse_feat_dim: size of [c, z] (needed when ``thick``).
+    actor: a policy module to use instead of ``Actor`` (features -> a distribution with ``sample``,
+    ``mode``, ``log_prob``, ``entropy``), e.g. Director's manager over its skill codes.
     """
 
     def __init__(self, feat_dim: int, action_dim: int, discrete: bool, cfg: BehaviorConfig | dict | None = None,
-                 thick: bool = False, coarse_feat_dim: int | None = None):
+                 thick: bool = False, coarse_feat_dim: int | None = None, actor: nn.Module | None = None):
         super().__init__()
         cfg = cfg if isinstance(cfg, BehaviorConfig) else BehaviorConfig.from_dict(cfg)
         self.cfg, self.action_dim, self.discrete, self.thick = cfg, action_dim, discrete, thick
@@ -190,7 +192,8 @@ class ActorCritic(nn.Module):
         self.actor_grad = cfg.actor_grad if cfg.actor_grad != "auto" else ("reinforce" if discrete else "dynamics")
         if discrete and dist != "onehot":
             raise ValueError("a discrete action space needs actor_dist='onehot'")
-        self.actor = Actor(feat_dim, action_dim, dist, cfg.actor_layers, cfg.actor_units, cfg.actor_min_std)
+        self.actor = actor if actor is not None else Actor(feat_dim, action_dim, dist, cfg.actor_layers,
+                                                           cfg.actor_units, cfg.actor_min_std)
         self.critic, self.slow_critic = _critic(feat_dim, cfg.critic_layers, cfg.critic_units)
         opt = lambda params, lr: adam(params, lr, cfg.adam_eps, cfg.weight_decay, cfg.decoupled_weight_decay)  # noqa: E731
         self.actor_opt = opt(self.actor.parameters(), cfg.actor_lr)
@@ -282,15 +285,17 @@ class ActorCritic(nn.Module):
 
     # --------------------------------------------------------------------------- training
     def train_step(self, wm, posts: dict, is_terminal: torch.Tensor | None = None,
-                   reward_fn=None) -> dict[str, float]:
+                   reward_fn=None, traj: dict | None = None) -> dict[str, float]:
         """One actor and critic update from the posteriors ``posts`` (dict of ``(B, T, ...)``, e.g.
         from ``wm.observe``). Returns logging metrics (``ac/...``, python floats), gathered as 0-d
         tensors and converted once at the end (one host synchronisation on an accelerator).
         ``reward_fn(traj) -> (N, H+1)`` replaces the reward head's r̂_t (e.g. Plan2Explore's
-        intrinsic reward; DreamerV2's ``reward_fn`` argument)."""
+        intrinsic reward; DreamerV2's ``reward_fn`` argument). ``traj``: a trajectory in ``imagine``'s
+        format (``feat``, ``action``, ``reward``, ``discount``, ``weight``) to learn from instead of
+        imagining one with this actor (Director's worker and manager; ``posts`` is then unused)."""
         cfg = self.cfg
         dyn = self.actor_grad in ("dynamics", "both")
-        traj = self.imagine(wm, posts, is_terminal, grad=dyn)
+        traj = self.imagine(wm, posts, is_terminal, grad=dyn) if traj is None else dict(traj)
         if reward_fn is not None:
             with torch.set_grad_enabled(dyn):
                 traj["reward"] = reward_fn(traj)
