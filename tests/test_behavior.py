@@ -224,3 +224,43 @@ def test_act():
     feat = wm.rssm.features({k: v[:, -1] for k, v in posts.items()})
     a = ac.act(feat)
     assert a.shape == (2, 3) and a.abs().max() <= 1 and not a.requires_grad
+
+
+@pytest.mark.parametrize("mode", ["coarse_prior", "precise"])
+def test_long_critic_is_trained_on_the_input_it_is_evaluated_on(mode):
+    """v_χ is evaluated on coarse predictions (c_τ, ẑ^c_τ) (Eq. 19); with ``coarse_prior`` (the
+    release's, the default) its training input is [c_t, ẑ^c_t], ẑ^c_t a sample of the coarse prior
+    p^c (Eq. 5) of every imagined state; ``precise`` keeps [c_t, z_t]."""
+    wm, ac, posts = _setup(thick=True, long_critic_input=mode)
+    n_cat, n_cls = wm.rssm.n_cat, wm.rssm.n_cls
+    with torch.no_grad():                                  # p^c certain of class 1 in every categorical
+        last = wm.rssm.coarse_prior_net.net[-1]
+        last.weight.zero_()
+        last.bias.zero_()
+        last.bias.view(n_cat, n_cls)[:, 1] = 50.0
+    posts = {**posts, "coarse_logits": torch.zeros_like(posts["coarse_logits"])}
+    posts["coarse_logits"][..., 1] = 50.0                  # ... and so are the starts' coarse priors
+    traj = ac.imagine(wm, posts)
+    C = wm.rssm.C
+    coarse_c, coarse_z = traj["coarse_feat"][..., :C], traj["coarse_feat"][..., C:]
+    torch.testing.assert_close(coarse_c, traj["c"])
+    precise_z = traj["z"].flatten(-2)
+    class_1 = torch.zeros(n_cat, n_cls)
+    class_1[:, 1] = 1.0
+    assert not torch.equal(precise_z, class_1.flatten().expand_as(precise_z))  # the two inputs differ here
+    if mode == "coarse_prior":
+        torch.testing.assert_close(coarse_z, class_1.flatten().expand_as(coarse_z))
+    else:
+        torch.testing.assert_close(coarse_z, precise_z)
+    mets = ac.train_step(wm, posts)                        # and the update runs on it
+    assert math.isfinite(mets["ac/long_critic_loss"])
+
+
+def test_long_critic_input_is_validated_and_old_saves_keep_theirs():
+    from thick_agents.config import config_from_saved
+
+    with pytest.raises(ValueError, match="long_critic_input"):
+        BehaviorConfig.from_dict(long_critic_input="fine")
+    assert load_preset("cpu-small").long_critic_input == "coarse_prior"
+    old = {k: v for k, v in load_preset("cpu-small").to_dict().items() if k != "long_critic_input"}
+    assert config_from_saved(old).long_critic_input == "precise"   # a model saved before the field existed

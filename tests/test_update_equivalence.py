@@ -4,7 +4,9 @@ of the world model, actor, critic and, for THICK, the long-horizon critic). Perf
 the update (fewer synchronisations, fused or compiled kernels) must leave these unchanged.
 
 The constants below were recorded from the code before the sync-removal change (git commit
-df0c964, CPU, torch 2.13) with ``python tests/test_update_equivalence.py``.
+df0c964, CPU, torch 2.13) with ``python tests/test_update_equivalence.py``. ThickDreamer runs with
+``long_critic_input="precise"``, the long-horizon critic's input of that code (the default
+``coarse_prior`` came later: a change of the method, not of its speed).
 """
 import math
 
@@ -48,7 +50,8 @@ def _optimisers(agent) -> dict:
 def fingerprint(cls, seed: int = 0) -> dict[str, float]:
     """Every metric of one update on ``fixed_batch`` and, per optimiser and parameter group
     (``world_model.encoder``, ``world_model.rssm``, ...), the sum of |grad| it steps with."""
-    agent = cls(ENV, preset="cpu-small", seed=seed)
+    pinned = {"long_critic_input": "precise"} if cls is ThickDreamer else {}
+    agent = cls(ENV, preset="cpu-small", seed=seed, **pinned)
     names = {id(p): n for n, p in agent.policy.named_parameters()}
     out: dict[str, float] = {}
 

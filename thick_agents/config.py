@@ -104,6 +104,8 @@ class ThickConfig:
     slow_target_update: int = 100     # slow critics copied every 100 updates
     slow_target_fraction: float = 1.0
     abstract_sample: bool = True      # Alg. 1 samples (False: modes)
+    long_critic_input: str = "coarse_prior"  # v_chi trained on [c, z^c ~ p^c] (release; the paper is silent),
+                                      # the input it is evaluated on in Eq. 19; "precise": [c, z]
     # --- agent loop (Alg. 3) ---------------------------------------------------------
     train_every: int = 5              # env steps between updates (Suppl. B: 5 for all agents)
     train_steps: int = 1              # updates each time
@@ -134,6 +136,17 @@ class ThickConfig:
     disag_stat: str = "std"           # across members: "std" (DreamerV2's code) or "var" (Sekar et al. 2020)
     expl_intr_scale: float = 1.0      # reward = intr_scale * disagreement + extr_scale * reward head
     expl_extr_scale: float = 0.0
+    # --- Director (Hafner et al. 2022; danijar/director configs.yaml, keys named per line) ---
+    skill_duration: int = 8           # K: a new manager goal every K steps (env_/train_skill_duration)
+    skill_categoricals: int = 8       # the manager's skill code: 8 categoricals ... (skill_shape [8, 8])
+    skill_classes: int = 8            # ... of 8 classes
+    director_horizon: int = 16        # imagination horizon of manager + worker (imag_horizon), a multiple of K
+    manager_extr_weight: float = 1.0  # manager_rews.extr
+    manager_expl_weight: float = 0.1  # manager_rews.expl (the goal autoencoder's reconstruction error)
+    goal_vae_layers: int = 4          # goal encoder / decoder MLPs (goal_encoder, goal_decoder: 4 x 512)
+    goal_vae_units: int = 512
+    goal_vae_lr: float = 1e-4         # encdec_opt.lr
+    goal_kl_target: float = 10.0      # encdec_kl: the KL scale adapts (x or / 1.1 per update, in [1e-5, 1]) to this KL
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -155,7 +168,8 @@ class ThickConfig:
 _CHOICES = {"image_size": (32, 64), "gate_input": ("embedding", "raw"),
             "gate_grad": ("exact", "surrogate"), "sparsity_convention": ("release", "eq30"),
             "reward_transform": ("tanh", "identity"), "subgoal_similarity": ("probs", "log_probs"),
-            "disag_target": ("stoch", "deter", "feat"), "disag_stat": ("std", "var")}
+            "disag_target": ("stoch", "deter", "feat"), "disag_stat": ("std", "var"),
+            "long_critic_input": ("coarse_prior", "precise")}
 
 
 _TYPES = {"int": (int,), "float": (float, int), "bool": (bool,), "str": (str,), "float | str": (float, int, str)}
@@ -166,7 +180,8 @@ _COUNTS = ("image_size", "batch_size", "seq_len", "context_dim", "deter_dim", "s
            "hidden_dim", "cnn_depth", "head_units", "hl_actions", "hl_ap_units", "hl_f_units", "imag_horizon",
            "lh_critic_units", "actor_units", "critic_units", "slow_target_update", "train_every", "train_steps",
            "replay_capacity", "cem_horizon", "cem_candidates", "cem_top_k", "cem_iterations", "mcts_simulations",
-           "disag_models", "disag_units", "disag_offset")
+           "disag_models", "disag_units", "disag_offset",
+           "skill_duration", "skill_categoricals", "skill_classes", "director_horizon", "goal_vae_units")
 _UNIT_INTERVAL = ("kl_balance", "hl_kl_balance", "value_balance", "lambda_", "discount", "mcts_discount",
                   "slow_target_fraction", "actor_grad_mix", "expl_noise")
 
@@ -212,6 +227,9 @@ def _validate(cfg: "ThickConfig") -> None:
         raise ValueError("sparsity_init must be > 0 and sparsity_lr >= 0")
     if cfg.coarse_prior_layers < 0:
         raise ValueError(f"coarse_prior_layers must be >= 0, got {cfg.coarse_prior_layers}")
+    if cfg.director_horizon % cfg.skill_duration:
+        raise ValueError(f"director_horizon ({cfg.director_horizon}) must be a multiple of skill_duration "
+                         f"({cfg.skill_duration}): the manager acts every skill_duration imagined steps")
 
 
 def _valid_keys() -> list[str]:
@@ -230,7 +248,8 @@ def _check_keys(d: dict, what: str) -> None:
 
 # The values that reproduce models saved before a field existed (checkpoints store their config).
 LEGACY_DEFAULTS = {"subgoal_similarity": "log_probs", "gate_noise_always": False, "gate_input": "raw", "gate_grad": "exact", "coarse_prior_layers": 0,
-                   "sparsity_convention": "eq30", "decoupled_weight_decay": False, "reward_transform": "identity"}
+                   "sparsity_convention": "eq30", "decoupled_weight_decay": False, "reward_transform": "identity",
+                   "long_critic_input": "precise"}
 
 
 # Fields that older saved configs hold and that no longer exist (their effect is fixed now):

@@ -10,9 +10,15 @@ conventions of the targets. World-model parameters are never updated here and ge
 
 Choices where the paper is silent (all as DreamerV2 / the authors' TF code): V^λ and V^long of
 the same state s_t are mixed, for t = 0..H-1; V^long is not fed back into the λ recursion;
-v_χ is regressed on [c_t, z_t] of the imagined states (z_t from the precise prior, the posterior
-at t = 0) and evaluated on (c_τ, ẑ^c_τ); Eq. 21 is a cumulative-discount-weighted *mean* over
-states; the actor maximises V^λ (``actor_target="mixed"``: V of Eq. 20 instead).
+Eq. 21 is a cumulative-discount-weighted *mean* over states; the actor maximises V^λ
+(``actor_target="mixed"``: V of Eq. 20 instead).
+
+v_χ's input (``long_critic_input``; Eq. 21 writes v_χ(s_t), Eq. 19 evaluates v_χ(ĉ_τ, ẑ_τ)): it
+is evaluated on the coarse prediction (c_τ, ẑ^c_τ) of a temporal abstract step, so by default
+(``coarse_prior``, the release's ``ctxt_out = get_coarse_pred(state)``) it is also trained on
+coarse predictions: [c_t, ẑ^c_t] with ẑ^c_t a sample of the coarse prior p^c(a_{t-1}, c_t, z_{t-1})
+(Eq. 5) of every imagined state. ``precise`` trains it on [c_t, z_t] with the precise z_t instead,
+an input it never sees when evaluated (this toolkit's earlier behaviour).
 """
 from __future__ import annotations
 
@@ -29,6 +35,9 @@ from thick_agents.nn.mlp import MLP
 from thick_agents.nn.optim import adam
 from thick_agents.world_model.abstract import abstract_predict
 from thick_agents.world_model.thick_world_model import _to_floats
+
+
+LONG_CRITIC_INPUTS = ("coarse_prior", "precise")
 
 
 @dataclass
@@ -62,6 +71,7 @@ class BehaviorConfig:
     decoupled_weight_decay: bool = True  # the release: weights x (1 - wd) per step (see nn.optim.adam)
     grad_clip: float = 100.0
     abstract_sample: bool = True      # Alg. 1 samples ẑ_{τ-1}, â_{τ-1}, ẑ^c_τ (False: modes)
+    long_critic_input: str = "coarse_prior"  # v_χ trained on [c, ẑ^c] (release) or [c, z] ("precise")
     max_delta: float = 50.0           # Δτ̂ clamped to [1, max_delta] (the replay window length)
 
     @classmethod
@@ -79,6 +89,8 @@ class BehaviorConfig:
             raise ValueError(f"actor_grad must be auto, reinforce, dynamics or both, got {cfg.actor_grad!r}")
         if cfg.actor_target not in ("lambda", "mixed"):
             raise ValueError(f"actor_target must be lambda or mixed, got {cfg.actor_target!r}")
+        if cfg.long_critic_input not in LONG_CRITIC_INPUTS:
+            raise ValueError(f"long_critic_input must be one of {LONG_CRITIC_INPUTS}, got {cfg.long_critic_input!r}")
         return cfg
 
     @classmethod
@@ -167,6 +179,15 @@ def _critic(in_dim: int, layers: int, units: int) -> tuple[nn.Module, nn.Module]
     return net, slow
 
 
+def _start_coarse_logits(posts: dict) -> torch.Tensor:
+    """The coarse-prior logits of the imagination's start states (the posteriors of
+    ``wm.observe`` carry them), flattened to ``(N, n_cat, n_cls)``."""
+    if "coarse_logits" not in posts:
+        raise ValueError("long_critic_input='coarse_prior' needs start states with 'coarse_logits' (the posteriors "
+                         "of a C-RSSM's observe); pass those, or set long_critic_input='precise'")
+    return posts["coarse_logits"].detach().flatten(0, 1)
+
+
 def _flatten_starts(posts: dict, is_terminal: torch.Tensor | None):
     start = {k: v.detach().flatten(0, 1) for k, v in posts.items()}
     term = None if is_terminal is None else torch.as_tensor(is_terminal).reshape(-1)
@@ -237,9 +258,10 @@ class ActorCritic(nn.Module):
         the predicted discount of the starts (DreamerV2). ``grad=True`` keeps the graph through
         the dynamics (for dynamics backprop); the actor's input is always detached.
 
-        Returns ``feat (N, H+1, F)``, ``coarse_feat (N, H+1, C+Z)``, ``c``, ``z``, ``action (N, H, A)``,
-        ``reward``, ``discount`` (γ̂_t = γ · P(continue), or γ without a discount head) and
-        ``weight`` (Π_{k<t} γ̂_k) ``(N, H+1)``; N = B·T.
+        Returns ``feat (N, H+1, F)``, ``coarse_feat (N, H+1, C+Z)`` (v_χ's training input, see
+        ``long_critic_input``), ``c``, ``z``, ``action (N, H, A)``, ``reward``, ``discount``
+        (γ̂_t = γ · P(continue), or γ without a discount head) and ``weight`` (Π_{k<t} γ̂_k)
+        ``(N, H+1)``; N = B·T.
         """
         cfg, rssm = self.cfg, wm.rssm
         with torch.set_grad_enabled(grad):
@@ -261,8 +283,21 @@ class ActorCritic(nn.Module):
                 first = cfg.discount * (1.0 - term.to(disc.dtype, copy=False).to(disc.device))
                 disc = torch.cat([first[:, None], disc[:, 1:]], 1)
             weight = torch.cumprod(torch.cat([torch.ones_like(disc[:, :1]), disc[:, :-1]], 1), 1).detach()
-            return {"feat": feat, "coarse_feat": rssm.coarse_features(seq), "c": seq["c"], "z": seq["z"],
-                    "action": torch.stack(actions, 1), "reward": out["reward"], "discount": disc, "weight": weight}
+            action = torch.stack(actions, 1)
+            coarse = seq
+            if self.thick and cfg.long_critic_input == "coarse_prior":
+                coarse = {"c": seq["c"], "z": self._coarse_prior_sample(rssm, _start_coarse_logits(start_posts), seq, action)}
+            return {"feat": feat, "coarse_feat": rssm.coarse_features(coarse), "c": seq["c"], "z": seq["z"],
+                    "action": action, "reward": out["reward"], "discount": disc, "weight": weight}
+
+    @staticmethod
+    @torch.no_grad()
+    def _coarse_prior_sample(rssm, start_logits: torch.Tensor, seq: dict, action: torch.Tensor) -> torch.Tensor:
+        """ẑ^c_t ~ p^c(a_{t-1}, c_t, z_{t-1}) (Eq. 5) for every imagined state, ``(N, H+1, n_cat,
+        n_cls)``: t = 0 from the start posteriors' coarse-prior logits, t >= 1 in one batched call
+        over the roll-out (the coarse prior reads only a_{t-1}, c_t and z_{t-1})."""
+        logits = rssm.coarse_prior(action, seq["c"][:, 1:], seq["z"][:, :-1])
+        return onehot_st(torch.cat([start_logits[:, None], logits], 1), True)
 
     @torch.no_grad()
     def long_value(self, wm, traj: dict, float_metrics: bool = True) -> tuple[torch.Tensor, dict]:

@@ -53,6 +53,7 @@ lambda_: 0.95
 lh_critic_layers: 4
 lh_critic_units: 400
 lh_critic_lr: 2.0e-4
+long_critic_input: coarse_prior  # v_chi trained on [c, z^c ~ p^c], what Eq. 19 evaluates it on (release; paper silent)
 long_horizon_scale: 0.025
 mcts_simulations: 100
 mcts_discount: 0.997
@@ -72,3 +73,14 @@ disag_log: false
 disag_stat: std
 expl_intr_scale: 1.0
 expl_extr_scale: 0.0
+# Director (Hafner et al. 2022, danijar/director configs.yaml defaults; train_every 5 as above, the paper's change from 16)
+skill_duration: 8
+skill_categoricals: 8
+skill_classes: 8
+director_horizon: 16
+manager_extr_weight: 1.0
+manager_expl_weight: 0.1
+goal_vae_layers: 4
+goal_vae_units: 512
+goal_vae_lr: 1.0e-4
+goal_kl_target: 10.0
