@@ -103,6 +103,12 @@ class WorldModelAgent(BaseAlgorithm):
     def actor_critic(self):
         return self.policy.actor_critic
 
+    @property
+    def train_metrics(self) -> dict[str, list[float]]:
+        """Per-update metrics (``wm/change_rate``, losses, ...) since the last log dump, one value
+        per update (``dump_logs`` averages and clears them; ``learn(log_interval=0)`` keeps all)."""
+        return self._train_metrics
+
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
