@@ -136,3 +136,21 @@ def test_collect_follows_the_step_convention():
     assert (ep["action"][1:].sum(axis=1) == 1).all()  # one-hot afterwards
     assert ep["is_first"][0] and not ep["is_first"][1:].any()
     assert not ep["is_terminal"].any()  # truncated, not terminated
+
+
+def test_short_episodes_are_kept_and_their_last_step_is_sampled():
+    """Episodes shorter than seq_len (a quickly solved task) stay in the replay and their
+    terminal, rewarded step is drawn; the release's replay (minlen 50) would drop them."""
+    replay = SequenceReplay(seq_len=50, batch_size=64, seed=3, prioritize_ends=True)
+    for k in range(3):
+        replay.add_episode(make_episode(200, start_value=10_000 * (k + 1), terminal=False))
+    short = make_episode(7, start_value=0)
+    replay.add_episode(short)
+    assert replay.num_episodes == 4 and len(replay) == 607
+    batch = replay.sample()
+    hit = batch["is_terminal"] & (batch["reward"] == 6)    # the short episode's last step
+    assert hit.any()
+    t = np.argwhere(hit)
+    b, i = t[0]
+    np.testing.assert_array_equal(batch["reward"][b, i - 6 : i + 1] if i >= 6 else batch["reward"][b, : i + 1],
+                                  np.arange(7, dtype=np.float32)[-min(i + 1, 7):])

@@ -36,6 +36,8 @@ def test_presets_load_and_override():
     assert load_preset("pinpad").sparsity_scale == 1.0 and load_preset("pinpad").hl_actions == 5
     mw = load_preset("multiworld")
     assert (mw.sparsity_scale, mw.alpha_action, mw.alpha_time) == (25.0, 0.1, 0.1)
+    pp = load_preset("pinpad")                         # the release's thick_pinpad scales (Table 1: 1)
+    assert (pp.alpha_action, pp.alpha_time, pp.alpha_state, pp.alpha_reward) == (0.1, 0.1, 1.0, 1.0)
     # a config saved with the retired hl_action_loss field still loads
     from thick_agents.config import config_from_saved
 
@@ -193,6 +195,24 @@ def test_high_level_gradients_stay_out_of_low_level():
     assert all(p.grad is None for p in low)
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in wm.high_level.parameters())
     assert {"hl/state", "hl/action", "hl/time", "hl/reward", "hl/kl"} <= set(metrics)
+
+
+def test_high_level_loss_scales_weigh_their_terms_only():
+    """Eq. 31's alpha^Y: the PinPad preset's alpha_action = alpha_time = 0.1 scale exactly the
+    action and time terms of the high-level loss (Eq. 18)."""
+    torch.manual_seed(0)
+    wm = ThickWorldModel(tiny(), action_dim=3)
+    data = wm.to_tensors(random_batch(np.random.default_rng(4), T=10))
+    _, _, posts = wm.low_level_loss(data)
+    torch.manual_seed(1)
+    full, m, _ = wm.high_level_loss(data, posts)
+    wm.cfg = wm.cfg.replace(alpha_action=0.1, alpha_time=0.1)
+    torch.manual_seed(1)
+    scaled, m2, _ = wm.high_level_loss(data, posts)
+    assert m2["hl/action"] == pytest.approx(m["hl/action"]) and m2["hl/time"] == pytest.approx(m["hl/time"])
+    expected = float(full) - 0.9 * (m["hl/action"] + m["hl/time"])
+    assert float(scaled) == pytest.approx(expected, rel=1e-5)
+    assert m["hl/action"] > 0.1 and m["hl/time"] > 0.0   # the terms are there to be scaled
 
 
 def test_train_step_metrics_and_continuous_actions():

@@ -12,6 +12,12 @@ across episode boundaries). With ``prioritize_ends`` the start is drawn as in Dr
 ``min(randint(len + seq_len), len - seq_len)``, which over-samples episode ends (Table 1:
 on for MiniHack, whose rewards come at the end).
 
+Short episodes (fewer steps than ``seq_len``) are kept and sampled like the others: a window
+that starts in one runs on into the next episode. The authors' release drops them instead
+(DreamerV2's replay with ``minlen = maxlen = 50`` skips every shorter episode); this replay does
+not, because at the budgets of this toolkit the short episodes are the successful ones (a
+solved KeyRoom or corridor takes 10-30 steps), and dropping them would drop every reward.
+
 Episodes are stored whole, oldest dropped first beyond ``capacity`` steps; ``save`` writes
 each episode once as ``<index>-<length>.npz`` (plus the unfinished ones), so a run that
 is interrupted and resumed from the folder loses nothing. A replay ``attach``-ed to a

@@ -40,9 +40,10 @@ hl_ap_units: 200
 hl_f_layers: 5
 hl_f_units: 1024
 use_terminations: false      # Table 1 (VPP)
-alpha_action: 1.0
+alpha_action: 0.1            # the release's thick_pinpad (thick_act 0.1); Table 1 says 1 for VPP, Suppl. D 0.1
+                             # "during task-free exploration", which the PinPad protocol's Plan2Explore replay is
 alpha_state: 1.0
-alpha_time: 1.0
+alpha_time: 0.1              # the release's thick_time 0.1 (as alpha_action); --set alpha_time=1 for Table 1
 alpha_reward: 1.0
 hl_kl_balance: 0.8
 hl_lr: 1.0e-4
