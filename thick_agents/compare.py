@@ -4,7 +4,18 @@ Every (algo, seed) run trains from scratch for ``steps`` env steps, then is eval
 deterministically on ``episodes`` fresh episodes (seeds 10_000 + k, the same for every run).
 Results go to ``<out>/compare.json`` after *each* run, so an interrupted comparison keeps what
 it has and ``thick compare`` with the same arguments resumes (finished runs are skipped).
-``<out>/compare.png`` shows the mean ± standard error over seeds.
+
+Statistics (``thick_agents.stats``, rliable): a run's score is its mean evaluation return; per
+algorithm ``summary`` holds the mean ± standard error over seeds (``mean_return``, ``stderr``,
+``success_rate``, ``success_stderr``) and, next to them, the interquartile mean ``iqm`` with its
+95 % stratified-bootstrap confidence interval ``iqm_ci95: [lo, hi]``. The top-level
+``probability_of_improvement`` maps ``"X>Y"`` (X listed before Y) to ``{"p": P(X > Y), "ci95":
+[lo, hi]}``; ``statistics`` records the method, the bootstrap ``reps`` and ``seed`` and the
+rliable version. The intervals are computed once the runs are done (each per-run save holds the
+mean ± s.e. only). Without rliable (the ``stats`` extra) compare still runs: ``iqm``,
+``iqm_ci95`` and ``probability_of_improvement`` are null and ``statistics["note"]`` says how to
+get them. ``<out>/compare.png``: success rate (mean ± s.e.) and the return's IQM with its 95 %
+CI beside its mean ± s.e.
 
 Algorithms: ``thick-dreamer`` and ``dreamer`` (preset + ``overrides``), ``ppo``
 (``stable_baselines3.PPO("CnnPolicy")`` at SB3's defaults except ``n_steps = 128`` and
@@ -24,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from thick_agents import stats
 from thick_agents.atomic import save_figure, write_json
 from thick_agents.registry import algo_names
 from thick_agents.evaluate import stderr
@@ -83,8 +95,10 @@ def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overri
     return agent, agent.cfg.image_size
 
 
-def summarise(runs: list[dict]) -> list[dict]:
-    """Mean ± standard error over seeds, per algorithm, in first-seen order."""
+def summarise(runs: list[dict], intervals: bool = False, reps: int = stats.REPS, seed: int = stats.SEED) -> list[dict]:
+    """Mean ± standard error over seeds, per algorithm, in first-seen order; with ``intervals``
+    also the return's IQM and its 95 % stratified-bootstrap CI (``iqm``, ``iqm_ci95``; None
+    without rliable)."""
     out = []
     for algo in dict.fromkeys(r["algo"] for r in runs):
         mine = [r for r in runs if r["algo"] == algo]
@@ -92,24 +106,66 @@ def summarise(runs: list[dict]) -> list[dict]:
         out.append({"algo": algo, "n_seeds": len(mine), "mean_return": float(np.mean(ret)), "stderr": stderr(ret),
                     "success_rate": float(np.mean(suc)), "success_stderr": stderr(suc),
                     "train_s": float(np.mean([r["train_s"] for r in mine]))})
+    if intervals:
+        iqm = stats.iqm_intervals(stats.score_matrices(runs), reps, seed) if stats.available() else {}
+        for s in out:
+            s.update(iqm.get(s["algo"], {"iqm": None, "iqm_ci95": None}))
     return out
 
 
+def statistics_note(reps: int = stats.REPS, seed: int = stats.SEED) -> dict:
+    """compare.json's ``statistics``: how the intervals were computed (or why they are missing)."""
+    if not stats.available():
+        return {"rliable": None, "note": stats.INSTALL_HINT}
+    return {"rliable": stats.version(), "method": stats.METHOD, "confidence": stats.CONFIDENCE, "reps": reps,
+            "seed": seed}
+
+
+def report(setup: dict, runs: list[dict], intervals: bool = True, reps: int = stats.REPS,
+           seed: int = stats.SEED) -> dict:
+    """compare.json's content: ``setup``, the runs, the per-algorithm summary and (``intervals``)
+    the probability-of-improvement table and the ``statistics`` note."""
+    doc = {**setup, "runs": runs, "summary": summarise(runs, intervals, reps, seed)}
+    if intervals:
+        poi = stats.improvement_probabilities(stats.score_matrices(runs), reps, seed) if stats.available() else None
+        doc.update(probability_of_improvement=poi, statistics=statistics_note(reps, seed))
+    return doc
+
+
 def plot_comparison(summary: list[dict], out: Path, title: str) -> Path:
+    """Success rate (mean ± s.e.) and, where ``summary`` has them, the return's IQM with its 95 %
+    CI (bar: the interval, tick: the IQM) beside its mean ± s.e. (dot and whiskers)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5.5, 3.2), dpi=100)
     names = [s["algo"] for s in summary]
+    colors = [plt.get_cmap("tab10")(i % 10) for i in range(len(names))]
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.4), dpi=100)
     ax.bar(names, [s["success_rate"] for s in summary], yerr=[s["success_stderr"] for s in summary], capsize=6,
-           color=["tab:green", "tab:blue", "tab:orange", "tab:gray"][:len(names)])
+           color=colors)
     for i, s in enumerate(summary):
         ax.text(i, s["success_rate"] + s["success_stderr"] + 0.02, f"{s['success_rate']:.2f}", ha="center")
     ax.set_ylim(0, 1.15)
     ax.set_ylabel("success rate (mean ± s.e. over seeds)")
-    ax.set_title(title, fontsize=9)
+    ax.tick_params(axis="x", labelsize=8)
+    for i, s in enumerate(summary):
+        y = len(summary) - 1 - i
+        if s.get("iqm_ci95") is not None:
+            lo, hi = s["iqm_ci95"]
+            bx.barh(y, max(hi - lo, 1e-3), left=lo, height=0.5, color=colors[i], alpha=0.6,
+                    label="IQM, 95% CI (stratified bootstrap)" if i == 0 else None)
+            bx.plot([s["iqm"]] * 2, [y - 0.25, y + 0.25], color="k", lw=2)
+        bx.errorbar(s["mean_return"], y - 0.4, xerr=s["stderr"], fmt="o", color="0.3", ms=4, capsize=3,
+                    label="mean ± s.e." if i == 0 else None)
+    bx.set_yticks(range(len(summary)), names[::-1], fontsize=8)
+    bx.set_ylim(-0.8, len(summary) - 0.5)
+    bx.set_xlabel("return: a run's mean evaluation return over seeds")
+    bx.legend(fontsize=7, loc="best")
+    if summary and summary[0].get("iqm_ci95") is None:
+        bx.set_title(stats.INSTALL_HINT.split(":")[1].strip() + " for the IQM's 95% CI", fontsize=7)
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     save_figure(fig, out)
     plt.close(fig)
@@ -129,7 +185,7 @@ def compare(env_id: str = "thick/Corridor-v0", algos=ALGOS, steps: int = 800, se
     out.mkdir(parents=True, exist_ok=True)
     path = out / "compare.json"
     setup = {"env": env_id, "steps": steps, "episodes": episodes, "preset": preset, "overrides": overrides}
-    runs = []
+    runs, previous = [], {}
     if path.exists():
         previous = json.loads(path.read_text())
         if {k: previous.get(k) for k in setup} == setup:
@@ -142,8 +198,10 @@ def compare(env_id: str = "thick/Corridor-v0", algos=ALGOS, steps: int = 800, se
         train_s = time.perf_counter() - start
         result = evaluate_model(model, env_id, episodes, size, seed)
         runs.append({"algo": algo, "seed": seed, "train_s": round(train_s, 1), **result})
-        summary = summarise(runs)
-        write_json(path, {**setup, "runs": runs, "summary": summary}, indent=1)  # atomic: nothing half-written
-    summary = summarise([r for r in runs if r["algo"] in algos and r["seed"] in seeds])
-    png = plot_comparison(summary, out / "compare.png", f"{env_id}, {steps} env steps, {len(seeds)} seeds")
-    return {**setup, "runs": runs, "summary": summary, "json": str(path), "png": str(png)}
+        write_json(path, report(setup, runs, intervals=False), indent=1)  # atomic: nothing half-written
+    mine = [r for r in runs if r["algo"] in algos and r["seed"] in seeds]
+    result = report(setup, mine)
+    if todo or previous.get("statistics") != result["statistics"]:        # the intervals, once per new result
+        write_json(path, result if len(mine) == len(runs) else report(setup, runs), indent=1)
+    png = plot_comparison(result["summary"], out / "compare.png", f"{env_id}, {steps} env steps, {len(seeds)} seeds")
+    return {**result, "runs": runs, "json": str(path), "png": str(png)}

@@ -32,9 +32,32 @@ def run(args) -> int:
     if args.json:
         print(json.dumps({k: v for k, v in r.items() if k != "runs"}))
         return 0
-    print(f"{r['env']}, {r['steps']} env steps per run, {r['episodes']} evaluation episodes:")
-    for s in r["summary"]:
-        print(f"  {s['algo']:>14}: success {s['success_rate']:.2f} ± {s['success_stderr']:.2f}, return "
-              f"{s['mean_return']:.2f} ± {s['stderr']:.2f} (mean ± s.e., {s['n_seeds']} seeds), {s['train_s']:.0f} s/run")
-    print(f"results: {r['json']}\nfigure:  {r['png']}")
+    print(format_report(r))
     return 0
+
+
+def _ci(lo_hi) -> str:
+    return f"[{lo_hi[0]:.2f}, {lo_hi[1]:.2f}]"
+
+
+def format_report(r: dict) -> str:
+    """The printed table: per algorithm success and return (mean ± s.e.), the return's IQM with
+    its 95 % CI, then P(X > Y) for each pair."""
+    lines = [f"{r['env']}, {r['steps']} env steps per run, {r['episodes']} evaluation episodes "
+             "(score: a run's mean evaluation return):",
+             f"  {'algo':>14}  seeds  {'success (mean ± s.e.)':>21}  {'return (mean ± s.e.)':>20}  "
+             f"{'return IQM [95% CI]':>22}  s/run"]
+    for s in r["summary"]:
+        iqm = f"{s['iqm']:.2f} {_ci(s['iqm_ci95'])}" if s.get("iqm_ci95") is not None else "–"
+        lines.append(f"  {s['algo']:>14}  {s['n_seeds']:>5}  {s['success_rate']:>12.2f} ± {s['success_stderr']:<6.2f}"
+                     f"  {s['mean_return']:>11.2f} ± {s['stderr']:<6.2f}  {iqm:>22}  {s['train_s']:>5.0f}")
+    note = r.get("statistics") or {}
+    if r.get("probability_of_improvement"):
+        lines.append(f"probability of improvement P(X > Y) [95% CI] (stratified bootstrap, {note.get('reps')} reps):")
+        for key, v in r["probability_of_improvement"].items():
+            x, y = key.split(">", 1)
+            lines.append(f"  P({x} > {y}) = {v['p']:.2f} {_ci(v['ci95'])}")
+    elif note.get("note"):
+        lines.append(note["note"])
+    lines.append(f"results: {r['json']}\nfigure:  {r['png']}")
+    return "\n".join(lines)
