@@ -55,6 +55,17 @@ def decode_coarse(wm, c, z) -> np.ndarray:
         return ((image.clamp(-0.5, 0.5) + 0.5) * 255).round().to(torch.uint8).cpu().numpy()
 
 
+def decode_precise(wm, states: dict) -> np.ndarray:
+    """î = o(s) (Eq. 7's image head) as RGB uint8 ``(..., S, S, 3)`` for latent states ``states``
+    (``{c, h, z}`` of ``(...)``-led tensors, e.g. an imagined roll-out ``(B, T, ...)``): what the
+    model expects to see, e.g. along a planner's imagined plan."""
+    import torch
+
+    with torch.no_grad():
+        image = wm.heads.decoder(wm.rssm.features(states))                   # in [-0.5, 0.5]
+        return ((image.clamp(-0.5, 0.5) + 0.5) * 255).round().to(torch.uint8).cpu().numpy()
+
+
 def pick_frames(frames: Sequence[np.ndarray], n: int) -> list[np.ndarray]:
     """``n`` frames evenly spaced over an episode, first and last included."""
     if len(frames) <= n:
