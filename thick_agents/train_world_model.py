@@ -81,7 +81,9 @@ class WorldModelRun:
         replay = SequenceReplay(seq_len=self.cfg.seq_len, batch_size=self.cfg.batch_size,
                                 prioritize_ends=self.cfg.prioritize_ends, seed=self.seed)
         if self.dataset:
-            replay.load(self.dataset)
+            from thick_agents.data.datasets import read_dataset_into
+
+            read_dataset_into(replay, self.dataset)     # npz or Minari
         elif resuming and replay_dir.is_dir() and any(replay_dir.glob("*.npz")):
             replay.load(replay_dir)
         elif self.collect_steps:
@@ -91,7 +93,7 @@ class WorldModelRun:
             replay.save(replay_dir)
         if len(replay) == 0:
             raise ValueError(f"no data: {self.dataset or replay_dir} holds no episodes; pass --dataset PATH "
-                             f"(a folder of .npz episodes from `thick collect`) or --collect N")
+                             f"(a dataset from `thick collect`, npz or Minari) or --collect N")
         S = self.cfg.image_size
         shape = replay.all_episodes()[0]["image"].shape[1:3]
         if shape != (S, S):

@@ -270,14 +270,15 @@ class WorldModelAgent(BaseAlgorithm):
     def load_replay_buffer(self, path: str | Path, truncate_last_traj: bool = True, snapshot: dict | None = None,
                            attach: bool = True) -> None:
         """Read a replay folder (``save_replay_buffer``, a ``thick train`` run's ``replay/`` or a
-        ``thick collect`` dataset). ``truncate_last_traj`` closes the unfinished episodes where
-        they stopped (the envs restart anyway); ``snapshot`` restricts the folder to a
-        checkpoint's state (``runs.py``); ``attach`` writes new episodes into that folder as
-        they finish."""
+        ``thick collect`` dataset, npz or Minari). ``truncate_last_traj`` closes the unfinished
+        episodes where they stopped (the envs restart anyway); ``snapshot`` restricts the folder
+        to a checkpoint's state (``runs.py``); ``attach`` writes new episodes into that folder as
+        they finish (npz folders only: a Minari dataset is read, never written into)."""
+        from thick_agents.data.datasets import dataset_format, open_dataset
+
         cfg = self.cfg
-        replay = SequenceReplay.from_directory(Path(path), capacity=cfg.replay_capacity, seq_len=cfg.seq_len,
-                                               batch_size=cfg.batch_size, prioritize_ends=cfg.prioritize_ends,
-                                               seed=self.seed, snapshot=snapshot)
+        replay = open_dataset(Path(path), capacity=cfg.replay_capacity, seq_len=cfg.seq_len, batch_size=cfg.batch_size,
+                              prioritize_ends=cfg.prioritize_ends, seed=self.seed, snapshot=snapshot)
         if len(replay):
             shape = replay.all_episodes()[0]["image"].shape[1:]
             expected = (cfg.image_size, cfg.image_size, 3)
@@ -286,7 +287,7 @@ class WorldModelAgent(BaseAlgorithm):
                                  f"(collect with --image-size {cfg.image_size} or --set image_size={shape[0]})")
         if truncate_last_traj:
             replay.finish_ongoing()
-        if attach:
+        if attach and dataset_format(path) == "npz":
             replay.attach(path)
         self.replay = replay
 

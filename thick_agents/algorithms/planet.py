@@ -62,7 +62,8 @@ class PlanningAgent(WorldModelAgent):
                       log_interval: int = 100, tb_log_name: str | None = None, progress_bar: bool = False):
         """Train the world model for ``n_updates`` on a dataset only (zero-shot set-up, Sec. 3.3).
 
-        ``dataset``: a folder of ``.npz`` episodes (``thick collect``) or a ``SequenceReplay``.
+        ``dataset``: a ``thick collect`` dataset folder, npz or Minari (``data/datasets.py``:
+        ``read_dataset_into``), or a ``SequenceReplay``.
         ``callback``: SB3 callback(s); each update counts as one callback step, so a
         ``CheckpointCallback(save_freq=k)`` saves every k updates. Logs (stdout / csv /
         tensorboard) every ``log_interval`` updates. ``num_timesteps`` stays 0: no env step is taken.
@@ -76,10 +77,11 @@ class PlanningAgent(WorldModelAgent):
             path = Path(dataset)
             if not path.is_dir():
                 raise FileNotFoundError(f"no dataset folder at {path} (make one with `thick collect`)")
+            from thick_agents.data.datasets import open_dataset
+
             cfg = self.cfg
-            replay = SequenceReplay.from_directory(path, capacity=cfg.replay_capacity, seq_len=cfg.seq_len,
-                                                   batch_size=cfg.batch_size, prioritize_ends=cfg.prioritize_ends,
-                                                   seed=self.seed)
+            replay = open_dataset(path, capacity=cfg.replay_capacity, seq_len=cfg.seq_len, batch_size=cfg.batch_size,
+                                  prioritize_ends=cfg.prioritize_ends, seed=self.seed)
         if len(replay) == 0:
             raise ValueError(f"dataset {dataset} holds no episodes")
         self._check_dataset(replay)

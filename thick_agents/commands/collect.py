@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from thick_agents.commands.common import add_seed, count_arg, fraction_arg
+from thick_agents.data.datasets import FORMATS
 
 
 def register(sub) -> None:
@@ -14,6 +15,9 @@ def register(sub) -> None:
     co.add_argument("--image-size", type=count_arg, default=64, help="stored image size; match the preset's (cpu-small: 32)")
     co.add_argument("--repeat-prob", type=fraction_arg, default=0.8, help="sticky-random: probability to keep the last action")
     co.add_argument("--noise", type=fraction_arg, default=0.2, help="scripted: random-action probability")
+    co.add_argument("--format", default="npz", choices=FORMATS,
+                    help="npz (default: .npz episodes + dataset.json) or minari (a Minari dataset; DIR becomes its "
+                         "datasets root, MINARI_DATASETS_PATH=DIR; needs the minari extra)")
     add_seed(co)
     co.set_defaults(run=run)
 
@@ -22,7 +26,13 @@ def run(args) -> int:
     from thick_agents.data.datasets import collect_dataset
 
     r = collect_dataset(args.env, args.steps, args.out, args.explorer, args.image_size, args.seed,
-                        args.repeat_prob, args.noise)
-    print(f"dataset: {r['path']}  ({r['episodes']} episodes, {r['steps']} steps, explorer {r['explorer']}, "
-          f"mean return of the new episodes {r['mean_return']})")
+                        args.repeat_prob, args.noise, format=args.format)
+    if r["format"] == "minari":
+        print(f"dataset: Minari {r['dataset_id']} in {r['path']}  ({r['minari_episodes']} episodes, "
+              f"{r['minari_steps']} steps, explorer {r['explorer']}, mean return of the new episodes "
+              f"{r['mean_return']})\n  load it: MINARI_DATASETS_PATH={r['path']} python -c \"import minari; "
+              f"minari.load_dataset('{r['dataset_id']}')\"  or  thick train --dataset {r['path']} ...")
+    else:
+        print(f"dataset: {r['path']}  ({r['episodes']} episodes, {r['steps']} steps, explorer {r['explorer']}, "
+              f"mean return of the new episodes {r['mean_return']})")
     return 130 if r["interrupted"] else 0

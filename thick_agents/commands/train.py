@@ -25,7 +25,8 @@ def register(sub) -> None:
     tr.add_argument("--overwrite", action="store_true", help="replace the run that --logdir holds")
     tr.add_argument("--quiet", action="store_true", help="no progress bar, no stdout logs")
     tr.add_argument("--dataset", default=None, metavar="PATH",
-                    help="planners only: train the world model offline on this dataset (thick collect); no env steps")
+                    help="planners only: train the world model offline on this dataset (thick collect, npz or "
+                         "Minari); no env steps")
     tr.add_argument("--updates", type=count_arg, default=1000, help="with --dataset: world-model updates (default 1000)")
     tr.set_defaults(run=run)
 

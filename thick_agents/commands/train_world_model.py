@@ -10,7 +10,8 @@ def register(sub) -> None:
     twm = sub.add_parser("train-world-model", help="train both levels of a THICK world model from replay")
     twm.add_argument("--env", required=True, metavar="ID", help="task id, e.g. thick/KeyRoom-Fixed-S5-v0")
     data = twm.add_mutually_exclusive_group(required=True)
-    data.add_argument("--dataset", metavar="PATH", help="folder of .npz episodes (image, action, reward, is_first, is_terminal)")
+    data.add_argument("--dataset", metavar="PATH", help="a thick collect dataset (npz: .npz episodes with image, action, reward, "
+                      "is_first, is_terminal; or Minari)")
     data.add_argument("--collect", type=count_arg, metavar="N", help="first collect N steps with a random policy")
     add_preset(twm)
     twm.add_argument("--updates", type=count_arg, default=1000, help="training updates (default 1000)")

@@ -12,10 +12,16 @@ cheaper exploring policies (Plan2Explore itself is not implemented yet):
   (``envs/minihack/scripted.py``) -- near-expert data, for debugging models, not for claims
   about zero-shot planning from exploration.
 
-A dataset is a folder of ``.npz`` episodes in the replay's format (``replay.py``) plus
-``dataset.json`` (env id, explorer, steps, image size, seed, returns). Episodes are written
-as they finish, so an interrupted collection keeps what it had; running the same command
-again appends to the folder.
+Formats (``FORMATS``; the explorer and the format are independent choices):
+
+- ``npz`` (default): a folder of ``.npz`` episodes in the replay's format (``replay.py``) plus
+  ``dataset.json`` (env id, explorer, steps, image size, seed, returns). Episodes are written
+  as they finish, so an interrupted collection keeps what it had; running the same command
+  again appends to the folder.
+- ``minari``: a Minari dataset (``minari_format.py``: layout, dataset id, how it resumes).
+
+``read_dataset_into`` / ``open_dataset`` read either (``dataset_format`` tells which), and
+``read_metadata`` gives either's env id and image size.
 """
 from __future__ import annotations
 
@@ -28,6 +34,7 @@ import numpy as np
 from thick_agents.atomic import write_json
 
 EXPLORERS = ("sticky-random", "random", "scripted")
+FORMATS = ("npz", "minari")
 
 
 class StickyRandomPolicy:
@@ -61,8 +68,10 @@ def make_explorer(name: str, env_id: str, seed: int = 0, repeat_prob: float = 0.
 
 
 def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "sticky-random", image_size: int = 64,
-                    seed: int = 0, repeat_prob: float = 0.8, noise: float = 0.2, progress: bool = True) -> dict:
-    """Collect ``steps`` env steps of ``env_id`` with an exploring policy into the folder ``out``."""
+                    seed: int = 0, repeat_prob: float = 0.8, noise: float = 0.2, progress: bool = True,
+                    format: str = "npz") -> dict:
+    """Collect ``steps`` env steps of ``env_id`` with an exploring policy into the folder ``out``,
+    as ``format`` (``npz`` or ``minari``, module docstring)."""
     import gymnasium as gym
 
     import thick_envs  # noqa: F401
@@ -71,31 +80,53 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
 
     if steps < 1:
         raise ValueError(f"steps must be positive, got {steps}")
+    if format not in FORMATS:
+        raise ValueError(f"unknown dataset format {format!r}; choose one of {', '.join(FORMATS)}")
     out = Path(out)
     from thick_agents.data.collect import action_dim
+    from thick_agents.data.minari_format import find_minari_data
     from thick_agents.train import check_env_id
 
     check_env_id(env_id)
     policy = make_explorer(explorer, env_id, seed, repeat_prob, noise)
     env = gym.make(env_id, image_size=image_size)
     replay = SequenceReplay(capacity=10 ** 12, seed=seed)
-    if out.is_dir() and any(out.glob("*.npz")):
-        try:
+    minari_out, stepped = None, env
+    try:
+        if format == "minari":               # the env is recorded; the episodes are staged in out
+            from thick_agents.data.minari_format import MinariCollection
+
+            minari_out = MinariCollection(out, env_id, image_size, explorer, env.action_space)
+            stepped = minari_out.wrap(env)
+            replay.add_episodes(minari_out.replay_episodes())   # appending: the explorer sees them too
+        elif out.is_dir() and any(out.glob("*.npz")):
             _check_appendable(out, env_id, image_size, action_dim(env.action_space))
             replay.load(out)                 # appending: keep the numbering of what is there
-        except BaseException:
-            env.close()
-            raise
+        elif find_minari_data(out) is not None:
+            raise ValueError(f"{out} holds a Minari dataset; collect with --format minari to append to it, or "
+                             f"--format npz into another --out")
+    except BaseException:
+        env.close()
+        raise
     before = replay.num_episodes
     interrupted = False
+    if minari_out is not None:
+        def flush(step, info):
+            minari_out.flush(every=20)
+    else:
+        def flush(step, info):
+            _flush(replay, out)
+    written: dict = {}
     try:
-        collect(env, steps, policy=policy, replay=replay, seed=seed + before, progress=progress,
-                on_step=lambda step, info: _flush(replay, out))
+        collect(stepped, steps, policy=policy, replay=replay, seed=seed + before, progress=progress, on_step=flush)
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        if minari_out is not None:           # the unfinished episode too, then the Minari dataset
+            written = minari_out.finish(env)
+        else:
+            replay.save(out)                 # the unfinished episode too (ongoing-*.npz)
         env.close()
-        replay.save(out)                     # the unfinished episode too (ongoing-*.npz)
     new = replay.episodes[before:]
     returns = [float(e["reward"].sum()) for e in new]
     meta = {"env_id": env_id, "explorer": explorer, "image_size": image_size, "seed": seed,
@@ -104,8 +135,8 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
             "episodes": replay.num_episodes, "frames": replay.num_steps,
             "steps": replay.num_steps - replay.num_episodes,     # env transitions (a frame per reset too)
             "new_episodes": len(new), "mean_return": float(np.mean(returns)) if returns else None,
-            "interrupted": interrupted}
-    write_json(out / "dataset.json", meta)
+            "interrupted": interrupted, "format": format, **written}
+    write_json(out / "dataset.json" if minari_out is None else minari_out.work / "collection.json", meta)
     return {**meta, "path": str(out)}
 
 
@@ -136,7 +167,51 @@ def _flush(replay, out: Path, every: int = 20) -> None:
         replay.save(out)
 
 
+def dataset_format(path: str | Path) -> str:
+    """``npz`` for a folder with ``dataset.json`` or ``.npz`` episodes (a ``thick collect``
+    dataset, a run's ``replay/``, ``save_replay_buffer``), ``minari`` for Minari's layout
+    (``metadata.json`` + episode data, or a datasets root holding one); ``npz`` otherwise, so
+    a missing or empty folder gets the npz reader's message."""
+    from thick_agents.data.minari_format import find_minari_data
+
+    path = Path(path)
+    if (path / "dataset.json").is_file() or any(path.glob("*.npz")):
+        return "npz"
+    return "minari" if find_minari_data(path) is not None else "npz"
+
+
+def read_dataset_into(replay, path: str | Path, snapshot: dict | None = None):
+    """Add every episode of the dataset at ``path`` (either format) to ``replay``; returns it.
+    The one reader behind ``thick train --dataset``, ``learn_offline``, ``load_replay_buffer``
+    and ``thick train-world-model --dataset``. ``snapshot`` (a run's checkpoint) is npz only."""
+    if dataset_format(path) == "npz":
+        return replay.load(path, snapshot=snapshot)
+    if snapshot is not None:
+        raise ValueError(f"{path} is a Minari dataset: a replay snapshot (a run checkpoint) names npz files")
+    from thick_agents.data.minari_format import find_minari_data, read_minari_episodes
+
+    data = find_minari_data(path)
+    replay.add_episodes(read_minari_episodes(data))
+    return replay
+
+
+def open_dataset(path: str | Path, snapshot: dict | None = None, **replay_kwargs):
+    """A ``SequenceReplay(**replay_kwargs)`` holding the dataset at ``path`` (either format)."""
+    from thick_agents.data.replay import SequenceReplay
+
+    path = Path(path)
+    if not path.is_dir():
+        raise FileNotFoundError(f"no replay/dataset folder at {path}")
+    return read_dataset_into(SequenceReplay(**replay_kwargs), path, snapshot=snapshot)
+
+
 def read_metadata(path: str | Path) -> dict:
+    """What a dataset says about itself: ``env_id``, ``image_size``, ... (``dataset.json`` of
+    the npz format, the env spec of a Minari dataset); ``{}`` where it says nothing."""
+    if dataset_format(path) == "minari":
+        from thick_agents.data.minari_format import find_minari_data, minari_metadata
+
+        return minari_metadata(find_minari_data(path))
     meta = Path(path) / "dataset.json"
     if not meta.is_file():
         return {}
