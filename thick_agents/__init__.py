@@ -7,7 +7,7 @@ from __future__ import annotations
 import thick_envs as _envs  # noqa: F401  (registers thick/* ids)
 
 __version__ = "0.1.0"
-__all__ = ["__version__", "DreamerV2", "ThickDreamer", "PlaNet", "ThickPlaNet", "ThickPolicy", "PlannerPolicy"]
+__all__ = ["__version__", "DreamerV2", "ThickDreamer", "PlaNet", "ThickPlaNet", "Plan2Explore", "ThickPolicy", "PlannerPolicy"]
 
 
 def __getattr__(name):  # lazy: `import thick_agents` only registers envs, torch loads on use

@@ -39,7 +39,8 @@ from thick_agents.sb3.spaces import space_from_json, space_to_json
 AGENT_FORMAT = "thick-agent"
 AGENT_VERSION = 1
 # JSON-safe attributes restored on load (everything else is rebuilt from config + params).
-_RESTORED = ("num_timesteps", "_n_updates", "_episode_num", "seed", "preset", "env_id", "_total_timesteps")
+_RESTORED = ("num_timesteps", "_n_updates", "_episode_num", "seed", "preset", "env_id", "_total_timesteps",
+             "_dataset_steps")
 
 
 class WorldModelAgent(BaseAlgorithm):
@@ -52,6 +53,9 @@ class WorldModelAgent(BaseAlgorithm):
     """
 
     THICK: ClassVar[bool] = True
+    # transitions a dataset put into the replay before learning (``load_replay_buffer``); they count
+    # toward the random ``prefill`` as DreamerV2's prefill counts the steps its replay already holds
+    _dataset_steps: int = 0
     policy_aliases: ClassVar[dict] = {"ThickPolicy": ThickPolicy}
 
     def __init__(self, env, preset: str = "cpu-small", *, policy: type[ThickPolicy] | str = ThickPolicy,
@@ -135,7 +139,7 @@ class WorldModelAgent(BaseAlgorithm):
         policy, n = self.policy, self.env.num_envs
         policy.set_training_mode(False)
         post = policy.filter(self._last_obs, self._latent, self._last_episode_starts)
-        if self.num_timesteps < self.cfg.prefill:
+        if self.num_timesteps + self._dataset_steps < self.cfg.prefill:
             env_actions = np.array([self.action_space.sample() for _ in range(n)])
             model_actions = policy.to_model_action(env_actions)
             self._latent = policy.pack_state(post, model_actions, self._latent)
@@ -179,7 +183,7 @@ class WorldModelAgent(BaseAlgorithm):
 
     def _maybe_train(self, n_steps: int) -> None:
         cfg = self.cfg
-        if self.num_timesteps < cfg.prefill or len(self.replay) == 0:
+        if self.num_timesteps + self._dataset_steps < cfg.prefill or len(self.replay) == 0:
             return
         self._steps_since_train += n_steps
         while self._steps_since_train >= cfg.train_every:
@@ -268,7 +272,7 @@ class WorldModelAgent(BaseAlgorithm):
         self.replay.save(Path(path))
 
     def load_replay_buffer(self, path: str | Path, truncate_last_traj: bool = True, snapshot: dict | None = None,
-                           attach: bool = True) -> None:
+                           attach: bool | None = None) -> None:
         """Read a replay folder (``save_replay_buffer``, a ``thick train`` run's ``replay/`` or a
         ``thick collect`` dataset, npz or Minari). ``truncate_last_traj`` closes the unfinished
         episodes where they stopped (the envs restart anyway); ``snapshot`` restricts the folder
@@ -276,6 +280,12 @@ class WorldModelAgent(BaseAlgorithm):
         they finish (npz folders only: a Minari dataset is read, never written into)."""
         from thick_agents.data.datasets import dataset_format, open_dataset
 
+        # attach=None: attach a replay folder, never a `thick collect` dataset (it has dataset.json):
+        # initialising an agent's replay from a dataset (the paper's PinPad protocol) leaves the
+        # dataset as it is; the agent's new episodes go where its replay is attached next (the run's
+        # replay/ under `thick train --dataset`), or nowhere
+        if attach is None:
+            attach = not (Path(path) / "dataset.json").is_file()
         cfg = self.cfg
         replay = open_dataset(Path(path), capacity=cfg.replay_capacity, seq_len=cfg.seq_len, batch_size=cfg.batch_size,
                               prioritize_ends=cfg.prioritize_ends, seed=self.seed, snapshot=snapshot)
@@ -289,7 +299,25 @@ class WorldModelAgent(BaseAlgorithm):
             replay.finish_ongoing()
         if attach and dataset_format(path) == "npz":
             replay.attach(path)
+        self._check_replay_actions(path, replay)
         self.replay = replay
+        if replay.directory is None:  # data from elsewhere: its transitions count toward the random prefill
+            self._dataset_steps = sum(len(e["image"]) - 1 for e in replay.all_episodes())
+
+    def _check_replay_actions(self, path, replay: SequenceReplay) -> None:
+        """A replay folder or dataset must hold this agent's task: its env id (``dataset.json``)
+        and its action width."""
+        from thick_agents.data.datasets import read_metadata
+
+        env_id = read_metadata(path).get("env_id")
+        if env_id and self.env_id and env_id != self.env_id:
+            raise ValueError(f"{path} holds episodes of {env_id}, but this agent learns {self.env_id}: "
+                             f"collect a dataset of {self.env_id} (thick collect --env {self.env_id})")
+        if len(replay):
+            width = replay.all_episodes()[0]["action"].shape[-1]
+            if width != self.world_model.action_dim:
+                raise ValueError(f"{path} holds {width}-wide actions, but this agent's action space "
+                                 f"{self.action_space} needs {self.world_model.action_dim}: another task's data?")
 
     @classmethod
     def load(cls, path, env=None, device: torch.device | str = "auto", custom_objects: dict | None = None,

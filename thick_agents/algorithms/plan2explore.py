@@ -1,0 +1,57 @@
+"""Plan2Explore (Sekar et al., 2020) on the flat world model, as an SB3 algorithm.
+
+DreamerV2's loop (``base.py``) with one more module: every update trains the world model,
+then an ensemble of one-step predictors on the batch's posteriors (``behavior/disagreement.py``),
+then the actor-critic in imagination on the ensemble's disagreement instead of the reward
+head's prediction (``ActorCritic.train_step(..., reward_fn=...)``). Defaults are DreamerV2's
+``plan2explore`` settings (the THICK release's ``expl.py`` / ``configs.yaml``): 10 predictors
+of the stochastic state z_{t+1} from [s_t, a_t], intrinsic scale 1, extrinsic scale 0; the
+``disag_*`` and ``expl_*_scale`` fields of every preset change them.
+
+The actor acts on the exploration objective only (extrinsic scale 0), so ``predict`` and
+``evaluate_policy`` show the explorer; ``--set expl_extr_scale=1`` mixes the task's reward in.
+"""
+from __future__ import annotations
+
+import torch
+
+from thick_agents.algorithms.base import WorldModelAgent
+from thick_agents.behavior.disagreement import Disagreement
+
+
+class Plan2Explore(WorldModelAgent):
+    """Plan2Explore: a DreamerV2 agent whose actor-critic maximises the disagreement of an
+    ensemble of one-step latent predictors (module docstring). Same ``learn`` / ``predict`` /
+    ``save`` / ``load`` / callbacks as ``DreamerV2``; the ensemble and its optimiser are saved
+    in the zip with the policy."""
+
+    THICK = False
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        wm = self.world_model
+        self.disagreement = Disagreement(wm.rssm, wm.action_dim, self.cfg).to(self.device)
+
+    def train(self) -> dict[str, float]:
+        """One update: world model, ensemble (on the detached posteriors), actor-critic on the
+        intrinsic reward."""
+        from thick_agents.world_model.thick_world_model import _to_floats
+
+        self.policy.set_training_mode(True)
+        batch = self.replay.sample()
+        metrics, posts = self.world_model.train_step(batch, return_posts=True)
+        dev = self.device
+        actions = torch.as_tensor(batch["action"], dtype=torch.float32, device=dev)
+        is_first = torch.as_tensor(batch["is_first"], device=dev)
+        metrics.update(_to_floats(self.disagreement.train_step(self.world_model.rssm, posts, actions, is_first)))
+        is_terminal = torch.as_tensor(batch["is_terminal"], device=dev)
+        metrics.update(self.actor_critic.train_step(self.world_model, posts, is_terminal,
+                                                    reward_fn=self.disagreement.reward))
+        self._n_updates += 1
+        for key, value in metrics.items():
+            self._train_metrics.setdefault(key, []).append(float(value))
+        return metrics
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        names, other = super()._get_torch_save_params()
+        return names + ["disagreement", "disagreement.opt"], other
