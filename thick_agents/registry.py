@@ -29,6 +29,8 @@ ALGORITHMS: dict[str, AlgoSpec] = {spec.name: spec for spec in (
              "THICK PlaNet (Sec. 2.3.2): MCTS subgoals + subgoal-guided CEM"),
     AlgoSpec("planet", "PlaNet", "thick_agents.algorithms.planet", "planner", False,
              "PlaNet (CEM), the flat baseline"),
+    AlgoSpec("director", "Director", "thick_agents.algorithms.director", "dreamer", False,
+             "Director (Hafner et al. 2022): manager goals every K = 8 steps, goal-conditioned worker"),
     AlgoSpec("plan2explore", "Plan2Explore", "thick_agents.algorithms.plan2explore", "dreamer", False,
              "Plan2Explore: DreamerV2 on an ensemble-disagreement reward (the explorer of Sec. 3.3)"),
 )}

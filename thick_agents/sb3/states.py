@@ -57,3 +57,22 @@ class PlannerState(NamedTuple):
         if isinstance(state, PlannerState):
             return state
         return cls(*state) if state is not None and len(state) == len(cls._fields) else None
+
+
+class DirectorState(NamedTuple):
+    """Director's state: the filter state plus each env's current manager goal and its age."""
+
+    h: np.ndarray
+    c: np.ndarray
+    z: np.ndarray
+    action: np.ndarray
+    skill: np.ndarray     # (n, G*C) the manager's one-hot skill code
+    goal: np.ndarray      # (n, H) the goal state it decodes to (h-space)
+    goal_age: np.ndarray  # (n,) int: worker steps taken towards the goal; K (skill_duration) = time for a new one
+
+    @classmethod
+    def of(cls, state) -> "DirectorState | None":
+        """A ``DirectorState`` from what ``predict`` returned earlier; None if it holds no goal."""
+        if isinstance(state, DirectorState):
+            return state
+        return cls(*state) if state is not None and len(state) == len(cls._fields) else None
