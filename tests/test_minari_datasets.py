@@ -188,3 +188,31 @@ def test_missing_minari_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "minari", None)
     with pytest.raises(ImportError, match=r"thick-toolkit\[minari\]"):
         require_minari()
+
+
+def test_ctrl_c_keeps_every_step_and_a_rerun_appends(tmp_path, monkeypatch):
+    """Ctrl-C mid-episode: the Minari dataset holds every step taken, the cut episode truncated;
+    the same command again continues after it."""
+    import thick_agents.data.datasets as datasets
+
+    calls = {"n": 0}
+
+    def interrupting_explorer(*args, **kwargs):
+        def policy(obs, env):
+            calls["n"] += 1
+            if calls["n"] == 38:                                    # the 38th action never happens
+                raise KeyboardInterrupt
+            return 1                                                # always right: 2-step episodes
+        return policy
+
+    monkeypatch.setattr(datasets, "make_explorer", interrupting_explorer)
+    out = tmp_path / "cut"
+    r = datasets.collect_dataset(ENV, 100, out, image_size=SIZE, format="minari", progress=False)
+    assert r["interrupted"] and r["minari_steps"] == 37 and r["minari_episodes"] == 19   # 18 x 2 steps + 1
+    last = list(minari.MinariDataset(str(find_minari_data(out))).iterate_episodes())[-1]
+    assert len(last) == 1 and last.truncations[-1] and not last.terminations[-1]
+    monkeypatch.undo()
+    r = datasets.collect_dataset(ENV, 10, out, image_size=SIZE, format="minari", progress=False)
+    dataset = minari.MinariDataset(str(find_minari_data(out)))
+    assert not r["interrupted"] and dataset.total_steps == 47
+    assert len(dataset[18]) == 1 and dataset[18].truncations[-1]    # the cut episode kept in its place
