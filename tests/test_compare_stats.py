@@ -43,7 +43,8 @@ def test_iqm_is_the_hand_computed_interquartile_mean_and_its_ci_contains_it():
 def test_probability_of_improvement_hand_computed_clear_and_identical():
     m = stats.score_matrices(_runs("x", [1.0, 2.0, 3.0]) + _runs("y", [2.0, 2.0, 0.0]) + _runs("same", [1.0, 2.0, 3.0])
                              + _runs("better", [11.0, 12.0, 13.0]))
-    poi = stats.improvement_probabilities(m, pairs=[("x", "y"), ("x", "same"), ("better", "x"), ("x", "better")])
+    poi = stats.improvement_probabilities(m, reps=500,        # fewer reps: the point estimates do not depend on them
+                                          pairs=[("x", "y"), ("x", "same"), ("better", "x"), ("x", "better")])
     assert list(poi) == ["x>y", "x>same", "better>x", "x>better"]
     # P(x > y): x=1 beats 0 (1); x=2 ties 2, 2 and beats 0 (0.5+0.5+1); x=3 beats all (3): 6 of 9 pairs
     assert poi["x>y"]["p"] == pytest.approx(6 / 9)
@@ -52,7 +53,7 @@ def test_probability_of_improvement_hand_computed_clear_and_identical():
     assert poi["x>better"]["p"] == 0.0
     for v in poi.values():
         assert v["ci95"][0] <= v["p"] <= v["ci95"][1]
-    default = stats.improvement_probabilities({k: m[k] for k in ("x", "y", "same")})
+    default = stats.improvement_probabilities({k: m[k] for k in ("x", "y", "same")}, reps=200)
     assert list(default) == ["x>y", "x>same", "y>same"]       # every pair, first-listed algorithm first
 
 
