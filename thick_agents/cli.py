@@ -3,6 +3,8 @@
     thick demo  [--out DIR] [--steps N]             train THICK Dreamer on thick/Corridor-v0, evaluate vs random,
                                                     write curves, context PNG, checkpoint, task contact sheet
     thick compare --env ID [--algo A ...] [--steps N] [--seeds K] [--out DIR] [--json]   same-budget comparison
+    thick compare ... --backend ray [--address ADDR] [--cpus-per-trial N]   every run one Ray Tune trial
+    thick sweep --config sweep.yaml [--out DIR] [--backend ray|local]      a grid of preset overrides x algos x seeds
     thick train --algo {thick-dreamer,dreamer,thick-planet,planet} --env ID --preset P --steps N --seed S --logdir DIR
                 [--resume | --overwrite]                       (a run survives kill -9: --resume continues it)
     thick train --algo {thick-planet,planet} --env ID --dataset PATH --updates U   (offline, zero-shot set-up)

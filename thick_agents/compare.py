@@ -26,6 +26,12 @@ default 64x64 images, NatureCNN's minimum is 36x36), ``random`` (uniform actions
 a few hundred steps on 2 cores (``make demo`` and the README comparison use them): update every
 2 env steps, learning rates 1e-3, a shorter replay window (the corridor episodes are <= 20
 steps) and a faster slow critic. They are a CPU-budget recipe, not the paper's Table 1.
+
+Sweeps (``thick sweep``, ``thick_agents/sweep.py``): a ``grid`` of preset overrides; every row
+carries its grid point under ``overrides`` ({} for a plain comparison, and for ``ppo`` and
+``random``, which read no preset), and the summary is per (algo, overrides). Backends: ``local``
+(the default: one run after another in this process, no Ray needed) or ``ray`` (each run one
+Ray Tune trial, ``thick_agents/ray_tune.py``); both write the same rows to the same file.
 """
 from __future__ import annotations
 
@@ -45,6 +51,7 @@ CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_targe
 WORLD_MODEL_ALGOS = algo_names("dreamer")
 ALGOS = (*WORLD_MODEL_ALGOS, "ppo", "random")
 EVAL_SEED = 10_000
+PPO_KWARGS = dict(n_steps=128, batch_size=64)  # SB3's defaults otherwise (module docstring)
 
 
 class UniformRandom:
@@ -86,7 +93,7 @@ def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overri
 
         import thick_envs  # noqa: F401
 
-        model = PPO("CnnPolicy", env_id, n_steps=128, batch_size=64, seed=seed, device="cpu", verbose=0)
+        model = PPO("CnnPolicy", env_id, seed=seed, device="cpu", verbose=0, **PPO_KWARGS)
         return model.learn(steps), None
     from thick_agents.train import algo_class
 
@@ -95,22 +102,58 @@ def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overri
     return agent, agent.cfg.image_size
 
 
-def summarise(runs: list[dict], intervals: bool = False, reps: int = stats.REPS, seed: int = stats.SEED) -> list[dict]:
-    """Mean ± standard error over seeds, per algorithm, in first-seen order; with ``intervals``
-    also the return's IQM and its 95 % stratified-bootstrap CI (``iqm``, ``iqm_ci95``; None
-    without rliable)."""
+def overrides_key(overrides: dict | None) -> str:
+    """A run's grid point as one canonical string (rows of one (algo, overrides) group match)."""
+    return json.dumps(overrides or {}, sort_keys=True)
+
+
+def run_key(run: dict) -> tuple:
+    """What identifies a run: (algo, seed, grid point). Rows written before sweeps had no
+    ``overrides`` key: they are the empty grid point."""
+    return run["algo"], run["seed"], overrides_key(run.get("overrides"))
+
+
+def plan_trials(algos, seeds, grid=None) -> list[tuple[str, int, dict]]:
+    """Every (algo, seed, grid point) to run. A grid point overrides preset fields, which only
+    the world-model agents read: ``ppo`` and ``random`` run once per seed (point ``{}``)."""
+    points = [dict(p) for p in (grid or [{}])]
     out = []
-    for algo in dict.fromkeys(r["algo"] for r in runs):
-        mine = [r for r in runs if r["algo"] == algo]
+    for point in points:
+        for seed in seeds:
+            for algo in algos:
+                trial = (algo, seed, point if algo in WORLD_MODEL_ALGOS else {})
+                if trial not in out:
+                    out.append(trial)
+    return out
+
+
+def summarise(runs: list[dict], intervals: bool = False, reps: int = stats.REPS, seed: int = stats.SEED) -> list[dict]:
+    """Mean ± standard error over seeds, per (algorithm, grid point ``overrides``), in first-seen
+    order; with ``intervals`` also the return's IQM and its 95 % stratified-bootstrap CI (``iqm``,
+    ``iqm_ci95``; None without rliable)."""
+    out = []
+    for algo, key in dict.fromkeys((r["algo"], overrides_key(r.get("overrides"))) for r in runs):
+        mine = [r for r in runs if r["algo"] == algo and overrides_key(r.get("overrides")) == key]
         ret, suc = [r["mean_return"] for r in mine], [r["success_rate"] for r in mine]
-        out.append({"algo": algo, "n_seeds": len(mine), "mean_return": float(np.mean(ret)), "stderr": stderr(ret),
-                    "success_rate": float(np.mean(suc)), "success_stderr": stderr(suc),
+        out.append({"algo": algo, "overrides": json.loads(key), "n_seeds": len(mine),
+                    "mean_return": float(np.mean(ret)), "stderr": stderr(ret), "success_rate": float(np.mean(suc)),
+                    "success_stderr": stderr(suc),
                     "train_s": float(np.mean([r["train_s"] for r in mine]))})
     if intervals:
-        iqm = stats.iqm_intervals(stats.score_matrices(runs), reps, seed) if stats.available() else {}
+        iqm = stats.iqm_intervals(stats.score_matrices(by_group(runs)), reps, seed) if stats.available() else {}
         for s in out:
-            s.update(iqm.get(s["algo"], {"iqm": None, "iqm_ci95": None}))
+            s.update(iqm.get(group_label(s), {"iqm": None, "iqm_ci95": None}))
     return out
+
+
+def group_label(s: dict) -> str:
+    """``algo``, or ``algo key=value ...`` for a sweep's grid point (a summary entry or a run)."""
+    return " ".join([s["algo"], *(f"{k}={v}" for k, v in (s.get("overrides") or {}).items())])
+
+
+def by_group(runs: list[dict]) -> list[dict]:
+    """The runs with ``algo`` set to their group's label: the statistics compare the groups."""
+    return [{**r, "algo": group_label(r)} for r in runs]
 
 
 def statistics_note(reps: int = stats.REPS, seed: int = stats.SEED) -> dict:
@@ -127,7 +170,8 @@ def report(setup: dict, runs: list[dict], intervals: bool = True, reps: int = st
     the probability-of-improvement table and the ``statistics`` note."""
     doc = {**setup, "runs": runs, "summary": summarise(runs, intervals, reps, seed)}
     if intervals:
-        poi = stats.improvement_probabilities(stats.score_matrices(runs), reps, seed) if stats.available() else None
+        poi = (stats.improvement_probabilities(stats.score_matrices(by_group(runs)), reps, seed)
+               if stats.available() else None)
         doc.update(probability_of_improvement=poi, statistics=statistics_note(reps, seed))
     return doc
 
@@ -140,7 +184,7 @@ def plot_comparison(summary: list[dict], out: Path, title: str) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = [s["algo"] for s in summary]
+    names = [group_label(s) for s in summary]
     colors = [plt.get_cmap("tab10")(i % 10) for i in range(len(names))]
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.4), dpi=100)
     ax.bar(names, [s["success_rate"] for s in summary], yerr=[s["success_stderr"] for s in summary], capsize=6,
@@ -174,13 +218,24 @@ def plot_comparison(summary: list[dict], out: Path, title: str) -> Path:
 
 def compare(env_id: str = "thick/Corridor-v0", algos=ALGOS, steps: int = 800, seeds=(0, 1, 2),
             episodes: int = 20, preset: str = "cpu-small", overrides: dict | None = None, out: str = "runs/compare",
-            device: str = "auto", progress: bool = True) -> dict:
+            device: str = "auto", progress: bool = True, grid: list[dict] | None = None, backend: str = "local",
+            address: str | None = None, cpus_per_trial: int = 1, checkpoint_every: int | None = None) -> dict:
+    """Train and evaluate every (algo, seed, grid point); ``grid``: a list of preset overrides
+    (``thick sweep``), each applied on top of ``overrides`` for the world-model agents.
+    ``backend="local"`` runs them one after another in this process; ``"ray"`` runs each as one
+    Ray Tune trial (``thick_agents/ray_tune.py``: ``address`` joins a running cluster,
+    ``cpus_per_trial`` CPUs each, a Tune checkpoint every ``checkpoint_every`` env steps).
+    Either way the rows land in ``<out>/compare.json``, keyed by (algo, seed, overrides)."""
     from tqdm import tqdm
 
     bad = sorted(set(algos) - set(ALGOS))
     if bad:
         raise ValueError(f"unknown algorithms {bad}; choose from {', '.join(ALGOS)}")
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; choose {' or '.join(BACKENDS)}")
     overrides = dict(CPU_RECIPE if overrides is None else overrides)
+    trials = plan_trials(algos, seeds, grid)
+    check_trials(trials, preset, overrides)  # a bad field fails here, before anything runs or is written
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "compare.json"
@@ -189,19 +244,54 @@ def compare(env_id: str = "thick/Corridor-v0", algos=ALGOS, steps: int = 800, se
     if path.exists():
         previous = json.loads(path.read_text())
         if {k: previous.get(k) for k in setup} == setup:
-            runs = previous["runs"]                                          # resume
-    done = {(r["algo"], r["seed"]) for r in runs}
-    todo = [(a, s) for s in seeds for a in algos if (a, s) not in done]
-    for algo, seed in tqdm(todo, desc=f"compare on {env_id}", disable=not progress):
-        start = time.perf_counter()
-        model, size = train_one(algo, env_id, steps, seed, preset, overrides, device)
-        train_s = time.perf_counter() - start
-        result = evaluate_model(model, env_id, episodes, size, seed)
-        runs.append({"algo": algo, "seed": seed, "train_s": round(train_s, 1), **result})
+            runs = [{**r, "overrides": r.get("overrides") or {}} for r in previous["runs"]]  # resume
+    done = {run_key(r) for r in runs}
+    todo = [t for t in trials if trial_key(t) not in done]
+
+    def record(row: dict) -> None:
+        runs.append(row)
         write_json(path, report(setup, runs, intervals=False), indent=1)  # atomic: nothing half-written
-    mine = [r for r in runs if r["algo"] in algos and r["seed"] in seeds]
+
+    if backend == "ray" and todo:
+        from thick_agents.ray_tune import run_trials
+
+        run_trials(todo, setup, out, record, device=device, address=address, cpus_per_trial=cpus_per_trial,
+                   checkpoint_every=checkpoint_every, progress=progress)
+    else:
+        for algo, seed, point in tqdm(todo, desc=f"compare on {env_id}", disable=not progress or not todo):
+            record(run_one(algo, env_id, steps, seed, preset, {**overrides, **point}, episodes, device, point))
+    wanted = {trial_key(t) for t in trials}
+    mine = [r for r in runs if run_key(r) in wanted]
     result = report(setup, mine)
     if todo or previous.get("statistics") != result["statistics"]:        # the intervals, once per new result
         write_json(path, result if len(mine) == len(runs) else report(setup, runs), indent=1)
     png = plot_comparison(result["summary"], out / "compare.png", f"{env_id}, {steps} env steps, {len(seeds)} seeds")
     return {**result, "runs": runs, "json": str(path), "png": str(png)}
+
+
+BACKENDS = ("local", "ray")
+
+
+def trial_key(trial: tuple[str, int, dict]) -> tuple:
+    """``run_key`` of a planned (algo, seed, grid point)."""
+    algo, seed, point = trial
+    return run_key({"algo": algo, "seed": seed, "overrides": point})
+
+
+def check_trials(trials, preset: str, overrides: dict) -> None:
+    """Every world-model trial's preset + overrides + grid point is a valid config
+    (``thick_agents.config`` raises one line naming a bad field or value)."""
+    from thick_agents.config import load_preset
+
+    for point in dict.fromkeys(overrides_key(p) for a, _, p in trials if a in WORLD_MODEL_ALGOS):
+        load_preset(preset, **{**overrides, **json.loads(point)})
+
+
+def run_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overrides: dict, episodes: int,
+            device: str = "auto", point: dict | None = None) -> dict:
+    """One row of compare.json: train (``overrides``: preset + recipe + grid point) and evaluate."""
+    start = time.perf_counter()
+    model, size = train_one(algo, env_id, steps, seed, preset, overrides, device)
+    train_s = time.perf_counter() - start
+    result = evaluate_model(model, env_id, episodes, size, seed)
+    return {"algo": algo, "seed": seed, "overrides": dict(point or {}), "train_s": round(train_s, 1), **result}

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from thick_agents.commands.common import add_device, add_overrides, add_preset, count_arg
+from thick_agents.commands.common import add_device, add_overrides, add_preset, count_arg, fail
 from thick_agents.config import parse_overrides
 
 
@@ -20,15 +20,47 @@ def register(sub) -> None:
     add_overrides(cp, "world-model agents: override a field of the preset + CPU recipe")
     cp.add_argument("--out", default="runs/compare", metavar="DIR")
     add_device(cp)
+    add_backend(cp)
     cp.add_argument("--json", action="store_true", help="print the result as one JSON object")
     cp.set_defaults(run=run)
+
+
+def add_backend(p) -> None:
+    """--backend, --address, --cpus-per-trial (``thick compare`` and ``thick sweep``)."""
+    p.add_argument("--backend", choices=("local", "ray"), default=None,
+                   help="local: one run after another in this process (thick compare's default); ray: every run one "
+                        "Ray Tune trial (needs pip install thick-toolkit[ray])")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="--backend ray: join the running Ray cluster at ADDR (default: start Ray on this machine)")
+    p.add_argument("--cpus-per-trial", type=count_arg, default=None, metavar="N",
+                   help="--backend ray: CPUs (and torch threads) per trial (default 1)")
+
+
+def check_backend(args, backend: str) -> None:
+    """--address / --cpus-per-trial only mean something with the ray backend."""
+    if backend != "ray":
+        given = [flag for flag, value in (("--address", args.address), ("--cpus-per-trial", args.cpus_per_trial))
+                 if value is not None]
+        if given:
+            raise ValueError(f"{' and '.join(given)} {'needs' if len(given) == 1 else 'need'} --backend ray")
 
 
 def run(args) -> int:
     from thick_agents.compare import ALGOS, CPU_RECIPE, compare
 
-    r = compare(args.env, args.algos or ALGOS, args.steps, tuple(range(args.seeds)), args.episodes, args.preset,
-                {**CPU_RECIPE, **parse_overrides(args.overrides)}, args.out, args.device, progress=not args.json)
+    backend = args.backend or "local"
+    check_backend(args, backend)
+    try:
+        r = compare(args.env, args.algos or ALGOS, args.steps, tuple(range(args.seeds)), args.episodes, args.preset,
+                    {**CPU_RECIPE, **parse_overrides(args.overrides)}, args.out, args.device, progress=not args.json,
+                    backend=backend, address=args.address, cpus_per_trial=args.cpus_per_trial or 1)
+    except ImportError as exc:  # --backend ray without the extra
+        return fail("compare", exc)
+    return report(args, r)
+
+
+def report(args, r: dict) -> int:
+    """The comparison's summary: one JSON object with --json, else a line per (algo, overrides)."""
     if args.json:
         print(json.dumps({k: v for k, v in r.items() if k != "runs"}))
         return 0
@@ -43,14 +75,17 @@ def _ci(lo_hi) -> str:
 def format_report(r: dict) -> str:
     """The printed table: per algorithm success and return (mean ± s.e.), the return's IQM with
     its 95 % CI, then P(X > Y) for each pair."""
+    from thick_agents.compare import group_label
+
     lines = [f"{r['env']}, {r['steps']} env steps per run, {r['episodes']} evaluation episodes "
              "(score: a run's mean evaluation return):",
              f"  {'algo':>14}  seeds  {'success (mean ± s.e.)':>21}  {'return (mean ± s.e.)':>20}  "
              f"{'return IQM [95% CI]':>22}  s/run"]
     for s in r["summary"]:
         iqm = f"{s['iqm']:.2f} {_ci(s['iqm_ci95'])}" if s.get("iqm_ci95") is not None else "–"
-        lines.append(f"  {s['algo']:>14}  {s['n_seeds']:>5}  {s['success_rate']:>12.2f} ± {s['success_stderr']:<6.2f}"
-                     f"  {s['mean_return']:>11.2f} ± {s['stderr']:<6.2f}  {iqm:>22}  {s['train_s']:>5.0f}")
+        lines.append(f"  {group_label(s):>14}  {s['n_seeds']:>5}  {s['success_rate']:>12.2f} ± "
+                     f"{s['success_stderr']:<6.2f}  {s['mean_return']:>11.2f} ± {s['stderr']:<6.2f}  {iqm:>22}  "
+                     f"{s['train_s']:>5.0f}")
     note = r.get("statistics") or {}
     if r.get("probability_of_improvement"):
         lines.append(f"probability of improvement P(X > Y) [95% CI] (stratified bootstrap, {note.get('reps')} reps):")

@@ -1,0 +1,159 @@
+"""Sweeps on Ray Tune (issue #12 item 1): ``thick compare --backend ray`` / ``thick sweep``.
+
+One local Ray instance (2 CPUs) serves the module. Budgets are tiny: the corridor, 150 env steps,
+a world model that updates every 20 steps after 100 of prefill (2-3 updates), 2-4 evaluation
+episodes. What is checked: the ray backend writes the very rows the local backend writes (same
+seeds, same returns: both run one torch thread, and the trial builds and trains the agent as
+``compare.train_one`` does); a trial whose worker is SIGKILLed after its first checkpoint
+restarts from that checkpoint (its reports go on from step 100, never again from 0); finished
+trials are not rerun; the sweep file is validated with clear errors.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from thick_agents.cli import main
+from thick_agents.compare import CPU_RECIPE, compare, summarise
+
+ENV = "thick/Corridor-v0"
+TINY = {**CPU_RECIPE, "prefill": 100, "train_every": 20, "batch_size": 4, "seq_len": 8}
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "sweeps"
+
+pytestmark = pytest.mark.timeout(600)  # Ray on a busy 2-core box: generous
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+
+
+@pytest.fixture
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)  # what each trial runs with (cpus_per_trial=1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _reports(trial_dir: Path) -> list[dict]:
+    return [json.loads(line) for line in (trial_dir / "result.json").read_text().splitlines()]
+
+
+def test_ray_backend_writes_the_local_backends_rows(tmp_path, local_ray, one_thread):
+    kw = dict(env_id=ENV, algos=("random", "dreamer"), steps=150, seeds=(0, 1), episodes=4, preset="cpu-small",
+              overrides=TINY, device="cpu", progress=False)
+    local = compare(out=str(tmp_path / "local"), **kw)
+    ray = compare(out=str(tmp_path / "ray"), backend="ray", checkpoint_every=100, **kw)
+    key = lambda r: (r["algo"], r["seed"])  # noqa: E731
+    strip = lambda r: {k: v for k, v in r.items() if k != "train_s"}  # noqa: E731 (wall time differs)
+    assert [strip(r) for r in sorted(ray["runs"], key=key)] == [strip(r) for r in sorted(local["runs"], key=key)]
+    assert len(ray["runs"]) == 4 and all(r["overrides"] == {} for r in ray["runs"])
+    # the random baseline's returns depend on the seed: the rows are not all alike
+    assert {tuple(r["returns"]) for r in ray["runs"] if r["algo"] == "random"} != {(0.0,) * 4}
+    on_disk = json.loads((tmp_path / "ray" / "compare.json").read_text())
+    assert set(on_disk) == set(json.loads((tmp_path / "local" / "compare.json").read_text()))
+    assert [s["algo"] for s in on_disk["summary"]] == [s["algo"] for s in local["summary"]]
+    assert on_disk["summary"][0]["mean_return"] == pytest.approx(summarise(local["runs"])[0]["mean_return"])
+    experiments = list((tmp_path / "ray" / "ray").glob("thick-*"))   # Tune's storage under --out
+    assert len(experiments) == 1 and len(list(experiments[0].glob("dreamer-s*"))) == 2
+    stamp = (tmp_path / "ray" / "compare.json").stat().st_mtime_ns
+    again = compare(out=str(tmp_path / "ray"), backend="ray", checkpoint_every=100, **kw)  # all done: nothing runs
+    assert (tmp_path / "ray" / "compare.json").stat().st_mtime_ns == stamp and again["runs"] == ray["runs"]
+
+
+def test_a_killed_trial_resumes_from_its_checkpoint_and_finished_ones_are_not_rerun(tmp_path, local_ray,
+                                                                                      monkeypatch):
+    from thick_agents.ray_tune import KILL_ONCE_ENV, run_trials
+
+    monkeypatch.setenv(KILL_ONCE_ENV, str(tmp_path / "killed"))
+    setup = {"env": ENV, "steps": 150, "episodes": 2, "preset": "cpu-small", "overrides": TINY}
+    trials = [("random", 0, {}), ("thick-dreamer", 0, {})]
+    rows = []
+    done = run_trials(trials, setup, tmp_path / "out", rows.append, device="cpu", checkpoint_every=100,
+                      progress=False)
+    assert (tmp_path / "killed" / "thick-dreamer-s0").read_text() == "100"   # SIGKILLed after its checkpoint at 100
+    by_algo = {d["row"]["algo"]: d for d in done}
+    assert sorted(by_algo) == ["random", "thick-dreamer"] and sorted(r["algo"] for r in rows) == sorted(by_algo)
+    thick = by_algo["thick-dreamer"]
+    assert thick["metrics"]["resumed_from_step"] == 100 and thick["metrics"]["step"] == 150
+    # attempt 1 reported step 100 (with its checkpoint), then died; attempt 2 went on from there (a restart
+    # from 0 would have reported 100 again) to the final result at 150
+    assert [r["step"] for r in _reports(Path(thick["path"]))] == [100, 150]
+    assert 0.0 <= thick["metrics"]["wm/change_rate"] <= 1.0                  # THICK reports its change rate
+    assert {"eval/mean_return", "eval/success_rate", "time/wall_s"} <= set(thick["metrics"])
+    assert len(_reports(Path(by_algo["random"]["path"]))) == 1               # ran once, not again after the kill
+    # the same call again restores the finished experiment: nothing reruns, the same rows come back
+    before = {d["path"]: len(_reports(Path(d["path"]))) for d in done}
+    again = run_trials(trials, setup, tmp_path / "out", lambda row: None, device="cpu", checkpoint_every=100,
+                       progress=False)
+    assert sorted(json.dumps(d["row"]) for d in again) == sorted(json.dumps(d["row"]) for d in done)
+    assert {d["path"]: len(_reports(Path(d["path"]))) for d in again} == before
+
+
+def test_sweep_file_runs_a_grid_and_rows_carry_their_overrides(tmp_path, one_thread, capsys):
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text(f"env: {ENV}\nalgos: [random, thick-dreamer]\nseeds: 1\nsteps: 120\nepisodes: 2\n"
+                     f"overrides: {json.dumps({'prefill': 100, 'train_every': 20, 'batch_size': 4, 'seq_len': 8})}\n"
+                     f"grid:\n  sparsity_scale: [auto]\n  target_change_rate: [0.05, 0.2]\nbackend: local\n"
+                     f"out: {tmp_path / 'out'}\n")
+    assert main(["sweep", "--config", str(sweep), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    saved = json.loads((tmp_path / "out" / "compare.json").read_text())
+    points = [{"sparsity_scale": "auto", "target_change_rate": t} for t in (0.05, 0.2)]
+    assert [(run["algo"], run["overrides"]) for run in saved["runs"]] == [
+        ("random", {}), ("thick-dreamer", points[0]), ("thick-dreamer", points[1])]    # random once: it reads no preset
+    assert [(s["algo"], s["overrides"]) for s in r["summary"]] == [("random", {}), ("thick-dreamer", points[0]),
+                                                                  ("thick-dreamer", points[1])]
+    assert saved["overrides"]["prefill"] == 100 and saved["overrides"]["lr"] == CPU_RECIPE["lr"]  # recipe + file
+    assert main(["sweep", "--config", str(sweep), "--backend", "local", "--address", "auto"]) == 2
+    assert "--address needs --backend ray" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text, message", [
+    ("env: thick/Corridor-v0\ngrid: {sparsity_scale: [1]}\nstep: 100\n", "unknown key(s) ['step']"),
+    ("env: thick/Corridor-v0\ngrid: {sparsity_scal: [1]}\n",
+     "unknown override key(s) ['sparsity_scal'] (did you mean sparsity_lr, sparsity_scale?)"),
+    ("env: thick/Corridor-v0\ngrid: {target_change_rate: [1.5]}\n", "target_change_rate must lie in (0, 1)"),
+    ("env: thick/Corridor-v0\ngrid: {sparsity_scale: []}\n", "grid: sparsity_scale must be a non-empty list"),
+    ("env: thick/Corridor-v0\n", "missing grid"),
+    ("env: thick/Corridor-v0\ngrid: {sparsity_scale: [1]}\nalgos: [sac]\n", "unknown algos ['sac']"),
+    ("env: thick/Corridor-v0\ngrid: {sparsity_scale: [1]}\nseeds: 0\n", "seeds must be an integer of at least 1"),
+    ("env: thick/Corridor-v0\ngrid: {sparsity_scale: [1]}\nbackend: dask\n", "backend must be local or ray"),
+    ("env: thick/Nope-v0\ngrid: {sparsity_scale: [1]}\n", "unknown env id"),
+])
+def test_sweep_file_errors_name_what_is_wrong(tmp_path, capsys, text, message):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    assert main(["sweep", "--config", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("thick sweep: ") and message in err and "Traceback" not in err
+    assert not (tmp_path / "runs").exists()
+
+
+def test_example_sweeps_are_valid_grids():
+    from thick_agents.sweep import read_sweep
+
+    beta = read_sweep(EXAMPLES / "thick_beta.yaml")          # the paper's "How to tune" set, one seed
+    assert [p["sparsity_scale"] for p in beta["points"]] == [0.1, 1, 5, 10, 25, 50] and beta["seeds"] == [0]
+    assert beta["backend"] == "ray" and beta["overrides"]["gate_grad"] == "exact"
+    rate = read_sweep(EXAMPLES / "thick_target_rate.yaml")
+    assert rate["points"] == [{"sparsity_scale": "auto", "target_change_rate": t} for t in (0.05, 0.1, 0.2)]
+
+
+def test_ray_backend_without_ray_names_the_extra(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    args = ["compare", "--algo", "random", "--seeds", "1", "--steps", "10", "--episodes", "1", "--backend", "ray",
+            "--out", str(tmp_path)]
+    assert main(args) == 2
+    assert "pip install thick-toolkit[ray]" in capsys.readouterr().err
+    assert main(["compare", "--algo", "random", "--address", "auto", "--out", str(tmp_path)]) == 2
+    assert "--address needs --backend ray" in capsys.readouterr().err
