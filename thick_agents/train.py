@@ -71,10 +71,15 @@ def plot_learning_curve(evaluations: Path, out: Path, title: str) -> Path | None
 def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 10_000, seed: int = 0,
                 logdir: str = "runs/train", device: str = "auto", overrides: dict | None = None, n_envs: int = 1,
                 eval_every: int = 2000, eval_episodes: int = 5, checkpoint_every: int = 5000, resume: bool = False,
-                progress_bar: bool = True, verbose: int = 1, overwrite: bool = False) -> dict:
+                progress_bar: bool = True, verbose: int = 1, overwrite: bool = False, dataset: str | None = None) -> dict:
     """Train ``algo`` on ``env_id`` into the run folder ``logdir`` (``runs.py``): consistent
     checkpoints of agent and replay, ``resume`` from the newest after any kill, and a new run
-    refused in a folder that holds another unless ``overwrite``."""
+    refused in a folder that holds another unless ``overwrite``.
+
+    ``dataset`` (a ``thick collect`` folder): the replay starts with its episodes (the paper's
+    PinPad protocol), copied into the run's ``replay/`` so that checkpoints and ``resume`` hold
+    them too; the dataset folder is only read. Its transitions count toward the random prefill;
+    then ``steps`` env steps are learned online. A resumed run's replay already holds them."""
     import gymnasium as gym
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.monitor import Monitor
@@ -94,6 +99,9 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
     run = RunDir(logdir)
     settings = {"algo": algo, "env_id": env_id, "preset": preset, "overrides": overrides or {}, "seed": seed,
                 "steps": steps}
+    if dataset is not None:
+        _check_online_dataset(dataset, env_id, logdir)
+        settings["dataset"] = str(dataset)
     manifest = run.read_manifest() if resume else None
     agent = checkpoint = None
     if resume:
@@ -120,9 +128,16 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
     if agent is None:
         agent = cls(env_id, preset=preset, n_envs=n_envs, seed=seed, device=device, tensorboard_log=str(logdir),
                     verbose=verbose, **(overrides or {}))
+        if dataset is not None:      # read the dataset (never attached), then copy it into the run's replay/
+            agent.load_replay_buffer(dataset, attach=False)
+            print(f"replay initialised from {dataset}: {agent.replay.num_episodes} episodes, "
+                  f"{agent._dataset_steps} transitions")
         agent.replay.attach(run.replay_dir)
     else:
         agent.tensorboard_log, agent.verbose = str(logdir), verbose
+        if dataset is not None:
+            print(f"resume: the run's replay/ already holds the dataset it started from; --dataset {dataset} is not "
+                  f"read again")
     if agent.num_timesteps >= steps:
         print(f"the run already has {agent.num_timesteps} of the {steps} steps asked for; nothing to do")
     remaining = max(steps - agent.num_timesteps, 0)
@@ -151,6 +166,20 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
     return {"model": str(run.model_path), "replay": str(run.replay_dir), "steps": agent.num_timesteps,
             "updates": agent._n_updates, "learning_curve": str(curve) if curve else None,
             "interrupted": interrupted, "agent": agent}
+
+
+def _check_online_dataset(dataset, env_id: str, logdir) -> None:
+    """``thick train --dataset`` for an online agent: a dataset folder of ``env_id``, not the run's own replay."""
+    from thick_agents.data.datasets import read_metadata
+
+    path = Path(dataset)
+    if not path.is_dir():
+        raise FileNotFoundError(f"--dataset: no dataset folder at {path} (make one with `thick collect`)")
+    if path.resolve() == (Path(logdir) / "replay").resolve():
+        raise ValueError(f"--dataset {path} is this run's own replay folder; pass a `thick collect` dataset")
+    meta = read_metadata(path)
+    if meta.get("env_id") and meta["env_id"] != env_id:
+        raise ValueError(f"dataset {path} was collected on {meta['env_id']}, not {env_id}")
 
 
 def _config_image_size(manifest: dict) -> int:

@@ -1,7 +1,7 @@
 """``thick collect``: an offline dataset from an exploring policy."""
 from __future__ import annotations
 
-from thick_agents.commands.common import add_seed, count_arg, fraction_arg
+from thick_agents.commands.common import add_device, add_overrides, add_preset, add_seed, count_arg, fraction_arg
 from thick_agents.data.datasets import FORMATS
 
 
@@ -11,7 +11,10 @@ def register(sub) -> None:
     co.add_argument("--env", required=True, metavar="ID")
     co.add_argument("--steps", type=count_arg, required=True, help="env steps to collect")
     co.add_argument("--out", required=True, metavar="DIR", help="dataset folder (appended to if it exists)")
-    co.add_argument("--explorer", default="sticky-random", help="sticky-random (default), random or scripted (MiniHack)")
+    co.add_argument("--explorer", default="sticky-random",
+                    help="sticky-random (default), random, scripted (MiniHack) or plan2explore (a Plan2Explore agent "
+                         "learning online; --preset/--set/--device are its; a second run on DIR continues the agent "
+                         "from DIR/explorer-agent.zip)")
     co.add_argument("--image-size", type=count_arg, default=64, help="stored image size; match the preset's (cpu-small: 32)")
     co.add_argument("--repeat-prob", type=fraction_arg, default=0.8, help="sticky-random: probability to keep the last action")
     co.add_argument("--noise", type=fraction_arg, default=0.2, help="scripted: random-action probability")
@@ -19,14 +22,19 @@ def register(sub) -> None:
                     help="npz (default: .npz episodes + dataset.json) or minari (a Minari dataset; DIR becomes its "
                          "datasets root, MINARI_DATASETS_PATH=DIR; needs the minari extra)")
     add_seed(co)
+    add_preset(co)
+    add_overrides(co, help="plan2explore: override a preset field of its agent (repeatable)")
+    add_device(co)
     co.set_defaults(run=run)
 
 
 def run(args) -> int:
+    from thick_agents.config import parse_overrides
     from thick_agents.data.datasets import collect_dataset
 
     r = collect_dataset(args.env, args.steps, args.out, args.explorer, args.image_size, args.seed,
-                        args.repeat_prob, args.noise, format=args.format)
+                        args.repeat_prob, args.noise, format=args.format, preset=args.preset,
+                        overrides=parse_overrides(args.overrides), device=args.device)
     if r["format"] == "minari":
         print(f"dataset: Minari {r['dataset_id']} in {r['path']}  ({r['minari_episodes']} episodes, "
               f"{r['minari_steps']} steps, explorer {r['explorer']}, mean return of the new episodes "

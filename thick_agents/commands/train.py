@@ -25,16 +25,21 @@ def register(sub) -> None:
     tr.add_argument("--overwrite", action="store_true", help="replace the run that --logdir holds")
     tr.add_argument("--quiet", action="store_true", help="no progress bar, no stdout logs")
     tr.add_argument("--dataset", default=None, metavar="PATH",
-                    help="planners only: train the world model offline on this dataset (thick collect, npz or "
-                         "Minari); no env steps")
-    tr.add_argument("--updates", type=count_arg, default=1000, help="with --dataset: world-model updates (default 1000)")
+                    help="a thick collect dataset (npz or Minari). Planners (planet, thick-planet): train the world "
+                         "model offline on it, no env steps (--updates). Online agents (dreamer, thick-dreamer, "
+                         "plan2explore, ...): start the replay with its episodes (copied into the run's replay/; the "
+                         "dataset is only read), then learn online for --steps")
+    tr.add_argument("--updates", type=count_arg, default=1000,
+                    help="planners with --dataset: world-model updates (default 1000)")
     tr.set_defaults(run=run)
 
 
 def run(args) -> int:
     from thick_agents.train import train_agent, train_offline
 
-    if args.dataset:
+    from thick_agents.registry import spec
+
+    if args.dataset and spec(args.algo).kind == "planner":
         result = train_offline(args.algo, args.env, args.dataset, args.preset, args.updates, args.seed, args.logdir,
                                args.device, parse_overrides(args.overrides), args.checkpoint_every,
                                progress_bar=not args.quiet, verbose=0 if args.quiet else 1, overwrite=args.overwrite)
@@ -45,7 +50,7 @@ def run(args) -> int:
     result = train_agent(args.algo, args.env, args.preset, args.steps, args.seed, args.logdir, args.device,
                          parse_overrides(args.overrides), args.n_envs, args.eval_every, args.eval_episodes,
                          args.checkpoint_every, args.resume, progress_bar=not args.quiet,
-                         verbose=0 if args.quiet else 1, overwrite=args.overwrite)
+                         verbose=0 if args.quiet else 1, overwrite=args.overwrite, dataset=args.dataset)
     print(f"agent: {result['model']} ({result['steps']} steps, {result['updates']} updates)\n"
           f"replay: {result['replay']}\nlearning curve: {result['learning_curve']}\n"
           f"TensorBoard: tensorboard --logdir {args.logdir}")

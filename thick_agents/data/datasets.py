@@ -1,7 +1,8 @@
 """Offline datasets for zero-shot planning (``thick collect``; paper Sec. 3.3).
 
 The paper trains its MPC models on 1M steps collected by Plan2Explore. This toolkit ships
-cheaper exploring policies (Plan2Explore itself is not implemented yet):
+it (``plan2explore``: the agent learns while it collects, ``learned_explorer.py``) and
+cheaper exploring policies:
 
 - ``sticky-random`` (default): a uniformly random action, repeated with probability
   ``repeat_prob`` at each step (mean run length 1 / (1 - p) = 5 steps at p = 0.8). Persistent
@@ -33,7 +34,7 @@ import numpy as np
 
 from thick_agents.atomic import write_json
 
-EXPLORERS = ("sticky-random", "random", "scripted")
+EXPLORERS = ("sticky-random", "random", "scripted", "plan2explore")
 FORMATS = ("npz", "minari")
 
 
@@ -69,9 +70,18 @@ def make_explorer(name: str, env_id: str, seed: int = 0, repeat_prob: float = 0.
 
 def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "sticky-random", image_size: int = 64,
                     seed: int = 0, repeat_prob: float = 0.8, noise: float = 0.2, progress: bool = True,
-                    format: str = "npz") -> dict:
+                    format: str = "npz", preset: str = "cpu-small", overrides: dict | None = None,
+                    device: str = "auto") -> dict:
     """Collect ``steps`` env steps of ``env_id`` with an exploring policy into the folder ``out``,
-    as ``format`` (``npz`` or ``minari``, module docstring)."""
+    as ``format`` (``npz`` or ``minari``, module docstring). ``plan2explore`` learns while it
+    collects (``learned_explorer.py``; ``preset``, ``overrides`` and ``device`` are its agent's)."""
+    if explorer == "plan2explore":
+        if format != "npz":
+            raise ValueError("--explorer plan2explore writes npz datasets for now (its replay is the dataset); "
+                             "collect with --format npz")
+        from thick_agents.data.learned_explorer import collect_plan2explore
+
+        return collect_plan2explore(env_id, steps, out, image_size, seed, preset, overrides, device, progress)
     import gymnasium as gym
 
     import thick_envs  # noqa: F401
