@@ -17,7 +17,9 @@ mean ± s.e. only). Without rliable (the ``stats`` extra) compare still runs: ``
 get them. ``<out>/compare.png``: success rate (mean ± s.e.) and the return's IQM with its 95 %
 CI beside its mean ± s.e.
 
-Algorithms: ``thick-dreamer`` and ``dreamer`` (preset + ``overrides``), ``ppo``
+Algorithms: ``thick-dreamer`` and ``dreamer`` (preset + ``overrides``), ``zoo:ppo`` (SB3 PPO
+trained by rl-zoo3 from ``thick_agents/zoo/ppo.yml``, or read from a zoo log folder; see
+``thick_agents.zoo``; not in the default list, it needs the ``zoo`` extra), ``ppo``
 (``stable_baselines3.PPO("CnnPolicy")`` at SB3's defaults except ``n_steps = 128`` and
 ``batch_size = 64``, so that it updates at all within small budgets; it sees the env's
 default 64x64 images, NatureCNN's minimum is 36x36), ``random`` (uniform actions, no training).
@@ -44,6 +46,7 @@ import numpy as np
 from thick_agents import stats
 from thick_agents.atomic import save_figure, write_json
 from thick_agents.registry import algo_names
+from thick_agents.zoo import ZOO_ALGOS
 from thick_agents.evaluate import stderr
 
 CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_target_update=20, actor_ent=0.1,
@@ -84,10 +87,19 @@ def evaluate_model(model, env_id: str, episodes: int, image_size: int | None = N
     return {k: r[k] for k in ("returns", "mean_return", "success_rate")}
 
 
-def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overrides: dict, device: str = "auto"):
-    """Train one agent for ``steps`` env steps; returns ``(model, image_size)`` (None for random)."""
+def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overrides: dict, device: str = "auto",
+              zoo: dict | None = None):
+    """Train one agent for ``steps`` env steps; returns ``(model, image_size)`` (None for random).
+    ``zoo:ppo``: ``thick_agents.zoo.model_for(**zoo)`` (``log_dir``, ``logs``, ``conf``) trains it
+    through rl-zoo3 or reads a finished zoo run; the model carries that run as ``zoo_run``."""
     if algo == "random":
         return None, None
+    if algo in ZOO_ALGOS:
+        from thick_agents.zoo import model_for
+
+        model, run = model_for(algo, env_id, steps, seed, **(zoo or {}))
+        model.zoo_run = {k: run[k] for k in ("model", "seed", "n_timesteps")}
+        return model, None
     if algo == "ppo":
         from stable_baselines3 import PPO
 
@@ -203,6 +215,10 @@ def plot_comparison(summary: list[dict], out: Path, title: str) -> Path:
             bx.plot([s["iqm"]] * 2, [y - 0.25, y + 0.25], color="k", lw=2)
         bx.errorbar(s["mean_return"], y - 0.4, xerr=s["stderr"], fmt="o", color="0.3", ms=4, capsize=3,
                     label="mean ± s.e." if i == 0 else None)
+    ends = [v for s in summary for v in (*(s.get("iqm_ci95") or ()), s["mean_return"] - s["stderr"],
+                                         s["mean_return"] + s["stderr"])]
+    pad = 0.06 * (max(ends) - min(ends)) or 0.05     # bars are sticky at their left end: pad by hand
+    bx.set_xlim(min(ends) - pad, max(ends) + pad)
     bx.set_yticks(range(len(summary)), names[::-1], fontsize=8)
     bx.set_ylim(-0.8, len(summary) - 0.5)
     bx.set_xlabel("return: a run's mean evaluation return over seeds")
@@ -219,18 +235,30 @@ def plot_comparison(summary: list[dict], out: Path, title: str) -> Path:
 def compare(env_id: str = "thick/Corridor-v0", algos=ALGOS, steps: int = 800, seeds=(0, 1, 2),
             episodes: int = 20, preset: str = "cpu-small", overrides: dict | None = None, out: str = "runs/compare",
             device: str = "auto", progress: bool = True, grid: list[dict] | None = None, backend: str = "local",
-            address: str | None = None, cpus_per_trial: int = 1, checkpoint_every: int | None = None) -> dict:
+            address: str | None = None, cpus_per_trial: int = 1, checkpoint_every: int | None = None,
+            zoo_logs: str | None = None, zoo_conf: str | None = None) -> dict:
     """Train and evaluate every (algo, seed, grid point); ``grid``: a list of preset overrides
     (``thick sweep``), each applied on top of ``overrides`` for the world-model agents.
     ``backend="local"`` runs them one after another in this process; ``"ray"`` runs each as one
     Ray Tune trial (``thick_agents/ray_tune.py``: ``address`` joins a running cluster,
     ``cpus_per_trial`` CPUs each, a Tune checkpoint every ``checkpoint_every`` env steps).
-    Either way the rows land in ``<out>/compare.json``, keyed by (algo, seed, overrides)."""
+    Either way the rows land in ``<out>/compare.json``, keyed by (algo, seed, overrides).
+    ``zoo:ppo`` rows (``thick_agents.zoo``) train through rl-zoo3 with ``zoo_conf`` (default: the
+    shipped ``thick_agents/zoo/ppo.yml``), logging under ``<out>/zoo``, or, with ``zoo_logs``,
+    evaluate the finished zoo runs found there."""
     from tqdm import tqdm
 
-    bad = sorted(set(algos) - set(ALGOS))
+    bad = sorted(set(algos) - set(ALGOS) - set(ZOO_ALGOS))
     if bad:
-        raise ValueError(f"unknown algorithms {bad}; choose from {', '.join(ALGOS)}")
+        raise ValueError(f"unknown algorithms {bad}; choose from {', '.join(ALGOS + ZOO_ALGOS)}")
+    if set(algos) & set(ZOO_ALGOS):
+        from thick_agents.zoo import check_options
+
+        if backend == "ray":
+            raise ValueError("--algo zoo:ppo trains through rl-zoo3's own subprocess: run it with --backend local")
+        check_options(env_id, zoo_logs, zoo_conf)
+    elif zoo_logs is not None or zoo_conf is not None:
+        raise ValueError("--zoo-logs and --zoo-conf are for --algo zoo:ppo")
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; choose {' or '.join(BACKENDS)}")
     overrides = dict(CPU_RECIPE if overrides is None else overrides)
@@ -259,7 +287,8 @@ def compare(env_id: str = "thick/Corridor-v0", algos=ALGOS, steps: int = 800, se
                    checkpoint_every=checkpoint_every, progress=progress)
     else:
         for algo, seed, point in tqdm(todo, desc=f"compare on {env_id}", disable=not progress or not todo):
-            record(run_one(algo, env_id, steps, seed, preset, {**overrides, **point}, episodes, device, point))
+            record(run_one(algo, env_id, steps, seed, preset, {**overrides, **point}, episodes, device, point,
+                           zoo=dict(log_dir=out / "zoo", logs=zoo_logs, conf=zoo_conf)))
     wanted = {trial_key(t) for t in trials}
     mine = [r for r in runs if run_key(r) in wanted]
     result = report(setup, mine)
@@ -288,10 +317,14 @@ def check_trials(trials, preset: str, overrides: dict) -> None:
 
 
 def run_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overrides: dict, episodes: int,
-            device: str = "auto", point: dict | None = None) -> dict:
-    """One row of compare.json: train (``overrides``: preset + recipe + grid point) and evaluate."""
+            device: str = "auto", point: dict | None = None, zoo: dict | None = None) -> dict:
+    """One row of compare.json: train (``overrides``: preset + recipe + grid point) and evaluate.
+    ``zoo``: ``train_one``'s rl-zoo3 settings."""
     start = time.perf_counter()
-    model, size = train_one(algo, env_id, steps, seed, preset, overrides, device)
+    model, size = train_one(algo, env_id, steps, seed, preset, overrides, device, zoo)
     train_s = time.perf_counter() - start
     result = evaluate_model(model, env_id, episodes, size, seed)
-    return {"algo": algo, "seed": seed, "overrides": dict(point or {}), "train_s": round(train_s, 1), **result}
+    row = {"algo": algo, "seed": seed, "overrides": dict(point or {}), "train_s": round(train_s, 1), **result}
+    if getattr(model, "zoo_run", None):
+        row["zoo"] = model.zoo_run           # which rl-zoo3 model this row evaluated, and its budget
+    return row

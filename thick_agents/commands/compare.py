@@ -12,13 +12,19 @@ def register(sub) -> None:
     cp = sub.add_parser("compare", help="THICK Dreamer vs DreamerV2 vs SB3 PPO (vs random), same env-step budget")
     cp.add_argument("--env", default="thick/Corridor-v0", metavar="ID")
     cp.add_argument("--algo", action="append", dest="algos", metavar="ALGO",
-                    help="thick-dreamer, dreamer, ppo, random (repeatable; default: all four)")
+                    help="thick-dreamer, dreamer, ppo, random (repeatable; default: all four), or zoo:ppo (SB3 PPO "
+                         "trained by rl-zoo3 from thick_agents/zoo/ppo.yml; needs pip install thick-toolkit[zoo])")
     cp.add_argument("--steps", type=count_arg, default=800, help="env steps per run (default 800)")
     cp.add_argument("--seeds", type=count_arg, default=3, help="seeds 0..K-1 per algorithm (default 3)")
     cp.add_argument("--episodes", type=count_arg, default=20, help="evaluation episodes per run (default 20)")
     add_preset(cp)
     add_overrides(cp, "world-model agents: override a field of the preset + CPU recipe")
     cp.add_argument("--out", default="runs/compare", metavar="DIR")
+    cp.add_argument("--zoo-logs", default=None, metavar="DIR",
+                    help="zoo:ppo: train nothing, evaluate the finished runs in this rl-zoo3 log folder "
+                         "(python -m rl_zoo3.train ... -f DIR), one per seed")
+    cp.add_argument("--zoo-conf", default=None, metavar="FILE",
+                    help="zoo:ppo: rl-zoo3 hyper-parameter file (default: the shipped thick_agents/zoo/ppo.yml)")
     add_device(cp)
     add_backend(cp)
     cp.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -53,7 +59,8 @@ def run(args) -> int:
     try:
         r = compare(args.env, args.algos or ALGOS, args.steps, tuple(range(args.seeds)), args.episodes, args.preset,
                     {**CPU_RECIPE, **parse_overrides(args.overrides)}, args.out, args.device, progress=not args.json,
-                    backend=backend, address=args.address, cpus_per_trial=args.cpus_per_trial or 1)
+                    backend=backend, address=args.address, cpus_per_trial=args.cpus_per_trial or 1,
+                    zoo_logs=args.zoo_logs, zoo_conf=args.zoo_conf)
     except ImportError as exc:  # --backend ray without the extra
         return fail("compare", exc)
     return report(args, r)
