@@ -41,6 +41,7 @@ READS = {
     ("train",): ("--dataset", ["--algo", "planet", "--env", ENV, "--logdir", "{tmp}/run"]),
     ("train-world-model",): ("--dataset", ["--env", ENV, "--logdir", "{tmp}/wm"]),
     ("compare",): ("--zoo-logs", ["--algo", "zoo:ppo", "--out", "{tmp}/cmp"]),
+    ("sweep",): ("--config", []),
 }
 BAD_VALUES = {common.count_arg: ("abc", "0"), common.seed_arg: ("x1", "-1"), common.fraction_arg: ("half", "1.5")}
 

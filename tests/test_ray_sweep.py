@@ -84,10 +84,11 @@ def test_a_killed_trial_resumes_from_its_checkpoint_and_finished_ones_are_not_re
     by_algo = {d["row"]["algo"]: d for d in done}
     assert sorted(by_algo) == ["random", "thick-dreamer"] and sorted(r["algo"] for r in rows) == sorted(by_algo)
     thick = by_algo["thick-dreamer"]
-    assert thick["metrics"]["resumed_from_step"] == 100 and thick["metrics"]["step"] == 150
-    # attempt 1 reported step 100 (with its checkpoint), then died; attempt 2 went on from there (a restart
-    # from 0 would have reported 100 again) to the final result at 150
-    assert [r["step"] for r in _reports(Path(thick["path"]))] == [100, 150]
+    # attempt 2 restored the checkpoint of step 100 and its agent went on from step 100, not 0, to 150
+    assert thick["metrics"]["resumed_from_step"] == 100 and thick["metrics"]["start_step"] == 100
+    assert thick["metrics"]["step"] == 150
+    steps = [r["step"] for r in _reports(Path(thick["path"]))]   # what the driver recorded (it may miss the
+    assert steps[-1] == 150 and steps == sorted(set(steps))      # report the worker sent just before it died)
     assert 0.0 <= thick["metrics"]["wm/change_rate"] <= 1.0                  # THICK reports its change rate
     assert {"eval/mean_return", "eval/success_rate", "time/wall_s"} <= set(thick["metrics"])
     assert len(_reports(Path(by_algo["random"]["path"]))) == 1               # ran once, not again after the kill
@@ -157,3 +158,20 @@ def test_ray_backend_without_ray_names_the_extra(tmp_path, monkeypatch, capsys):
     assert "pip install thick-toolkit[ray]" in capsys.readouterr().err
     assert main(["compare", "--algo", "random", "--address", "auto", "--out", str(tmp_path)]) == 2
     assert "--address needs --backend ray" in capsys.readouterr().err
+
+
+def test_a_checkpoint_folder_counts_only_when_every_listed_file_is_whole(tmp_path):
+    from thick_agents.ray_tune import _complete_state
+
+    folder = tmp_path / "checkpoint_000003"
+    (folder / "replay").mkdir(parents=True)
+    (folder / "run.json").write_text("{}")
+    (folder / "replay" / "0-3.npz").write_bytes(b"x" * 10)
+    files = {"run.json": 2, "replay/0-3.npz": 10}
+    (folder / "trial.json").write_text(json.dumps({"step": 300, "train_s": 1.0, "files": files}))
+    assert _complete_state(folder)["step"] == 300
+    (folder / "replay" / "0-3.npz").write_bytes(b"x" * 4)        # a copy cut short
+    assert _complete_state(folder) is None
+    (folder / "replay" / "0-3.npz").unlink()                       # a file not copied yet
+    assert _complete_state(folder) is None
+    assert _complete_state(tmp_path / "checkpoint_000004") is None  # no trial.json at all

@@ -8,7 +8,8 @@ of trials, ``cpus_per_trial`` CPUs each (one torch thread per CPU). Tune keeps i
 ``<out>/ray/<name>`` (``RunConfig(storage_path=<out>/ray)``), so one folder holds the whole
 comparison; ``<name>`` is a hash of the comparison's setup and its trials. The same command run
 again after the driver died restores that experiment (``Tuner.restore(resume_errored=True)``):
-finished trials are not rerun, the others continue from their last checkpoint. Each finished
+finished trials are not rerun, the others continue from their newest complete checkpoint (also
+one that the dying driver had not recorded yet: ``_Reporter.stored_checkpoint``). Each finished
 trial's row goes to ``compare.json`` exactly as the local backend writes it. On a multi-node
 cluster ``--out`` must lie on storage that every node sees (Tune's rule for ``storage_path``)
 and every node needs the toolkit installed.
@@ -19,7 +20,8 @@ Trial (``trial``) reports through ``tune.report``:
 - at the end: ``eval/mean_return``, ``eval/success_rate`` (the local backend's deterministic
   evaluation), ``wm/change_rate``, ``time/wall_s`` (this attempt's wall time, training +
   evaluation), ``train_s`` (training time over all attempts, up to the checkpoint each resumed
-  from), ``resumed_from_step`` and ``row`` (the compare.json row).
+  from), ``resumed_from_step`` (the step of the checkpoint this attempt restored, 0 if none),
+  ``start_step`` (the restored agent's own step count) and ``row`` (the compare.json row).
 
 ``wm/change_rate``: the mean over the updates since the previous report (the previous value
 when there were none) of the THICK world model's change rate (the fraction of steps whose
@@ -56,6 +58,11 @@ import time
 from pathlib import Path
 
 KILL_ONCE_ENV = "THICK_TUNE_KILL_ONCE"
+
+
+class TrialsUnfinished(RuntimeError):
+    """Some trials failed more often than allowed or were interrupted (Ctrl-C); the others'
+    rows are in compare.json and the same command again resumes the unfinished ones."""
 INSTALL_HINT = "the ray backend needs Ray Tune: pip install thick-toolkit[ray]"
 
 
@@ -92,8 +99,8 @@ def run_trials(trials, setup: dict, out: Path, record, device: str = "auto", add
     ``setup`` (compare.py's env, steps, episodes, preset, overrides) and pass each finished
     trial's row to ``record``. Returns one dict per finished trial: its ``row``, its final Tune
     ``metrics`` (module docstring) and ``path`` (the trial's folder in Tune's storage). Raises
-    RuntimeError naming the trials that failed more than ``max_failures`` times (the others'
-    rows are recorded first)."""
+    ``TrialsUnfinished`` naming the trials that failed more than ``max_failures`` times or were
+    stopped (Ctrl-C), after the others' rows are recorded."""
     ray, tune = import_tune()
     if not isinstance(cpus_per_trial, int) or cpus_per_trial < 1:
         raise ValueError(f"--cpus-per-trial must be an integer of at least 1, got {cpus_per_trial!r}")
@@ -106,6 +113,7 @@ def run_trials(trials, setup: dict, out: Path, record, device: str = "auto", add
     name = experiment_name(setup, trials)
     kill_once = os.environ.get(KILL_ONCE_ENV)
     config = {**setup, "device": device, "cpus_per_trial": cpus_per_trial, "checkpoint_every": every,
+              "storage": str(storage / name),
               "kill_once": str(Path(kill_once).resolve()) if kill_once else None, "trial": tune.grid_search(specs)}
     started_here = not ray.is_initialized()
     if started_here:
@@ -125,19 +133,23 @@ def run_trials(trials, setup: dict, out: Path, record, device: str = "auto", add
                                               failure_config=tune.FailureConfig(max_failures=max_failures),
                                               checkpoint_config=tune.CheckpointConfig(num_to_keep=2)))
             grid = tuner.fit()
-        failed = []
+        failed, unfinished = [], []
         for result in grid:
             row = (result.metrics or {}).get("row")
             if result.error is None and row is not None:
                 record(row)
                 finished.append({"row": row, "path": result.path,
                                  "metrics": {k: v for k, v in result.metrics.items() if k != "row"}})
-            else:
+            elif result.error is not None:
                 spec = json.loads(result.config["trial"])
                 failed.append(f"{trial_name(spec)} ({type(result.error).__name__}: {result.error})")
-        if failed:
-            raise RuntimeError(f"{len(failed)} trial(s) failed after {max_failures} retries: {'; '.join(failed)}; "
-                               f"their logs are under {storage / name}; run the same command again to retry them")
+            else:  # stopped before its end (Ctrl-C)
+                unfinished.append(trial_name(json.loads(result.config["trial"])))
+        if failed or unfinished:
+            what = [f"{len(failed)} failed after {max_failures} retries: {'; '.join(failed)}"] if failed else []
+            what += [f"{len(unfinished)} stopped before the end: {', '.join(unfinished)}"] if unfinished else []
+            raise TrialsUnfinished(f"{' and '.join(what)}; logs under {storage / name}; the same command again "
+                                   f"resumes them from their last checkpoints")
     finally:
         if started_here:
             ray.shutdown()
@@ -153,22 +165,49 @@ class _Reporter:
         self.config, self.spec, self.work = config, spec, work
         self.start = time.perf_counter()
         self.prior_train_s = 0.0           # training time of earlier attempts, up to their checkpoint
-        self.resumed_from = 0
+        self.resumed_from = 0              # the step of the checkpoint this attempt restored
+        self.start_step = 0                # the agent's own step count when this attempt began
         self.change_rates: list[float] = []
         self.last_change_rate = math.nan
 
     def restore_into(self, folder: Path) -> dict | None:
-        """Copy the trial's last Tune checkpoint into ``folder``; its ``trial.json`` or None."""
+        """Copy the trial's newest checkpoint into ``folder``; its ``trial.json`` or None.
+
+        Newest: the one Tune hands back (``tune.get_checkpoint()``), or a newer complete one in
+        the trial's folder of the experiment: a driver killed just after a trial persisted a
+        checkpoint never recorded it, and the restored experiment would otherwise start that
+        trial from the one before (or from 0)."""
         from ray import tune
 
+        stored = self.stored_checkpoint()
         checkpoint = tune.get_checkpoint()
-        if checkpoint is None:
+        if stored is None and checkpoint is None:
             return None
-        with checkpoint.as_directory() as d:
-            shutil.copytree(d, folder, dirs_exist_ok=True)  # a copy: the stored checkpoint stays as it is
+        if stored is not None:
+            shutil.copytree(stored, folder, dirs_exist_ok=True)
+        else:
+            with checkpoint.as_directory() as d:
+                shutil.copytree(d, folder, dirs_exist_ok=True)  # a copy: the stored checkpoint stays as it is
         state = json.loads((folder / "trial.json").read_text())
         self.prior_train_s, self.resumed_from = float(state["train_s"]), int(state["step"])
         return state
+
+    def stored_checkpoint(self) -> Path | None:
+        """The complete checkpoint folder of this trial with the highest step in Tune's storage
+        (a local or shared path only), or None: complete = its ``trial.json`` lists every file
+        with its size, and they are all there."""
+        from ray import tune
+
+        storage = self.config.get("storage")
+        if not storage or not Path(storage).is_dir():
+            return None
+        trial_dir = Path(storage) / f"{trial_name(self.spec)}_{tune.get_context().get_trial_id()}"
+        best, best_step = None, -1
+        for folder in trial_dir.glob("checkpoint_*"):
+            state = _complete_state(folder)
+            if state is not None and state["step"] > best_step:
+                best, best_step = folder, state["step"]
+        return best
 
     def train_s(self) -> float:
         return self.prior_train_s + time.perf_counter() - self.start
@@ -188,7 +227,9 @@ class _Reporter:
         stage = self.work / f"stage-{step}"
         stage.mkdir(parents=True)
         fill(stage)
-        (stage / "trial.json").write_text(json.dumps({"step": int(step), "train_s": self.train_s(), **self.spec}))
+        files = {str(p.relative_to(stage)): p.stat().st_size for p in sorted(stage.rglob("*")) if p.is_file()}
+        (stage / "trial.json").write_text(json.dumps({"step": int(step), "train_s": self.train_s(), **self.spec,
+                                                      "files": files}))
         tune.report({"step": int(step), "wm/change_rate": self.change_rate(),
                      "time/wall_s": time.perf_counter() - self.start}, checkpoint=tune.Checkpoint.from_directory(stage))
         shutil.rmtree(stage, ignore_errors=True)  # Tune persisted its own copy during report
@@ -199,6 +240,17 @@ class _Reporter:
                 marker.parent.mkdir(parents=True, exist_ok=True)
                 marker.write_text(str(step))
                 os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _complete_state(folder: Path) -> dict | None:
+    """A checkpoint folder's ``trial.json`` if every file it lists is there at its size."""
+    try:
+        state = json.loads((folder / "trial.json").read_text())
+        files = state["files"]
+        ok = all((folder / name).is_file() and (folder / name).stat().st_size == size for name, size in files.items())
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    return state if ok else None
 
 
 def _track_callback(base, reporter: _Reporter, fill, **kwargs):
@@ -240,6 +292,7 @@ def _train_world_model(algo: str, seed: int, overrides: dict, config: dict, repo
                                   lambda: make_vec_env(env_id, n_envs=1, seed=seed, env_kwargs={"image_size": size}),
                                   config["device"])
     resumed = agent is not None
+    reporter.start_step = agent.num_timesteps if resumed else 0
     if agent is None:
         run.start({"algo": algo, "env_id": env_id, "preset": preset, "overrides": overrides, "seed": seed,
                    "steps": steps}, overwrite=True)
@@ -286,6 +339,7 @@ def _train_ppo(seed: int, config: dict, reporter: _Reporter):
     callback = _track_callback(Every, reporter, lambda m, stage: m.save(stage / "ppo.zip"),
                                save_freq=config["checkpoint_every"])
     resumed = reporter.resumed_from > 0
+    reporter.start_step = model.num_timesteps
     model.learn(max(steps - model.num_timesteps, 0), callback=callback, reset_num_timesteps=not resumed)
     return model, None
 
@@ -317,6 +371,6 @@ def trial(config: dict) -> None:
         tune.report({"eval/mean_return": result["mean_return"], "eval/success_rate": result["success_rate"],
                      "wm/change_rate": reporter.change_rate(), "time/wall_s": time.perf_counter() - reporter.start,
                      "train_s": train_s, "step": int(getattr(model, "num_timesteps", 0) or 0),
-                     "resumed_from_step": reporter.resumed_from, "row": row})
+                     "resumed_from_step": reporter.resumed_from, "start_step": reporter.start_step, "row": row})
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -52,6 +52,7 @@ def check_backend(args, backend: str) -> None:
 
 
 def run(args) -> int:
+    from thick_agents.ray_tune import TrialsUnfinished
     from thick_agents.compare import ALGOS, CPU_RECIPE, compare
 
     backend = args.backend or "local"
@@ -61,7 +62,7 @@ def run(args) -> int:
                     {**CPU_RECIPE, **parse_overrides(args.overrides)}, args.out, args.device, progress=not args.json,
                     backend=backend, address=args.address, cpus_per_trial=args.cpus_per_trial or 1,
                     zoo_logs=args.zoo_logs, zoo_conf=args.zoo_conf)
-    except ImportError as exc:  # --backend ray without the extra
+    except (ImportError, TrialsUnfinished) as exc:  # no ray extra; trials failed or stopped (rows kept)
         return fail("compare", exc)
     return report(args, r)
 

@@ -20,6 +20,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from thick_agents.commands.compare import check_backend, report
+    from thick_agents.ray_tune import TrialsUnfinished
     from thick_agents.sweep import read_sweep, run_sweep
 
     sweep = read_sweep(args.sweep_file)
@@ -30,6 +31,6 @@ def run(args) -> int:
         raise ValueError(f"{args.sweep_file}: address and cpus_per_trial need backend: ray")
     try:
         r = run_sweep(sweep, progress=not args.json)
-    except ImportError as exc:  # backend ray without the extra
+    except (ImportError, TrialsUnfinished) as exc:  # no ray extra; trials failed or stopped (rows kept)
         return fail("sweep", exc)
     return report(args, r)
