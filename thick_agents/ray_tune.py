@@ -58,12 +58,12 @@ import time
 from pathlib import Path
 
 KILL_ONCE_ENV = "THICK_TUNE_KILL_ONCE"
+INSTALL_HINT = "the ray backend needs Ray Tune: pip install thick-toolkit[ray]"
 
 
 class TrialsUnfinished(RuntimeError):
     """Some trials failed more often than allowed or were interrupted (Ctrl-C); the others'
     rows are in compare.json and the same command again resumes the unfinished ones."""
-INSTALL_HINT = "the ray backend needs Ray Tune: pip install thick-toolkit[ray]"
 
 
 def import_tune():
@@ -104,10 +104,9 @@ def run_trials(trials, setup: dict, out: Path, record, device: str = "auto", add
     ray, tune = import_tune()
     if not isinstance(cpus_per_trial, int) or cpus_per_trial < 1:
         raise ValueError(f"--cpus-per-trial must be an integer of at least 1, got {cpus_per_trial!r}")
-    steps = setup["steps"]
-    every = checkpoint_every or max(steps // 4, 1)
-    if every < 1:
-        raise ValueError(f"checkpoint_every must be at least 1, got {checkpoint_every!r}")
+    every = max(setup["steps"] // 4, 1) if checkpoint_every is None else checkpoint_every
+    if not isinstance(every, int) or isinstance(every, bool) or every < 1:
+        raise ValueError(f"checkpoint_every must be an integer of at least 1, got {checkpoint_every!r}")
     specs = [json.dumps({"algo": a, "seed": s, "overrides": p}, sort_keys=True) for a, s, p in trials]
     storage = (Path(out) / "ray").resolve()
     name = experiment_name(setup, trials)

@@ -35,7 +35,8 @@ def add_backend(p) -> None:
     """--backend, --address, --cpus-per-trial (``thick compare`` and ``thick sweep``)."""
     p.add_argument("--backend", choices=("local", "ray"), default=None,
                    help="local: one run after another in this process (thick compare's default); ray: every run one "
-                        "Ray Tune trial (needs pip install thick-toolkit[ray])")
+                        "Ray Tune trial (needs pip install thick-toolkit[ray]; thick sweep's default unless its file "
+                        "says backend: local)")
     p.add_argument("--address", default=None, metavar="ADDR",
                    help="--backend ray: join the running Ray cluster at ADDR (default: start Ray on this machine)")
     p.add_argument("--cpus-per-trial", type=count_arg, default=None, metavar="N",
