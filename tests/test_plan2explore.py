@@ -306,3 +306,24 @@ def test_collect_with_plan2explore_writes_a_dataset_and_resumes_the_agent(tmp_pa
     meta = json.loads((out / "dataset.json").read_text())
     finished = sum(len(e["image"]) - 1 for e in again.episodes)      # as the other explorers count them
     assert meta["env_id"] == "thick/Corridor-v0" and meta["steps"] == finished and meta["image_size"] == 32
+
+
+def test_coverage_counts_of_the_readme_table():
+    """The coverage benchmark's counts on a hand-made stream of steps."""
+    from thick_agents.benchmarks.coverage_bench import Coverage
+
+    cov = Coverage()
+    for reward, info, done in [(0.0, {"sequence": (1,)}, False), (0.0, {"sequence": (1,)}, False),
+                               (0.0, {"sequence": (1, 2)}, False), (10.0, {"sequence": (1, 2, 3)}, True),
+                               (0.0, {"sequence": (2,)}, False)]:
+        cov(reward, info, done)
+    assert (cov.presses, cov.rewarded, cov.steps) == (4, 1, 5)       # (1), (1,2), (1,2,3), then (2) after the reset
+    push = Coverage()
+    for d in (0.300, 0.305, 0.32, 0.28):
+        push(0.0, {"distance": d, "initial_distance": 0.3}, False)
+    assert push.moved == 2
+    door = Coverage()
+    for angle in (0.0, 0.4, 0.2):
+        door(angle, {"door_angle": angle}, False)
+    assert door.max_angle == 0.4 and door.rewarded == 2
+    assert set(door.row("thick/Door-v0", "x", 1.0)) >= {"max_door_angle", "rewarded_steps"}

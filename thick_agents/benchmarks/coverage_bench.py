@@ -1,0 +1,111 @@
+"""Exploration coverage: Plan2Explore against ``sticky-random`` at the same env-step budget.
+
+The README's table. Each explorer steps the task for ``steps`` env steps (Plan2Explore learning
+online from a fresh agent, ``cpu-small`` + ``overrides``; sticky-random with p = 0.8) and the
+counts come from each step's reward and ``info``:
+
+- every task: rewarded steps (reward > 0; on Door the reward is the opening angle, so any
+  opening counts);
+- PinPad: pad presses (a new pad appended to ``info["sequence"]``);
+- Pusher: steps with the puck moved, i.e. its goal distance more than 1 cm off the initial one;
+- Door: the largest door angle reached (radians; 1.0 is success).
+
+Run: ``python -m thick_agents.benchmarks.coverage_bench 10000 [TASK ...] [--set k=v ...]``;
+prints one JSON object (``rows``: one per task and explorer).
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+TASKS = ("thick/PinPadThree-v0", "thick/Pusher-Sparse-v0", "thick/Door-v0")
+
+
+class Coverage:
+    """Counts over a stream of ``(reward, info, episode_done)`` steps (module docstring)."""
+
+    def __init__(self):
+        self.steps = self.rewarded = self.presses = self.moved = 0
+        self.max_angle = 0.0
+        self._sequence: tuple = ()
+
+    def __call__(self, reward: float, info: dict, done: bool) -> None:
+        self.steps += 1
+        self.rewarded += int(reward > 0)
+        sequence = tuple(info.get("sequence", ()))
+        self.presses += int(len(sequence) == len(self._sequence) + 1)
+        self._sequence = () if done else sequence
+        if "initial_distance" in info:
+            self.moved += int(abs(info["distance"] - info["initial_distance"]) > 0.01)
+        if "door_angle" in info:
+            self.max_angle = max(self.max_angle, float(info["door_angle"]))
+
+    def row(self, task: str, explorer: str, seconds: float) -> dict:
+        out = {"task": task, "explorer": explorer, "steps": self.steps, "rewarded_steps": self.rewarded,
+               "seconds": round(seconds, 1)}
+        if "PinPad" in task:
+            out["pad_presses"] = self.presses
+        if "Pusher" in task:
+            out["puck_moved_steps"] = self.moved
+        if "Door" in task:
+            out["max_door_angle"] = round(self.max_angle, 4)
+        return out
+
+
+def sticky_random(task: str, steps: int, seed: int = 0, image_size: int = 32) -> Coverage:
+    import gymnasium as gym
+
+    import thick_envs  # noqa: F401
+    from thick_agents.data.datasets import StickyRandomPolicy
+
+    env = gym.make(task, image_size=image_size)
+    policy, cov = StickyRandomPolicy(0.8, seed), Coverage()
+    env.action_space.seed(seed)
+    obs, _ = env.reset(seed=seed)
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = env.step(policy(obs, env))
+        cov(float(reward), info, terminated or truncated)
+        if terminated or truncated:
+            obs, _ = env.reset()
+    env.close()
+    return cov
+
+
+def plan2explore(task: str, steps: int, seed: int = 0, overrides: dict | None = None) -> Coverage:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from thick_agents.algorithms.plan2explore import Plan2Explore
+
+    cov = Coverage()
+
+    class Count(BaseCallback):
+        def _on_step(self) -> bool:
+            for reward, info, done in zip(self.locals["rewards"], self.locals["infos"], self.locals["dones"]):
+                cov(float(reward), info, bool(done))
+            return True
+
+    agent = Plan2Explore(task, preset="cpu-small", seed=seed, device="cpu", **(overrides or {}))
+    agent.learn(steps, callback=Count())
+    return cov
+
+
+def main(argv: list[str] | None = None) -> dict:
+    from thick_agents.config import parse_overrides
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    steps = int(args.pop(0)) if args else 10_000
+    sets = [args[i + 1] for i, a in enumerate(args) if a == "--set"]
+    tasks = [a for i, a in enumerate(args) if a != "--set" and (i == 0 or args[i - 1] != "--set")] or list(TASKS)
+    overrides = parse_overrides(sets)
+    rows = []
+    for task in tasks:
+        for name, run in (("sticky-random", lambda t: sticky_random(t, steps)),
+                          ("plan2explore", lambda t: plan2explore(t, steps, overrides=overrides))):
+            start = time.time()
+            rows.append(run(task).row(task, name, time.time() - start))
+    return {"benchmark": "coverage", "steps": steps, "overrides": overrides, "rows": rows}
+
+
+if __name__ == "__main__":
+    print(json.dumps(main()))
