@@ -100,7 +100,8 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
     settings = {"algo": algo, "env_id": env_id, "preset": preset, "overrides": overrides or {}, "seed": seed,
                 "steps": steps}
     if dataset is not None:
-        _check_online_dataset(dataset, env_id, logdir)
+        if not resume:            # a resumed run's replay/ holds the dataset already
+            _check_online_dataset(dataset, env_id, logdir)
         settings["dataset"] = str(dataset)
     manifest = run.read_manifest() if resume else None
     agent = checkpoint = None
