@@ -110,7 +110,7 @@ def play_tasks(out: str | Path = "runs/demo", env_ids=None, seed: int = 0, frame
         table.add_row(e["id"], str(e["length"]), f"{e['return']:+.2f}", str(e["success"]), f"{e['steps_per_s']:.0f}")
     console = console or Console()
     console.print(table)
-    console.print(f"contact sheet: {sheet}\nstep rates:    {table_path}")
+    console.print(f"contact sheet: {sheet}\nstep rates:    {table_path}", soft_wrap=True)  # paths unbroken
     return {"contact_sheet": str(sheet), "table": str(table_path), "episodes": summary}
 
 
@@ -164,5 +164,5 @@ def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int =
     console.print(f"outputs in {out}/:\n  agent checkpoint  {run['model']}\n  learning curve    {run['learning_curve']}"
                   f"\n  contexts figure   {contexts['contexts_png']} (Table-2 score {contexts['table2_pct']:.0f} % of "
                   f"key pickups, chance {contexts['chance_pct']:.0f} %)\n  world model       {wm_path}\n  summary           {out / 'demo.json'}"
-                  f"\n  TensorBoard       tensorboard --logdir {out}")
+                  f"\n  TensorBoard       tensorboard --logdir {out}", soft_wrap=True)  # paths stay copyable
     return result
