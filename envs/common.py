@@ -24,6 +24,11 @@ def set_headless_rendering_default() -> None:
         os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 
+class MissingExtra(ImportError):
+    """An optional dependency is not installed; the message names the extra that installs it.
+    The command line reports it in one line (a plain ImportError, a bug, keeps its traceback)."""
+
+
 def require(module: str, extra: str) -> ModuleType:
     """Import an optional dependency or say which extra installs it.
 
@@ -33,7 +38,7 @@ def require(module: str, extra: str) -> ModuleType:
     try:
         return importlib.import_module(module)
     except ImportError as exc:  # ModuleNotFoundError included
-        raise ImportError(
+        raise MissingExtra(
             f"This environment needs the optional dependency '{module}', which could not be "
             f"imported ({exc}). Install it with:  pip install 'thick-toolkit[{extra}]'  "
             f"(or `make install` in a checkout)."

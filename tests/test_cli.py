@@ -85,3 +85,20 @@ def test_config_show_prints_the_resolved_preset(capsys):
     assert shown == load_preset("minihack", lr=3e-4).to_dict() and shown["lr"] == 3e-4
     assert main(["config", "show", "nope"]) == 2
     assert "available presets" in capsys.readouterr().err
+
+
+def test_a_missing_optional_extra_is_one_line_naming_it(tmp_path, capsys, monkeypatch):
+    """A missing extra (here minari, hidden from the import system) ends the command with one
+    line that says what to install, exit code 2, no traceback; a plain ImportError stays a bug."""
+    import sys
+
+    from thick_agents.commands.common import USER_ERRORS
+    from thick_envs.common import MissingExtra
+
+    monkeypatch.setitem(sys.modules, "minari", None)          # `import minari` now raises ImportError
+    code = main(["collect", "--env", "thick/Corridor-v0", "--steps", "20", "--format", "minari",
+                 "--out", str(tmp_path / "d")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "thick-toolkit[minari]" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert MissingExtra in USER_ERRORS and ImportError not in USER_ERRORS

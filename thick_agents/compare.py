@@ -53,6 +53,9 @@ CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_targe
                   prefill=200, seq_len=16)
 WORLD_MODEL_ALGOS = algo_names("dreamer")
 ALGOS = (*WORLD_MODEL_ALGOS, "ppo", "random")
+# Without --algo: the paper's comparison (THICK Dreamer vs its flat baseline) and the two references;
+# director and plan2explore (an explorer: it ignores the task reward) run when named.
+DEFAULT_ALGOS = ("thick-dreamer", "dreamer", "ppo", "random")
 EVAL_SEED = 10_000
 PPO_KWARGS = dict(n_steps=128, batch_size=64)  # SB3's defaults otherwise (module docstring)
 
@@ -232,7 +235,7 @@ def plot_comparison(summary: list[dict], out: Path, title: str) -> Path:
     return out
 
 
-def compare(env_id: str = "thick/Corridor-v0", algos=ALGOS, steps: int = 800, seeds=(0, 1, 2),
+def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int = 800, seeds=(0, 1, 2),
             episodes: int = 20, preset: str = "cpu-small", overrides: dict | None = None, out: str = "runs/compare",
             device: str = "auto", progress: bool = True, grid: list[dict] | None = None, backend: str = "local",
             address: str | None = None, cpus_per_trial: int = 1, checkpoint_every: int | None = None,

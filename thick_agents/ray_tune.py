@@ -44,6 +44,8 @@ every trial that trains kills its own worker (SIGKILL) right after its first che
 """
 from __future__ import annotations
 
+from thick_envs.common import MissingExtra
+
 import contextlib
 import hashlib
 import json
@@ -72,7 +74,7 @@ def import_tune():
         import ray
         from ray import tune
     except ImportError as exc:
-        raise ImportError(f"{INSTALL_HINT} ({exc})") from exc
+        raise MissingExtra(f"{INSTALL_HINT} ({exc})") from exc
     return ray, tune
 
 

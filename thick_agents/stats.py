@@ -23,6 +23,8 @@ says whether it imports, and the functions raise an ImportError naming the extra
 """
 from __future__ import annotations
 
+from thick_envs.common import MissingExtra
+
 import warnings
 from collections.abc import Mapping, Sequence
 
@@ -42,7 +44,7 @@ def _rliable():
     try:
         from rliable import library, metrics
     except ImportError as e:
-        raise ImportError(f"{INSTALL_HINT} ({e})") from e
+        raise MissingExtra(f"{INSTALL_HINT} ({e})") from e
     return library, metrics
 
 

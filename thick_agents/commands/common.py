@@ -6,8 +6,11 @@ import argparse
 import json
 import sys
 
-# Errors that are the user's to fix (bad id, preset, field, file): one line, exit code 2.
-USER_ERRORS = (KeyError, TypeError, ValueError, FileNotFoundError)
+from thick_envs.common import MissingExtra
+
+# Errors that are the user's to fix (bad id, preset, field, file; a missing optional extra, whose
+# message names it): one line, exit code 2.
+USER_ERRORS = (KeyError, TypeError, ValueError, FileNotFoundError, MissingExtra)
 
 
 class Parser(argparse.ArgumentParser):

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 
+from thick_envs.common import MissingExtra
 from thick_agents.commands.common import add_device, add_overrides, add_preset, count_arg, fail
 from thick_agents.config import parse_overrides
 
@@ -12,7 +13,8 @@ def register(sub) -> None:
     cp = sub.add_parser("compare", help="THICK Dreamer vs DreamerV2 vs SB3 PPO (vs random), same env-step budget")
     cp.add_argument("--env", default="thick/Corridor-v0", metavar="ID")
     cp.add_argument("--algo", action="append", dest="algos", metavar="ALGO",
-                    help="thick-dreamer, dreamer, ppo, random (repeatable; default: all four), or zoo:ppo (SB3 PPO "
+                    help="thick-dreamer, dreamer, director, plan2explore, ppo, random (repeatable; default: "
+                         "thick-dreamer, dreamer, ppo and random), or zoo:ppo (SB3 PPO "
                          "trained by rl-zoo3 from thick_agents/zoo/ppo.yml; needs pip install thick-toolkit[zoo])")
     cp.add_argument("--steps", type=count_arg, default=800, help="env steps per run (default 800)")
     cp.add_argument("--seeds", type=count_arg, default=3, help="seeds 0..K-1 per algorithm (default 3)")
@@ -54,16 +56,16 @@ def check_backend(args, backend: str) -> None:
 
 def run(args) -> int:
     from thick_agents.ray_tune import TrialsUnfinished
-    from thick_agents.compare import ALGOS, CPU_RECIPE, compare
+    from thick_agents.compare import CPU_RECIPE, DEFAULT_ALGOS, compare
 
     backend = args.backend or "local"
     check_backend(args, backend)
     try:
-        r = compare(args.env, args.algos or ALGOS, args.steps, tuple(range(args.seeds)), args.episodes, args.preset,
+        r = compare(args.env, args.algos or DEFAULT_ALGOS, args.steps, tuple(range(args.seeds)), args.episodes, args.preset,
                     {**CPU_RECIPE, **parse_overrides(args.overrides)}, args.out, args.device, progress=not args.json,
                     backend=backend, address=args.address, cpus_per_trial=args.cpus_per_trial or 1,
                     zoo_logs=args.zoo_logs, zoo_conf=args.zoo_conf)
-    except (ImportError, TrialsUnfinished) as exc:  # no ray extra; trials failed or stopped (rows kept)
+    except (MissingExtra, TrialsUnfinished) as exc:  # no ray extra; trials failed or stopped (rows kept)
         return fail("compare", exc)
     return report(args, r)
 

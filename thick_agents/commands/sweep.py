@@ -2,6 +2,7 @@
 Tune trial; the rows land in ``<out>/compare.json`` as ``thick compare`` writes them."""
 from __future__ import annotations
 
+from thick_envs.common import MissingExtra
 from thick_agents.commands.common import fail
 
 
@@ -31,6 +32,6 @@ def run(args) -> int:
         raise ValueError(f"{args.sweep_file}: address and cpus_per_trial need backend: ray")
     try:
         r = run_sweep(sweep, progress=not args.json)
-    except (ImportError, TrialsUnfinished) as exc:  # no ray extra; trials failed or stopped (rows kept)
+    except (MissingExtra, TrialsUnfinished) as exc:  # no ray extra; trials failed or stopped (rows kept)
         return fail("sweep", exc)
     return report(args, r)

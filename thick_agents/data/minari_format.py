@@ -37,6 +37,8 @@ trains on the exact pixels. ``infos`` hold ``success`` and, where the env report
 """
 from __future__ import annotations
 
+from thick_envs.common import MissingExtra
+
 import contextlib
 import json
 import os
@@ -65,7 +67,7 @@ def require_minari():
         import h5py  # noqa: F401  Minari's default storage
         import minari
     except ImportError as exc:
-        raise ImportError(f"{INSTALL_HINT} ({exc})") from exc
+        raise MissingExtra(f"{INSTALL_HINT} ({exc})") from exc
     return minari
 
 

@@ -23,6 +23,8 @@ refuses those, saying so.
 """
 from __future__ import annotations
 
+from thick_envs.common import MissingExtra
+
 import subprocess
 import sys
 from pathlib import Path
@@ -54,7 +56,7 @@ def require() -> None:
     try:
         import rl_zoo3  # noqa: F401
     except ImportError as e:
-        raise ImportError(f"{INSTALL_HINT} ({e})") from e
+        raise MissingExtra(f"{INSTALL_HINT} ({e})") from e
 
 
 def _yaml_loader():
