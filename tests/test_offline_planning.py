@@ -93,9 +93,13 @@ def test_offline_errors_say_what_is_wrong(tmp_path, dataset, capsys):
     assert main(["train", "--algo", "planet", "--env", ENV, "--dataset", str(wrong), "--updates", "1",
                  "--logdir", str(tmp_path / "b"), "--quiet"]) == 2
     assert "image_size" in capsys.readouterr().err
-    assert main(["train", "--algo", "dreamer", "--env", ENV, "--dataset", str(dataset), "--updates", "1",
-                 "--logdir", str(tmp_path / "c"), "--quiet"]) == 2
-    assert "planet" in capsys.readouterr().err
+    # an online agent with --dataset starts its replay with it (issue 10 item 2): checked before any step
+    assert main(["train", "--algo", "dreamer", "--env", "thick/PinPadThree-v0", "--dataset", str(dataset),
+                 "--steps", "10", "--logdir", str(tmp_path / "c"), "--quiet"]) == 2
+    assert "collected on thick/Corridor-v0" in capsys.readouterr().err
+    assert main(["train", "--algo", "dreamer", "--env", ENV, "--dataset", str(wrong), "--steps", "10",
+                 "--logdir", str(tmp_path / "d"), "--quiet"]) == 2
+    assert "48 px" in capsys.readouterr().err
 
 
 def test_planet_trained_offline_beats_random_zero_shot(dataset):
