@@ -31,7 +31,7 @@ pytestmark = pytest.mark.timeout(600)  # Ray on a busy 2-core box: generous
 def local_ray():
     import ray
 
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)  # never a leftover cluster
     yield ray
     ray.shutdown()
 

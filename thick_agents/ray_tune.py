@@ -118,7 +118,9 @@ def run_trials(trials, setup: dict, out: Path, record, device: str = "auto", add
               "kill_once": str(Path(kill_once).resolve()) if kill_once else None, "trial": tune.grid_search(specs)}
     started_here = not ray.is_initialized()
     if started_here:
-        ray.init(address=address, include_dashboard=False, log_to_driver=progress)
+        # no --address: a fresh local instance ("local"), never one that `ray start` left behind (Ray's
+        # own default would join that, or fail on a stale record of it); --address auto joins one
+        ray.init(address=address or "local", include_dashboard=False, log_to_driver=progress)
     finished: list[dict] = []
     try:
         trainable = tune.with_resources(trial, {"cpu": cpus_per_trial})
