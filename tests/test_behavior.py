@@ -69,11 +69,16 @@ def test_trunc_normal_moments():
 
 
 def test_config():
-    cfg = BehaviorConfig.from_thick(load_preset("minihack"))
+    cfg = load_preset("minihack").behavior
+    assert isinstance(cfg, BehaviorConfig)
     assert (cfg.imag_horizon, cfg.value_balance, cfg.lambda_, cfg.discount) == (15, 0.9, 0.95, 0.99)
     assert (cfg.lh_critic_layers, cfg.lh_critic_units, cfg.lh_critic_lr) == (4, 400, 2e-4)
-    assert (cfg.slow_target_update, cfg.actor_grad, cfg.max_delta) == (100, "auto", 50.0)
-    assert BehaviorConfig.from_thick(load_preset("minihack"), imag_horizon=5).imag_horizon == 5
+    assert (cfg.slow_target_update, cfg.actor_grad) == (100, "auto")
+    assert load_preset("minihack", imag_horizon=5).behavior.imag_horizon == 5
+    wm = ThickWorldModel(load_preset("cpu-small", seq_len=20), action_dim=3)
+    ac = ActorCritic.for_world_model(wm, imag_horizon=4)
+    # the behaviour section with the overrides; Δτ̂ clamped to the replay window; shared optimiser settings
+    assert (ac.cfg.imag_horizon, ac.max_delta, ac.optim) == (4, 20.0, wm.cfg.optim)
     assert BehaviorConfig.from_dict({"actor_ent": 1e-3}).actor_ent == 1e-3
     with pytest.raises(TypeError, match="actor_ent"):
         BehaviorConfig.from_dict({"actor_entropy": 1e-3})
@@ -209,7 +214,7 @@ def test_long_value_matches_eq19_with_constant_critic():
     with torch.no_grad():
         A = onehot_st(wm.high_level.prior_logits(c, z).unsqueeze(-2), True).squeeze(-2)
         out = abstract_predict(wm, c, z, A, sample=False)
-    dt = out["delta"].clamp(1, ac.cfg.max_delta)
+    dt = out["delta"].clamp(1, ac.max_delta)
     ref = out["reward_gamma"] + 0.99 ** dt * (out["reward"] + 0.99 * out["discount"] * 2.0)
     torch.testing.assert_close(v_long, ref.reshape(N, H))
 
@@ -262,5 +267,5 @@ def test_long_critic_input_is_validated_and_old_saves_keep_theirs():
     with pytest.raises(ValueError, match="long_critic_input"):
         BehaviorConfig.from_dict(long_critic_input="fine")
     assert load_preset("cpu-small").long_critic_input == "coarse_prior"
-    old = {k: v for k, v in load_preset("cpu-small").to_dict().items() if k != "long_critic_input"}
+    old = {k: v for k, v in load_preset("cpu-small").to_flat_dict().items() if k != "long_critic_input"}
     assert config_from_saved(old).long_critic_input == "precise"   # a model saved before the field existed

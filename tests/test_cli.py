@@ -82,7 +82,7 @@ def test_config_show_prints_the_resolved_preset(capsys):
 
     assert main(["config", "show", "minihack", "--set", "lr=3e-4"]) == 0
     shown = yaml.safe_load(capsys.readouterr().out)
-    assert shown == load_preset("minihack", lr=3e-4).to_dict() and shown["lr"] == 3e-4
+    assert shown == load_preset("minihack", lr=3e-4).to_dict() and shown["world_model"]["lr"] == 3e-4
     assert main(["config", "show", "nope"]) == 2
     assert "available presets" in capsys.readouterr().err
 

@@ -146,7 +146,7 @@ def test_set_planner_changes_the_one_config_and_a_save_keeps_it(thick_planet, tm
     thick_planet.set_planner(replan_inhibit=before + 2)
     try:
         assert thick_planet.cfg is thick_planet.policy.cfg and thick_planet.cfg.replan_inhibit == before + 2
-        assert thick_planet.policy.config["replan_inhibit"] == before + 2
+        assert thick_planet.policy.config["planner"]["replan_inhibit"] == before + 2
         thick_planet.save(tmp_path / "agent.zip")
         loaded = type(thick_planet).load(tmp_path / "agent.zip")
         assert loaded.cfg.replan_inhibit == before + 2 and loaded.policy.planner.inhibit == before + 2

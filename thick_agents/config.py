@@ -1,255 +1,481 @@
-"""Hyper-parameter presets (Table 1 + DreamerV2 defaults) as one flat dataclass.
+"""Hyper-parameters: one nested config, one dataclass per component (the model: dreamerv3's
+``configs.yaml`` sections, CleanRL's ``Args``).
 
-Presets are YAML files in ``thick_agents/presets/``; ``load_preset(name, **overrides)``
-reads one and overrides any field by keyword::
+``ThickConfig`` holds the sections
 
-    cfg = load_preset("cpu-small", sparsity_scale=5.0)
+========================  ============================================================
+``data``                  image size, replay windows, replay capacity
+``world_model``           C-RSSM, heads, Eq. 9's scales, the world model's optimiser
+``high_level``            the high-level model (Eqs. 12-18) and its loss scales
+``optim``                 what every Adam optimiser here shares (eps, weight decay, clip)
+``behavior``              actor-critic and the long-horizon critic (Eqs. 19-21)
+``planner``               CEM (Eq. 23), MCTS (Eq. 22), subgoal bonus (Eq. 24)
+``loop``                  the agent loop (Alg. 3): prefill, update cadence
+``plan2explore``          Plan2Explore's ensemble and rewards (Sekar et al. 2020)
+``director``              Director's manager, worker and goal autoencoder (Hafner et al. 2022)
+========================  ============================================================
 
-An unknown preset or field raises a ``KeyError``/``TypeError`` that lists the valid ones.
+Each field has its default (Table 1's MiniHack column and DreamerV2's defaults where Table 1 is
+silent) and a one-line doc (``field_docs()``, ``thick config show --docs``). Presets
+(``thick_agents/presets/*.yaml``) are overlays: they hold only the fields that differ from these
+defaults, nested by section.
+
+Every field name is unique across the sections, so a field can be named flat or dotted,
+wherever a field is named::
+
+    cfg = load_preset("cpu-small", sparsity_scale=5.0)          # flat (the keyword contract)
+    cfg = load_preset("cpu-small", **{"world_model.sparsity_scale": 5.0})   # dotted
+    cfg.world_model.sparsity_scale                                # the section (what code reads)
+    cfg.sparsity_scale                                            # flat read, for scripts
+
+``--set key=value`` takes either form. Validation runs in each section's ``__post_init__``, so
+``ThickConfig(...)``, ``replace`` and ``load_preset`` all check types, ranges and choices; an
+unknown key raises a ``TypeError`` naming the valid keys closest to it.
 """
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, fields
+import difflib
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import yaml
 
 PRESET_DIR = Path(__file__).with_name("presets")
 
 
-@dataclass
-class ThickConfig:
-    """All hyper-parameters of the THICK world model (and of the behaviour parts, for later)."""
-
-    name: str = "custom"
-    # --- data ------------------------------------------------------------------------
-    image_size: int = 64
-    batch_size: int = 16
-    seq_len: int = 50
-    prioritize_ends: bool = False
-    # --- low level: C-RSSM ------------------------------------------------------------
-    use_context: bool = True          # False: flat DreamerV2 RSSM (no c, no coarse heads)
-    context_dim: int = 16             # dim c_t
-    deter_dim: int = 256              # dim h_t
-    stoch_categoricals: int = 32      # z_t: n_cat x n_cls
-    stoch_classes: int = 32
-    hidden_dim: int = 256             # RSSM MLP features per layer
-    gate_noise: float = 0.1           # std of the Gaussian before ReTanh
-    gate_noise_always: bool = True    # noise in training, imagination and acting (release:
-                                      # ctxt_always_sample); False: only while training
-    gate_layers: int = 0              # hidden layers inside g^p and g^g (0 = one linear layer)
-    gate_input: str = "embedding"     # cell input: "embedding" shared with the GRU (release) or "raw" [a, z]
-    gate_grad: str = "exact"          # "exact" ReTanh gradient (paper) or "surrogate": shut gates get
-                                      # tanh's gradient and can reopen (beyond the paper)
-    coarse_prior_layers: int = 3      # p^c depth: release 3 x hidden -> deter, skip z_{t-1}; 0: 1 x hidden
-    cnn_depth: int = 48
-    head_layers: int = 4              # reward / discount heads (DreamerV2: 4 x 400)
-    head_units: int = 400
-    predict_discount: bool = True     # discount head (only where episodes terminate)
-    sparsity_scale: float | str = 10.0  # beta^sparse, or "auto": set online by target_change_rate
-    sparsity_convention: str = "release"  # "release": (beta + 1) / C per unit-step (the authors' mean
-                                      # over units, counted twice); "eq30": beta per unit-step (Eq. 30)
-    target_change_rate: float = 0.1   # sparsity_scale auto: fraction of steps with a context change
-    sparsity_lr: float = 0.003        # sparsity_scale auto: step size on log beta per update
-    sparsity_init: float = 1.0        # sparsity_scale auto: beta+ and beta- at the start (beta = beta+ - beta- = 0)
-    pred_scale: float = 1.0           # beta^pred
-    kl_scale: float = 1.0             # beta^KL
-    kl_balance: float = 0.8           # beta^bal
-    kl_free: float = 0.0              # DreamerV2 free nats (free_avg)
-    image_scale: float = 1.0          # per-head scales inside L^pred (DreamerV2 loss_scales)
-    reward_scale: float = 1.0
-    discount_scale: float = 1.0
-    lr: float = 1e-4
-    adam_eps: float = 1e-5
-    weight_decay: float = 1e-6
-    decoupled_weight_decay: bool = True  # release: every weight x (1 - wd) per step; False: AdamW's lr * wd
-    reward_transform: str = "tanh"    # targets of the reward heads: "tanh" (release clip_rewards) or "identity"
-    grad_clip: float = 100.0
-    # --- high level ---------------------------------------------------------------
-    hl_actions: int = 5               # number of one-hot high-level actions A_t
-    hl_ap_layers: int = 3             # Q_theta & P_theta layers x features
-    hl_ap_units: int = 200
-    hl_f_layers: int = 5              # F_theta layers x features
-    hl_f_units: int = 1024
-    use_terminations: bool = False    # d_t in the segmentation (Eq. 10)
-    alpha_action: float = 1.0
-    alpha_state: float = 1.0
-    alpha_time: float = 1.0
-    alpha_reward: float = 1.0
-    alpha_kl: float = 1.0
-    hl_kl_balance: float = 0.8        # alpha^bal
-    hl_lr: float = 1e-4
-    discount: float = 0.99            # gamma
-    # --- behaviour (used by THICK Dreamer / THICK PlaNet) --------------------------------
-    imag_horizon: int = 15
-    value_balance: float = 0.9        # psi
-    lambda_: float = 0.95
-    lh_critic_layers: int = 4
-    lh_critic_units: int = 400
-    lh_critic_lr: float = 2e-4
-    actor_lr: float = 8e-5            # DreamerV2 defaults (configs.yaml) where Table 1 is silent
-    critic_lr: float = 2e-4
-    actor_layers: int = 4             # actor and critic v_xi: 4 x 400 ELU MLPs
-    actor_units: int = 400
-    critic_layers: int = 4
-    critic_units: int = 400
-    actor_dist: str = "auto"          # onehot (discrete) / trunc_normal (continuous)
-    actor_min_std: float = 0.1
-    actor_ent: float = 2e-3           # entropy scale
-    actor_grad: str = "auto"          # reinforce (discrete) / dynamics backprop (continuous)
-    actor_grad_mix: float = 0.1
-    actor_target: str = "lambda"      # the actor maximises V^lambda (as the authors' code)
-    slow_target_update: int = 100     # slow critics copied every 100 updates
-    slow_target_fraction: float = 1.0
-    abstract_sample: bool = True      # Alg. 1 samples (False: modes)
-    long_critic_input: str = "coarse_prior"  # v_chi trained on [c, z^c ~ p^c] (release; the paper is silent),
-                                      # the input it is evaluated on in Eq. 19; "precise": [c, z]
-    # --- agent loop (Alg. 3) ---------------------------------------------------------
-    train_every: int = 5              # env steps between updates (Suppl. B: 5 for all agents)
-    train_steps: int = 1              # updates each time
-    prefill: int = 5000               # random-policy env steps before the first update
-    replay_capacity: int = 2_000_000  # env steps kept
-    cem_horizon: int = 12             # PlaNet's CEM (Table 1 / Hafner et al. 2019)
-    cem_candidates: int = 1000
-    cem_top_k: int = 100
-    cem_iterations: int = 10
-    cem_continuation: bool = False    # weight imagined rewards by the predicted P(no termination so far)
-    replan_inhibit: int = 3           # I: steps without high-level replanning after a new subgoal
-    expl_noise: float = 0.3           # PlaNet's exploration while learning online: Gaussian std
-                                      # (continuous) / random-action probability (discrete)
-    long_horizon_scale: float = 0.025  # kappa
-    subgoal_similarity: str = "probs"  # Eq. 24's sim: "probs" per-categorical cosine of probabilities,
-                                      # averaged (release); "log_probs" cosine of flattened log-softmax
-    mcts_simulations: int = 100
-    mcts_discount: float = 0.997
-    # --- Plan2Explore (DreamerV2's expl.py / configs.yaml defaults) ------------------------
-    disag_models: int = 10            # ensemble of one-step predictors; their disagreement is the reward
-    disag_target: str = "stoch"       # what they predict: z_{t+1} ("stoch"), h_{t+1} ("deter"), s_{t+1} ("feat")
-    disag_layers: int = 4             # each an ELU MLP (DreamerV2 expl_head: 4 x 400, MSE)
-    disag_units: int = 400
-    disag_lr: float = 3e-4            # DreamerV2 expl_opt (Adam, eps 1e-5, clip 100, wd 1e-6)
-    disag_action_cond: bool = True    # the predictors read [s_t, a_t] (False: s_t only)
-    disag_offset: int = 1             # predict the target this many steps ahead
-    disag_log: bool = False           # reward log(disagreement)
-    disag_stat: str = "std"           # across members: "std" (DreamerV2's code) or "var" (Sekar et al. 2020)
-    expl_intr_scale: float = 1.0      # reward = intr_scale * disagreement + extr_scale * reward head
-    expl_extr_scale: float = 0.0
-    # --- Director (Hafner et al. 2022; danijar/director configs.yaml, keys named per line) ---
-    skill_duration: int = 8           # K: a new manager goal every K steps (env_/train_skill_duration)
-    skill_categoricals: int = 8       # the manager's skill code: 8 categoricals ... (skill_shape [8, 8])
-    skill_classes: int = 8            # ... of 8 classes
-    director_horizon: int = 16        # imagination horizon of manager + worker (imag_horizon), a multiple of K
-    manager_extr_weight: float = 1.0  # manager_rews.extr
-    manager_expl_weight: float = 0.1  # manager_rews.expl (the goal autoencoder's reconstruction error)
-    goal_vae_layers: int = 4          # goal encoder / decoder MLPs (goal_encoder, goal_decoder: 4 x 512)
-    goal_vae_units: int = 512
-    goal_vae_lr: float = 1e-4         # encdec_opt.lr
-    goal_kl_target: float = 10.0      # encdec_kl: the KL scale adapts (x or / 1.1 per update, in [1e-5, 1]) to this KL
-
-    def __post_init__(self) -> None:
-        _validate(self)
-
-    @property
-    def adaptive_sparsity(self) -> bool:
-        """True when beta^sparse is set online (``sparsity_scale: auto``)."""
-        return self.sparsity_scale == "auto"
-
-    def replace(self, **overrides: Any) -> "ThickConfig":
-        """A copy with some fields changed (unknown names raise TypeError)."""
-        _check_keys(overrides, "override")
-        return dataclasses.replace(self, **overrides)
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-
-_CHOICES = {"image_size": (32, 64), "gate_input": ("embedding", "raw"),
-            "gate_grad": ("exact", "surrogate"), "sparsity_convention": ("release", "eq30"),
-            "reward_transform": ("tanh", "identity"), "subgoal_similarity": ("probs", "log_probs"),
-            "disag_target": ("stoch", "deter", "feat"), "disag_stat": ("std", "var"),
-            "long_critic_input": ("coarse_prior", "precise")}
+def _f(default: Any, doc: str, *, minimum: float | None = None, unit: bool = False, positive: bool = False,
+       choices: tuple | None = None):
+    """A config field: its default, its one-line doc and its constraints. Integers are >= 0
+    unless ``minimum`` says otherwise, numbers >= 0; ``unit``: in [0, 1]; ``positive``: > 0."""
+    return field(default=default, metadata={"doc": doc, "minimum": minimum, "unit": unit, "positive": positive,
+                                            "choices": choices})
 
 
 _TYPES = {"int": (int,), "float": (float, int), "bool": (bool,), "str": (str,), "float | str": (float, int, str)}
 _TYPE_WORDS = {"int": "an integer", "float": "a number", "bool": "true or false", "str": "a string",
                "float | str": "a number or a string"}
-# Integer fields that count something and so must be >= 1; the other integers must be >= 0.
-_COUNTS = ("image_size", "batch_size", "seq_len", "context_dim", "deter_dim", "stoch_categoricals", "stoch_classes",
-           "hidden_dim", "cnn_depth", "head_units", "hl_actions", "hl_ap_units", "hl_f_units", "imag_horizon",
-           "lh_critic_units", "actor_units", "critic_units", "slow_target_update", "train_every", "train_steps",
-           "replay_capacity", "cem_horizon", "cem_candidates", "cem_top_k", "cem_iterations", "mcts_simulations",
-           "disag_models", "disag_units", "disag_offset",
-           "skill_duration", "skill_categoricals", "skill_classes", "director_horizon", "goal_vae_units")
-_UNIT_INTERVAL = ("kl_balance", "hl_kl_balance", "value_balance", "lambda_", "discount", "mcts_discount",
-                  "slow_target_fraction", "actor_grad_mix", "expl_noise")
 
 
-def _check_types(cfg: "ThickConfig") -> None:
-    """Each field holds its annotated type (integral floats such as 1e3 become ints, ints
-    become floats); a wrong type or range names the field, what it expects and the value."""
-    for f in fields(cfg):
-        value, kind = getattr(cfg, f.name), str(f.type)
-        allowed = _TYPES.get(kind)
-        if allowed is None:
-            continue
-        if kind == "int" and isinstance(value, float) and value.is_integer():
-            value = int(value)
-        ok = isinstance(value, allowed) and (kind == "bool" or not isinstance(value, bool))
-        if not ok:
-            raise TypeError(f"{f.name} must be {_TYPE_WORDS[kind]}, got {value!r} ({type(value).__name__})")
-        if kind == "float" and isinstance(value, int):
-            value = float(value)
-        setattr(cfg, f.name, value)
-        if kind == "int" and value < (1 if f.name in _COUNTS else 0):
-            raise ValueError(f"{f.name} must be {'at least 1' if f.name in _COUNTS else '>= 0'}, got {value}")
-        if kind == "float":
-            if f.name in _UNIT_INTERVAL and not 0.0 <= value <= 1.0:
-                raise ValueError(f"{f.name} must lie in [0, 1], got {value}")
-            if (f.name == "lr" or f.name.endswith("_lr")) and f.name != "sparsity_lr" and value <= 0:
-                raise ValueError(f"{f.name} must be > 0, got {value}")
-            if value < 0 or value != value:
-                raise ValueError(f"{f.name} must be a number >= 0, got {value}")
+class Section:
+    """Base of the component configs: validation on construction, ``replace``, ``to_dict``."""
+
+    SECTION: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            setattr(self, f.name, _checked(f, getattr(self, f.name)))
+        self.validate()
+
+    def validate(self) -> None:
+        """Checks across fields of this section (the per-field ones come from the metadata)."""
+
+    def replace(self, **overrides: Any):
+        """A copy with some fields changed (unknown names raise ``TypeError`` listing the valid ones)."""
+        _reject_unknown(overrides, [f.name for f in fields(self)], f"{self.SECTION} key")
+        return dataclasses.replace(self, **overrides)
+
+    @classmethod
+    def from_dict(cls, d: dict | None = None, **overrides: Any):
+        """Build from a dict of this section's fields (unknown keys raise ``TypeError``)."""
+        d = {**(d or {}), **overrides}
+        _reject_unknown(d, [f.name for f in fields(cls)], f"{cls.SECTION} key")
+        return cls(**d)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
 
 
-def _validate(cfg: "ThickConfig") -> None:
-    _check_types(cfg)
-    for key, choices in _CHOICES.items():
-        if getattr(cfg, key) not in choices:
-            raise ValueError(f"{key} must be one of {choices}, got {getattr(cfg, key)!r}")
-    beta = cfg.sparsity_scale
-    if not (beta == "auto" or (isinstance(beta, (int, float)) and not isinstance(beta, bool) and beta >= 0)):
-        raise ValueError(f"sparsity_scale must be a number >= 0 or 'auto', got {beta!r}")
-    if not 0.0 < cfg.target_change_rate < 1.0:
-        raise ValueError(f"target_change_rate must lie in (0, 1), got {cfg.target_change_rate!r}")
-    if cfg.sparsity_init <= 0 or cfg.sparsity_lr < 0:
-        raise ValueError("sparsity_init must be > 0 and sparsity_lr >= 0")
-    if cfg.coarse_prior_layers < 0:
-        raise ValueError(f"coarse_prior_layers must be >= 0, got {cfg.coarse_prior_layers}")
-    if cfg.director_horizon % cfg.skill_duration:
-        raise ValueError(f"director_horizon ({cfg.director_horizon}) must be a multiple of skill_duration "
-                         f"({cfg.skill_duration}): the manager acts every skill_duration imagined steps")
+def _checked(f: dataclasses.Field, value: Any) -> Any:
+    """``value`` for field ``f``, of the field's type (integral floats such as 1e3 become ints,
+    ints become floats) and within its range and choices; else a ``TypeError``/``ValueError``
+    naming the field, what it expects and the value."""
+    kind, meta = str(f.type), f.metadata
+    allowed = _TYPES.get(kind)
+    if allowed is None:
+        return value
+    if kind == "int" and isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if not (isinstance(value, allowed) and (kind == "bool" or not isinstance(value, bool))):
+        raise TypeError(f"{f.name} must be {_TYPE_WORDS[kind]}, got {value!r} ({type(value).__name__})")
+    if kind == "float" and isinstance(value, int):
+        value = float(value)
+    if meta.get("choices") is not None and value not in meta["choices"]:
+        raise ValueError(f"{f.name} must be one of {meta['choices']}, got {value!r}")
+    if kind == "int":
+        low = meta.get("minimum") if meta.get("minimum") is not None else 0
+        if value < low:
+            raise ValueError(f"{f.name} must be {'at least 1' if low == 1 else f'>= {low}'}, got {value}")
+    if kind == "float":
+        if value != value or value < 0:
+            raise ValueError(f"{f.name} must be a number >= 0, got {value}")
+        if meta.get("unit") and value > 1.0:
+            raise ValueError(f"{f.name} must lie in [0, 1], got {value}")
+        if meta.get("positive") and value <= 0:
+            raise ValueError(f"{f.name} must be > 0, got {value}")
+    return value
 
 
-def _valid_keys() -> list[str]:
-    return [f.name for f in fields(ThickConfig)]
+def _count(default: int, doc: str):
+    return _f(default, doc, minimum=1)
 
 
-def _check_keys(d: dict, what: str) -> None:
-    bad = sorted(set(d) - set(_valid_keys()))
+# ----------------------------------------------------------------------------- sections
+@dataclass
+class DataConfig(Section):
+    """What the world model is trained on: images, replay windows (Suppl. D, Table 1)."""
+
+    SECTION: ClassVar[str] = "data"
+    image_size: int = _f(64, "observation side in pixels (the envs resize to it)", choices=(32, 64))
+    batch_size: int = _count(16, "sequences per update")
+    seq_len: int = _count(50, "steps per replay window (also bounds the high level's Δτ)")
+    prioritize_ends: bool = _f(False, "windows that end at an episode's end are drawn more often (DreamerV2)")
+    replay_capacity: int = _count(2_000_000, "env steps the replay keeps")
+
+    def replay_kwargs(self) -> dict:
+        """What a ``SequenceReplay`` (or ``open_dataset``) is built with."""
+        return dict(capacity=self.replay_capacity, seq_len=self.seq_len, batch_size=self.batch_size,
+                    prioritize_ends=self.prioritize_ends)
+
+
+@dataclass
+class WorldModelConfig(Section):
+    """The low level: C-RSSM (Eqs. 2-6), output heads (Eqs. 7-8), loss (Eq. 9) and optimiser."""
+
+    SECTION: ClassVar[str] = "world_model"
+    use_context: bool = _f(True, "False: DreamerV2's flat RSSM (no c_t, no coarse heads, no high level)")
+    context_dim: int = _count(16, "dim c_t, the GateL0RD context")
+    deter_dim: int = _count(256, "dim h_t, the GRU state")
+    stoch_categoricals: int = _count(32, "z_t: number of categoricals")
+    stoch_classes: int = _count(32, "z_t: classes per categorical")
+    hidden_dim: int = _count(256, "features per layer of the RSSM's MLPs")
+    gate_noise: float = _f(0.1, "std of the Gaussian noise before GateL0RD's ReTanh gate")
+    gate_noise_always: bool = _f(True, "gate noise in training, imagination and acting (release: "
+                                       "ctxt_always_sample); False: only while training")
+    gate_layers: int = _f(0, "hidden layers inside g^p and g^g (0: one linear layer)")
+    gate_input: str = _f("embedding", "cell input: 'embedding' shared with the GRU (release) or 'raw' [a, z]",
+                         choices=("embedding", "raw"))
+    gate_grad: str = _f("exact", "'exact' ReTanh gradient (paper) or 'surrogate': shut gates get tanh's "
+                                 "gradient and can reopen (beyond the paper)", choices=("exact", "surrogate"))
+    coarse_prior_layers: int = _f(3, "p^c depth (Eq. 5): release L x hidden -> deter, skip z_{t-1}; 0: 1 x hidden")
+    cnn_depth: int = _count(48, "channels of the first conv layer (DreamerV2)")
+    head_layers: int = _f(4, "layers of the reward / discount heads (DreamerV2: 4 x 400)")
+    head_units: int = _count(400, "features per layer of the reward / discount heads")
+    predict_discount: bool = _f(True, "a discount head (only where episodes terminate)")
+    sparsity_scale: float | str = _f(10.0, "β^sparse of Eq. 9, or 'auto': set online by target_change_rate")
+    sparsity_convention: str = _f("release", "'release': (β + 1) / C per unit-step (the authors' mean over "
+                                             "units, counted twice); 'eq30': β per unit-step",
+                                  choices=("release", "eq30"))
+    target_change_rate: float = _f(0.1, "sparsity_scale auto: fraction of steps with a context change, in (0, 1)")
+    sparsity_lr: float = _f(0.003, "sparsity_scale auto: step size on log β per update")
+    sparsity_init: float = _f(1.0, "sparsity_scale auto: β+ and β- at the start (β = β+ - β- = 0)", positive=True)
+    pred_scale: float = _f(1.0, "β^pred of Eq. 9")
+    kl_scale: float = _f(1.0, "β^KL of Eq. 9")
+    kl_balance: float = _f(0.8, "β^bal of Eq. 29", unit=True)
+    kl_free: float = _f(0.0, "DreamerV2 free nats (free_avg)")
+    image_scale: float = _f(1.0, "scale of the image term inside L^pred (DreamerV2 loss_scales)")
+    reward_scale: float = _f(1.0, "scale of the reward term inside L^pred")
+    discount_scale: float = _f(1.0, "scale of the discount term inside L^pred")
+    reward_transform: str = _f("tanh", "reward targets: 'tanh' (release clip_rewards) or 'identity'",
+                               choices=("tanh", "identity"))
+    lr: float = _f(1e-4, "learning rate of the low level (Table 1)", positive=True)
+
+    def validate(self) -> None:
+        beta = self.sparsity_scale
+        if not (beta == "auto" or (isinstance(beta, (int, float)) and not isinstance(beta, bool) and beta >= 0)):
+            raise ValueError(f"sparsity_scale must be a number >= 0 or 'auto', got {beta!r}")
+        if not 0.0 < self.target_change_rate < 1.0:
+            raise ValueError(f"target_change_rate must lie in (0, 1), got {self.target_change_rate!r}")
+
+    @property
+    def adaptive_sparsity(self) -> bool:
+        """True when β^sparse is set online (``sparsity_scale: auto``)."""
+        return self.sparsity_scale == "auto"
+
+
+@dataclass
+class HighLevelConfig(Section):
+    """The high-level world model W_θ (Eqs. 12-18, Suppl. D.3) and its loss (Eq. 18)."""
+
+    SECTION: ClassVar[str] = "high_level"
+    hl_actions: int = _count(5, "number of one-hot high-level actions A_t")
+    hl_ap_layers: int = _f(3, "layers of Q_θ and P_θ")
+    hl_ap_units: int = _count(200, "features per layer of Q_θ and P_θ")
+    hl_f_layers: int = _f(5, "layers of F_θ")
+    hl_f_units: int = _count(1024, "features per layer of F_θ")
+    use_terminations: bool = _f(False, "d_t ends a segment (Eq. 10)")
+    alpha_action: float = _f(1.0, "α^action of Eq. 18")
+    alpha_state: float = _f(1.0, "α^state of Eq. 18")
+    alpha_time: float = _f(1.0, "α^time of Eq. 18")
+    alpha_reward: float = _f(1.0, "α^reward of Eq. 18")
+    alpha_kl: float = _f(1.0, "α^KL of Eq. 18")
+    hl_kl_balance: float = _f(0.8, "α^bal of the high level's KL", unit=True)
+    hl_lr: float = _f(1e-4, "learning rate of the high level (Table 1)", positive=True)
+
+    def loss_scales(self) -> dict[str, float]:
+        """The α's of Eq. 18 by name."""
+        return {k: getattr(self, k) for k in ("alpha_action", "alpha_state", "alpha_time", "alpha_reward", "alpha_kl")}
+
+
+@dataclass
+class OptimConfig(Section):
+    """What every Adam optimiser of an agent shares (DreamerV2's *_opt blocks)."""
+
+    SECTION: ClassVar[str] = "optim"
+    adam_eps: float = _f(1e-5, "Adam's epsilon")
+    weight_decay: float = _f(1e-6, "weight decay per step")
+    decoupled_weight_decay: bool = _f(True, "release: every weight x (1 - wd) per step; False: AdamW's lr * wd")
+    grad_clip: float = _f(100.0, "global gradient-norm clip")
+
+
+@dataclass
+class BehaviorConfig(Section):
+    """Behaviour learning in imagination: Table 1 (THICK Dreamer) and DreamerV2's defaults
+    (danijar/dreamerv2 ``configs.yaml``) where Table 1 is silent."""
+
+    SECTION: ClassVar[str] = "behavior"
+    imag_horizon: int = _count(15, "H, imagined steps per roll-out (Table 1)")
+    discount: float = _f(0.99, "γ (Table 1); the high level's r^γ uses it too", unit=True)
+    lambda_: float = _f(0.95, "λ of V^λ (Table 1)", unit=True)
+    value_balance: float = _f(0.9, "ψ of Eq. 20, the weight of V^λ against V^long (Table 1)", unit=True)
+    actor_layers: int = _f(4, "actor layers (DreamerV2 4 x 400 ELU)")
+    actor_units: int = _count(400, "actor features per layer")
+    actor_dist: str = _f("auto", "'onehot' | 'trunc_normal'; auto: by action space (DreamerV2)",
+                         choices=("auto", "onehot", "trunc_normal"))
+    actor_min_std: float = _f(0.1, "smallest std of the continuous actor (DreamerV2)")
+    actor_lr: float = _f(8e-5, "actor learning rate (DreamerV2 actor_opt)", positive=True)
+    actor_ent: float = _f(2e-3, "entropy scale (DreamerV2)")
+    actor_grad: str = _f("auto", "'reinforce' | 'dynamics' | 'both'; auto: reinforce if discrete (DreamerV2)",
+                         choices=("auto", "reinforce", "dynamics", "both"))
+    actor_grad_mix: float = _f(0.1, "dynamics share when actor_grad is 'both' (DreamerV2)", unit=True)
+    actor_target: str = _f("lambda", "the actor maximises V^λ ('lambda', the authors' code) or Eq. 20's "
+                                     "mix ('mixed')", choices=("lambda", "mixed"))
+    critic_layers: int = _f(4, "critic v_ξ layers (DreamerV2 4 x 400)")
+    critic_units: int = _count(400, "critic v_ξ features per layer")
+    critic_lr: float = _f(2e-4, "critic learning rate (DreamerV2 critic_opt)", positive=True)
+    lh_critic_layers: int = _f(4, "long-horizon critic v_χ layers (Table 1)")
+    lh_critic_units: int = _count(400, "long-horizon critic v_χ features per layer")
+    lh_critic_lr: float = _f(2e-4, "long-horizon critic learning rate (Table 1)", positive=True)
+    long_critic_input: str = _f("coarse_prior", "v_χ trained on [c, ẑ^c ~ p^c], the input Eq. 19 evaluates it "
+                                                "on (release; the paper is silent), or on [c, z] ('precise')",
+                                choices=("coarse_prior", "precise"))
+    abstract_sample: bool = _f(True, "Alg. 1 samples ẑ_{τ-1}, â_{τ-1}, ẑ^c_τ (False: modes)")
+    slow_target_update: int = _count(100, "updates between copies into the slow critics (Suppl. D.4)")
+    slow_target_fraction: float = _f(1.0, "share copied each time (1: hard copy, DreamerV2)", unit=True)
+
+
+@dataclass
+class PlannerConfig(Section):
+    """The planners: PlaNet's CEM (Eq. 23), THICK PlaNet's MCTS (Eq. 22) and subgoal bonus (Eq. 24)."""
+
+    SECTION: ClassVar[str] = "planner"
+    cem_horizon: int = _count(12, "CEM planning horizon (Table 1 / Hafner et al. 2019)")
+    cem_candidates: int = _count(1000, "CEM candidates per iteration")
+    cem_top_k: int = _count(100, "CEM elites refitted per iteration")
+    cem_iterations: int = _count(10, "CEM iterations per step")
+    cem_continuation: bool = _f(False, "weight imagined rewards by the predicted P(no termination so far)")
+    replan_inhibit: int = _f(3, "I: steps without high-level replanning after a new subgoal")
+    expl_noise: float = _f(0.3, "PlaNet's exploration while learning online: Gaussian std (continuous) / "
+                                "random-action probability (discrete)", unit=True)
+    long_horizon_scale: float = _f(0.025, "κ of Eq. 24, the subgoal bonus")
+    subgoal_similarity: str = _f("probs", "Eq. 24's sim: 'probs' per-categorical cosine of probabilities, "
+                                          "averaged (release); 'log_probs' cosine of flattened log-softmax",
+                                 choices=("probs", "log_probs"))
+    mcts_simulations: int = _count(100, "MCTS simulations per high-level plan")
+    mcts_discount: float = _f(0.997, "MCTS discount per high-level step", unit=True)
+
+
+@dataclass
+class LoopConfig(Section):
+    """The agent loop (Alg. 3)."""
+
+    SECTION: ClassVar[str] = "loop"
+    train_every: int = _count(5, "env steps between updates (Suppl. B: 5 for all agents)")
+    train_steps: int = _count(1, "updates each time")
+    prefill: int = _f(5000, "random-policy env steps before the first update")
+
+
+@dataclass
+class Plan2ExploreConfig(Section):
+    """Plan2Explore (Sekar et al. 2020): DreamerV2's ``expl.py`` / configs.yaml defaults."""
+
+    SECTION: ClassVar[str] = "plan2explore"
+    disag_models: int = _count(10, "ensemble of one-step predictors; their disagreement is the reward")
+    disag_target: str = _f("stoch", "what they predict: z_{t+1} ('stoch'), h_{t+1} ('deter'), s_{t+1} ('feat')",
+                           choices=("stoch", "deter", "feat"))
+    disag_layers: int = _f(4, "layers of each predictor (DreamerV2 expl_head: 4 x 400 ELU, MSE)")
+    disag_units: int = _count(400, "features per layer of each predictor")
+    disag_lr: float = _f(3e-4, "ensemble learning rate (DreamerV2 expl_opt)", positive=True)
+    disag_action_cond: bool = _f(True, "the predictors read [s_t, a_t] (False: s_t only)")
+    disag_offset: int = _count(1, "predict the target this many steps ahead")
+    disag_log: bool = _f(False, "reward log(disagreement)")
+    disag_stat: str = _f("std", "across members: 'std' (DreamerV2's code) or 'var' (Sekar et al. 2020)",
+                         choices=("std", "var"))
+    expl_intr_scale: float = _f(1.0, "reward = intr_scale * disagreement + extr_scale * reward head")
+    expl_extr_scale: float = _f(0.0, "weight of the reward head in the explorer's reward")
+
+
+@dataclass
+class DirectorConfig(Section):
+    """Director (Hafner et al. 2022; danijar/director configs.yaml, the key named per line)."""
+
+    SECTION: ClassVar[str] = "director"
+    skill_duration: int = _count(8, "K: a new manager goal every K steps (env_/train_skill_duration)")
+    skill_categoricals: int = _count(8, "the manager's skill code: categoricals (skill_shape [8, 8])")
+    skill_classes: int = _count(8, "the manager's skill code: classes per categorical")
+    director_horizon: int = _count(16, "imagination horizon of manager + worker (imag_horizon), a multiple of K")
+    manager_extr_weight: float = _f(1.0, "manager_rews.extr")
+    manager_expl_weight: float = _f(0.1, "manager_rews.expl (the goal autoencoder's reconstruction error)")
+    goal_vae_layers: int = _f(4, "goal encoder / decoder layers (goal_encoder, goal_decoder: 4 x 512)")
+    goal_vae_units: int = _count(512, "goal encoder / decoder features per layer")
+    goal_vae_lr: float = _f(1e-4, "goal autoencoder learning rate (encdec_opt.lr)", positive=True)
+    goal_kl_target: float = _f(10.0, "encdec_kl: the KL scale adapts (x or / 1.1 per update, in [1e-5, 1]) "
+                                     "to this KL")
+
+    def validate(self) -> None:
+        if self.director_horizon % self.skill_duration:
+            raise ValueError(f"director_horizon ({self.director_horizon}) must be a multiple of skill_duration "
+                             f"({self.skill_duration}): the manager acts every skill_duration imagined steps")
+
+
+SECTIONS: dict[str, type[Section]] = {cls.SECTION: cls for cls in (
+    DataConfig, WorldModelConfig, HighLevelConfig, OptimConfig, BehaviorConfig, PlannerConfig, LoopConfig,
+    Plan2ExploreConfig, DirectorConfig)}
+# field name -> its section (names are unique across sections: flat keys stay unambiguous)
+FIELD_SECTION: dict[str, str] = {}
+for _sec, _cls in SECTIONS.items():
+    for _fld in fields(_cls):
+        assert _fld.name not in FIELD_SECTION and _fld.name not in SECTIONS, f"config field {_fld.name} twice"
+        FIELD_SECTION[_fld.name] = _sec
+
+
+def _section_field(name: str):
+    return lambda: SECTIONS[name]()
+
+
+@dataclass
+class ThickConfig:
+    """All hyper-parameters of one agent: a name and one config per component (module docstring).
+
+    ``ThickConfig(deter_dim=128)`` / ``ThickConfig(world_model={"deter_dim": 128})`` /
+    ``ThickConfig(**{"world_model.deter_dim": 128})`` are the same config.
+    """
+
+    name: str = "custom"
+    data: DataConfig = field(default_factory=DataConfig)
+    world_model: WorldModelConfig = field(default_factory=WorldModelConfig)
+    high_level: HighLevelConfig = field(default_factory=HighLevelConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    behavior: BehaviorConfig = field(default_factory=BehaviorConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    plan2explore: Plan2ExploreConfig = field(default_factory=Plan2ExploreConfig)
+    director: DirectorConfig = field(default_factory=DirectorConfig)
+
+    def __init__(self, name: str = "custom", **values: Any):
+        nested = nest(values)
+        object.__setattr__(self, "name", name)
+        if not isinstance(name, str):
+            raise TypeError(f"name must be a string, got {name!r}")
+        for sec, cls in SECTIONS.items():
+            given = nested.get(sec, {})
+            object.__setattr__(self, sec, given if isinstance(given, cls) else cls(**given))
+
+    # flat reads and writes go to the field's section
+    def __getattr__(self, key: str) -> Any:
+        sec = FIELD_SECTION.get(key)
+        section = self.__dict__.get(sec) if sec else None
+        if section is None:
+            raise AttributeError(f"{type(self).__name__} has no field {key!r}{_did_you_mean([key])}")
+        return getattr(section, key)
+
+    def __setattr__(self, key: str, value: Any) -> None:
+        if key in FIELD_SECTION:
+            section = getattr(self, FIELD_SECTION[key])
+            object.__setattr__(self, FIELD_SECTION[key], section.replace(**{key: value}))
+        elif key == "name" or key in SECTIONS:
+            object.__setattr__(self, key, value)
+        else:
+            raise AttributeError(f"{type(self).__name__} has no field {key!r}{_did_you_mean([key])}")
+
+    @property
+    def adaptive_sparsity(self) -> bool:
+        """True when β^sparse is set online (``sparsity_scale: auto``)."""
+        return self.world_model.adaptive_sparsity
+
+    def replace(self, **overrides: Any) -> "ThickConfig":
+        """A copy with some fields changed; keys flat (``deter_dim``), dotted
+        (``world_model.deter_dim``) or a section's dict. Unknown names raise ``TypeError``."""
+        changes = nest(overrides)
+        merged = {sec: {**getattr(self, sec).to_dict(), **changes.get(sec, {})} for sec in SECTIONS}
+        return ThickConfig(changes.get("name", self.name), **merged)
+
+    def to_dict(self) -> dict:
+        """Nested plain dict: ``{"name": ..., "data": {...}, "world_model": {...}, ...}``."""
+        return {"name": self.name, **{sec: getattr(self, sec).to_dict() for sec in SECTIONS}}
+
+    def to_flat_dict(self) -> dict:
+        """Every field by its flat name (plus ``name``)."""
+        return {"name": self.name, **{k: v for sec in SECTIONS for k, v in getattr(self, sec).to_dict().items()}}
+
+
+def valid_keys() -> list[str]:
+    """Every key a preset, an override or ``--set`` may name: flat and dotted."""
+    return ["name", *FIELD_SECTION, *(f"{sec}.{k}" for k, sec in FIELD_SECTION.items())]
+
+
+def _did_you_mean(bad: list[str]) -> str:
+    """The two valid keys closest to each bad one (dotted keys for a dotted one, else flat)."""
+    flat = ["name", *FIELD_SECTION]
+    dotted = [f"{sec}.{k}" for k, sec in FIELD_SECTION.items()]
+    close = sorted({m for k in bad for m in difflib.get_close_matches(k, dotted if "." in k else flat, n=2)})
+    return f" (did you mean {', '.join(close)}?)" if close else ""
+
+
+def _reject_unknown(d: dict, valid: list[str], what: str) -> None:
+    bad = sorted(set(d) - set(valid))
     if bad:
-        import difflib
+        raise TypeError(f"unknown {what}(s) {bad}{_did_you_mean(bad)}; valid keys: {', '.join(valid)}")
 
-        close = sorted({m for k in bad for m in difflib.get_close_matches(k, _valid_keys(), n=2)})
-        hint = f" (did you mean {', '.join(close)}?)" if close else ""
-        raise TypeError(f"unknown {what} key(s) {bad}{hint}; valid keys: {', '.join(_valid_keys())}")
+
+def nest(values: dict, what: str = "config") -> dict:
+    """Flat, dotted and nested keys -> ``{"name"?: ..., section: {field: value}}``. A section's
+    value may be a dict or its dataclass; a key that names nothing raises ``TypeError``."""
+    out: dict[str, Any] = {}
+    bad = []
+    for key, value in values.items():
+        if key == "name":
+            out["name"] = value
+        elif key in SECTIONS:
+            items = value.to_dict() if isinstance(value, Section) else value
+            if not isinstance(items, dict):
+                raise TypeError(f"section {key!r} must be a mapping of its fields, got {value!r}")
+            unknown = sorted(set(items) - {f.name for f in fields(SECTIONS[key])})
+            bad += [f"{key}.{k}" for k in unknown]
+            out.setdefault(key, {}).update({k: v for k, v in items.items() if k not in unknown})
+        elif key in FIELD_SECTION:
+            out.setdefault(FIELD_SECTION[key], {})[key] = value
+        elif "." in key and key.split(".", 1)[1] in FIELD_SECTION and FIELD_SECTION[key.split(".", 1)[1]] == key.split(".", 1)[0]:
+            sec, k = key.split(".", 1)
+            out.setdefault(sec, {})[k] = value
+        else:
+            bad.append(key)
+    if bad:
+        raise TypeError(f"unknown {what} key(s) {sorted(bad)}{_did_you_mean(sorted(bad))}; valid keys: the fields "
+                        f"of {', '.join(SECTIONS)}, flat or as section.field (`thick config show --docs` lists them)")
+    return out
+
+
+def field_docs() -> dict[str, dict[str, str]]:
+    """``{section: {field: one-line doc}}``."""
+    return {sec: {f.name: f.metadata["doc"] for f in fields(cls)} for sec, cls in SECTIONS.items()}
 
 
 # The values that reproduce models saved before a field existed (checkpoints store their config).
-LEGACY_DEFAULTS = {"subgoal_similarity": "log_probs", "gate_noise_always": False, "gate_input": "raw", "gate_grad": "exact", "coarse_prior_layers": 0,
-                   "sparsity_convention": "eq30", "decoupled_weight_decay": False, "reward_transform": "identity",
-                   "long_critic_input": "precise"}
+LEGACY_DEFAULTS = {"subgoal_similarity": "log_probs", "gate_noise_always": False, "gate_input": "raw",
+                   "gate_grad": "exact", "coarse_prior_layers": 0, "sparsity_convention": "eq30",
+                   "decoupled_weight_decay": False, "reward_transform": "identity", "long_critic_input": "precise"}
 
 
 # Fields that older saved configs hold and that no longer exist (their effect is fixed now):
@@ -259,36 +485,48 @@ RETIRED_FIELDS = ("hl_action_loss",)
 
 
 def config_from_saved(d: dict) -> ThickConfig:
-    """The config of a saved model: fields it lacks take the value that reproduces the model
-    as it was saved (``LEGACY_DEFAULTS``), not today's default; retired fields are dropped."""
-    d = {k: v for k, v in d.items() if k not in RETIRED_FIELDS}
-    return ThickConfig(**{**{k: v for k, v in LEGACY_DEFAULTS.items() if k not in d}, **d})
+    """The config of a saved model, flat (files before the nested config) or nested: fields it
+    lacks take the value that reproduces the model as it was saved (``LEGACY_DEFAULTS``), not
+    today's default; retired fields are dropped."""
+    flat: dict[str, Any] = {}
+    for key, value in d.items():
+        if key in SECTIONS and isinstance(value, dict):
+            flat.update({k: v for k, v in value.items() if k not in RETIRED_FIELDS})
+        elif key not in RETIRED_FIELDS:
+            flat[key] = value
+    return ThickConfig(**{**{k: v for k, v in LEGACY_DEFAULTS.items() if k not in flat}, **flat})
 
 
 def available_presets() -> list[str]:
     return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
 
 
-def load_preset(name: str = "cpu-small", **overrides: Any) -> ThickConfig:
-    """Load preset ``name`` (``minihack``, ``pinpad``, ``multiworld``, ``cpu-small``) and apply
-    keyword ``overrides``. Raises ``KeyError`` for an unknown preset and ``TypeError`` for an
-    unknown field, each listing the valid choices."""
+def preset_overlay(name: str) -> dict:
+    """The preset file's own content: the nested fields that differ from the defaults."""
     path = PRESET_DIR / f"{name}.yaml"
     if not path.is_file():
         raise KeyError(f"unknown preset {name!r}; available presets: {', '.join(available_presets())}")
     data = yaml.safe_load(path.read_text()) or {}
     if not isinstance(data, dict):
         raise ValueError(f"preset file {path} must hold a mapping, got {type(data).__name__}")
-    _check_keys(data, f"preset {name!r}")
-    _check_keys(overrides, "override")
-    data.setdefault("name", name)
-    return ThickConfig(**{**data, **overrides})
+    return nest(data, f"preset {name!r}")
+
+
+def load_preset(name: str = "cpu-small", **overrides: Any) -> ThickConfig:
+    """Preset ``name`` (``minihack``, ``pinpad``, ``multiworld``, ``cpu-small``): the defaults with
+    the preset's overlay, then keyword ``overrides`` (flat or dotted keys). Raises ``KeyError``
+    for an unknown preset and ``TypeError`` for an unknown field, each listing the valid choices."""
+    overlay = preset_overlay(name)
+    overlay.setdefault("name", name)
+    nest(overrides, "override")
+    return ThickConfig(**overlay).replace(**overrides)
 
 
 def parse_overrides(pairs: list[str] | None) -> dict:
-    """``--set key=value`` pairs -> dict. Values are read as YAML scalars (``1e-4``, ``true``,
-    ``auto``); each key must be a field and each value of the field's type and range, else
-    one ``TypeError``/``ValueError`` line names the field, what it expects and the value."""
+    """``--set key=value`` pairs -> dict. Keys flat (``lr``) or dotted (``world_model.lr``); values
+    are read as YAML scalars (``1e-4``, ``true``, ``auto``); each key must be a field and each
+    value of the field's type and range, else one ``TypeError``/``ValueError`` line names the
+    field, what it expects and the value."""
     out = {}
     for pair in pairs or []:
         if "=" not in pair:
@@ -301,7 +539,7 @@ def parse_overrides(pairs: list[str] | None) -> dict:
             except ValueError:
                 pass
         out[key] = parsed
-    _check_keys(out, "--set")
+    nest(out, "--set")
     for key, value in out.items():
         try:
             ThickConfig().replace(**{key: value})

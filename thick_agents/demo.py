@@ -135,7 +135,7 @@ def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int =
                       progress_bar=progress_bar, verbose=0, overwrite=True)  # the demo always starts afresh
     train_s = time.perf_counter() - start
     agent = run.pop("agent")
-    trained = evaluate_model(agent, env_id, eval_episodes, agent.cfg.image_size, seed)
+    trained = evaluate_model(agent, env_id, eval_episodes, agent.cfg.data.image_size, seed)
     random = evaluate_model(None, env_id, eval_episodes, None, seed)
     wm_path = out / "world_model.pt"
     agent.world_model.save(wm_path)

@@ -142,7 +142,7 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
     if agent.num_timesteps >= steps:
         print(f"the run already has {agent.num_timesteps} of the {steps} steps asked for; nothing to do")
     remaining = max(steps - agent.num_timesteps, 0)
-    eval_env = Monitor(gym.make(env_id, image_size=agent.cfg.image_size))
+    eval_env = Monitor(gym.make(env_id, image_size=agent.cfg.data.image_size))
     callbacks = CallbackList([
         ResumableEvalCallback(eval_env, logdir, history_upto=agent.num_timesteps if checkpoint else None,
                               n_eval_episodes=eval_episodes, eval_freq=max(eval_every // n_envs, 1),
@@ -196,7 +196,7 @@ def _resume_legacy(cls, run, settings: dict, n_envs: int, device: str):
 
     warn(f"{run.logdir} has no run.json (an older run): resuming from model.zip with all of replay/")
     agent = cls.load(run.model_path, device=device)
-    agent.set_env(_make_train_env(settings["env_id"], agent.cfg.image_size, n_envs, agent.seed or 0))
+    agent.set_env(_make_train_env(settings["env_id"], agent.cfg.data.image_size, n_envs, agent.seed or 0))
     if run.replay_dir.is_dir():
         agent.load_replay_buffer(run.replay_dir)
     else:

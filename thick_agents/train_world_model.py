@@ -78,8 +78,8 @@ class WorldModelRun:
         """A dataset is read where it lies (a resumed run reads it again); a random
         collection is stored in ``logdir/replay`` once and read from there on resume."""
         replay_dir = self.logdir / "replay"
-        replay = SequenceReplay(seq_len=self.cfg.seq_len, batch_size=self.cfg.batch_size,
-                                prioritize_ends=self.cfg.prioritize_ends, seed=self.seed)
+        replay = SequenceReplay(seq_len=self.cfg.data.seq_len, batch_size=self.cfg.data.batch_size,
+                                prioritize_ends=self.cfg.data.prioritize_ends, seed=self.seed)
         if self.dataset:
             from thick_agents.data.datasets import read_dataset_into
 
@@ -94,7 +94,7 @@ class WorldModelRun:
         if len(replay) == 0:
             raise ValueError(f"no data: {self.dataset or replay_dir} holds no episodes; pass --dataset PATH "
                              f"(a dataset from `thick collect`, npz or Minari) or --collect N")
-        S = self.cfg.image_size
+        S = self.cfg.data.image_size
         shape = replay.all_episodes()[0]["image"].shape[1:3]
         if shape != (S, S):
             raise ValueError(f"{self.dataset or replay_dir} holds {shape[0]} px images; preset {self.cfg.name} "
@@ -117,7 +117,7 @@ class WorldModelRun:
         done = self.check_logdir()
         ckpt, progress_file = self.logdir / "world_model.pt", self.logdir / "progress.json"
         resuming = ckpt.exists()
-        env = gym.make(self.env_id, image_size=self.cfg.image_size)
+        env = gym.make(self.env_id, image_size=self.cfg.data.image_size)
         replay = self.build_replay(env, resuming)
         discrete = isinstance(env.action_space, gym.spaces.Discrete)
         if replay.all_episodes()[0]["action"].shape[1] != action_dim(env.action_space):
@@ -175,7 +175,7 @@ def train_world_model(env_id: str, preset: str = "cpu-small", updates: int = 100
 def synthetic_batch(cfg: ThickConfig, action_dim: int, seed: int = 0) -> dict[str, np.ndarray]:
     """A random batch of the preset's shapes (for speed measurements)."""
     rng = np.random.default_rng(seed)
-    B, T, S = cfg.batch_size, cfg.seq_len, cfg.image_size
+    B, T, S = cfg.data.batch_size, cfg.data.seq_len, cfg.data.image_size
     is_first = np.zeros((B, T), bool)
     is_first[:, 0] = True
     return {

@@ -69,8 +69,9 @@ class WorldModelAgent(BaseAlgorithm):
         self.env_id = env if isinstance(env, str) else getattr(getattr(env, "spec", None), "id", None)
         if isinstance(env, str):
             env = make_vec_env(env, n_envs=n_envs, seed=seed,
-                               env_kwargs={"image_size": cfg.image_size, **(env_kwargs or {})})
-        super().__init__(policy=policy, env=env, learning_rate=cfg.lr, tensorboard_log=tensorboard_log,
+                               env_kwargs={"image_size": cfg.data.image_size, **(env_kwargs or {})})
+        super().__init__(policy=policy, env=env, learning_rate=cfg.world_model.lr,
+                         tensorboard_log=tensorboard_log,
                          verbose=verbose, device=device, support_multi_env=True, seed=seed,
                          stats_window_size=stats_window_size,
                          supported_action_spaces=(spaces.Discrete, spaces.Box))
@@ -119,8 +120,7 @@ class WorldModelAgent(BaseAlgorithm):
         self.policy = self.policy_class(self.observation_space, self.action_space, self.config, thick=self.THICK)
         self.policy = self.policy.to(self.device)
         cfg = self.cfg
-        self.replay = SequenceReplay(capacity=cfg.replay_capacity, seq_len=cfg.seq_len, batch_size=cfg.batch_size,
-                                     prioritize_ends=cfg.prioritize_ends, seed=self.seed)
+        self.replay = SequenceReplay(**cfg.data.replay_kwargs(), seed=self.seed)
         self._latent = None
         self._steps_since_train = 0
         self._train_metrics: dict[str, list[float]] = {}
@@ -139,7 +139,7 @@ class WorldModelAgent(BaseAlgorithm):
         policy, n = self.policy, self.env.num_envs
         policy.set_training_mode(False)
         post = policy.filter(self._last_obs, self._latent, self._last_episode_starts)
-        if self.num_timesteps + self._dataset_steps < self.cfg.prefill:
+        if self.num_timesteps + self._dataset_steps < self.cfg.loop.prefill:
             env_actions = np.array([self.action_space.sample() for _ in range(n)])
             model_actions = policy.to_model_action(env_actions)
             self._latent = policy.pack_state(post, model_actions, self._latent)
@@ -183,12 +183,12 @@ class WorldModelAgent(BaseAlgorithm):
 
     def _maybe_train(self, n_steps: int) -> None:
         cfg = self.cfg
-        if self.num_timesteps + self._dataset_steps < cfg.prefill or len(self.replay) == 0:
+        if self.num_timesteps + self._dataset_steps < cfg.loop.prefill or len(self.replay) == 0:
             return
         self._steps_since_train += n_steps
-        while self._steps_since_train >= cfg.train_every:
-            self._steps_since_train -= cfg.train_every
-            for _ in range(cfg.train_steps):
+        while self._steps_since_train >= cfg.loop.train_every:
+            self._steps_since_train -= cfg.loop.train_every
+            for _ in range(cfg.loop.train_steps):
                 self.train()
 
     # ---- logging --------------------------------------------------------------------------
@@ -287,14 +287,13 @@ class WorldModelAgent(BaseAlgorithm):
         if attach is None:
             attach = not (Path(path) / "dataset.json").is_file()
         cfg = self.cfg
-        replay = open_dataset(Path(path), capacity=cfg.replay_capacity, seq_len=cfg.seq_len, batch_size=cfg.batch_size,
-                              prioritize_ends=cfg.prioritize_ends, seed=self.seed, snapshot=snapshot)
+        replay = open_dataset(Path(path), **cfg.data.replay_kwargs(), seed=self.seed, snapshot=snapshot)
         if len(replay):
             shape = replay.all_episodes()[0]["image"].shape[1:]
-            expected = (cfg.image_size, cfg.image_size, 3)
+            expected = (cfg.data.image_size, cfg.data.image_size, 3)
             if shape != expected:
-                raise ValueError(f"{path} holds {shape[0]} px images; this agent's preset uses {cfg.image_size} px "
-                                 f"(collect with --image-size {cfg.image_size} or --set image_size={shape[0]})")
+                raise ValueError(f"{path} holds {shape[0]} px images; this agent's preset uses {cfg.data.image_size} px "
+                                 f"(collect with --image-size {cfg.data.image_size} or --set image_size={shape[0]})")
         if truncate_last_traj:
             replay.finish_ongoing()
         if attach and dataset_format(path) == "npz":

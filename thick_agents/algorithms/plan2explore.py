@@ -17,6 +17,7 @@ import torch
 
 from thick_agents.algorithms.base import WorldModelAgent
 from thick_agents.behavior.disagreement import Disagreement
+from thick_agents.nn.metrics import to_floats
 
 
 class Plan2Explore(WorldModelAgent):
@@ -35,15 +36,13 @@ class Plan2Explore(WorldModelAgent):
     def train(self) -> dict[str, float]:
         """One update: world model, ensemble (on the detached posteriors), actor-critic on the
         intrinsic reward."""
-        from thick_agents.world_model.thick_world_model import _to_floats
-
         self.policy.set_training_mode(True)
         batch = self.replay.sample()
         metrics, posts = self.world_model.train_step(batch, return_posts=True)
         dev = self.device
         actions = torch.as_tensor(batch["action"], dtype=torch.float32, device=dev)
         is_first = torch.as_tensor(batch["is_first"], device=dev)
-        metrics.update(_to_floats(self.disagreement.train_step(self.world_model.rssm, posts, actions, is_first)))
+        metrics.update(to_floats(self.disagreement.train_step(self.world_model.rssm, posts, actions, is_first)))
         is_terminal = torch.as_tensor(batch["is_terminal"], device=dev)
         metrics.update(self.actor_critic.train_step(self.world_model, posts, is_terminal,
                                                     reward_fn=self.disagreement.reward))

@@ -16,12 +16,14 @@ Two ways to train:
 from __future__ import annotations
 
 import time
+from dataclasses import fields
 from pathlib import Path
 from typing import ClassVar
 
 import torch
 
 from thick_agents.algorithms.base import WorldModelAgent
+from thick_agents.config import PlannerConfig
 from thick_agents.data.replay import SequenceReplay
 from thick_agents.sb3.planner_policy import PlannerPolicy
 
@@ -38,7 +40,7 @@ class PlanningAgent(WorldModelAgent):
     def _explore(self, model_actions: torch.Tensor) -> torch.Tensor:
         """PlaNet's exploration while collecting online: Gaussian noise of std ``expl_noise`` on
         continuous actions; a uniformly random action with probability ``expl_noise`` (discrete)."""
-        eps = self.cfg.expl_noise
+        eps = self.cfg.planner.expl_noise
         if eps <= 0:
             return model_actions
         if self.policy.discrete:
@@ -80,8 +82,7 @@ class PlanningAgent(WorldModelAgent):
             from thick_agents.data.datasets import open_dataset
 
             cfg = self.cfg
-            replay = open_dataset(path, capacity=cfg.replay_capacity, seq_len=cfg.seq_len, batch_size=cfg.batch_size,
-                                  prioritize_ends=cfg.prioritize_ends, seed=self.seed)
+            replay = open_dataset(path, **cfg.data.replay_kwargs(), seed=self.seed)
         if len(replay) == 0:
             raise ValueError(f"dataset {dataset} holds no episodes")
         self._check_dataset(replay)
@@ -104,7 +105,7 @@ class PlanningAgent(WorldModelAgent):
 
     def _check_dataset(self, replay: SequenceReplay) -> None:
         episode = replay.all_episodes()[0]  # a dataset may hold only an unfinished episode
-        S, A = self.cfg.image_size, self.world_model.action_dim
+        S, A = self.cfg.data.image_size, self.world_model.action_dim
         if episode["image"].shape[1:] != (S, S, 3):
             raise ValueError(f"dataset images are {episode['image'].shape[1:3]} but the model expects ({S}, {S}); "
                              f"collect with --image-size {S} or train with --set image_size=...")
@@ -112,9 +113,7 @@ class PlanningAgent(WorldModelAgent):
             raise ValueError(f"dataset actions have width {episode['action'].shape[1]} but this env's action space "
                              f"needs {A}: was the dataset collected on another task?")
 
-    PLANNER_KEYS: ClassVar[tuple[str, ...]] = (
-        "cem_horizon", "cem_candidates", "cem_top_k", "cem_iterations", "cem_continuation", "long_horizon_scale", "subgoal_similarity",
-        "mcts_simulations", "mcts_discount", "replan_inhibit", "expl_noise")
+    PLANNER_KEYS: ClassVar[tuple[str, ...]] = tuple(f.name for f in fields(PlannerConfig))  # the planner section
 
     def set_planner(self, **settings) -> None:
         """Change planner settings of a (loaded) agent, e.g. ``set_planner(cem_candidates=200)``;

@@ -24,84 +24,17 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import asdict, dataclass, fields
 
 import torch
 from torch import nn
 
+from thick_agents.config import BehaviorConfig, OptimConfig
 from thick_agents.behavior.returns import lambda_return, long_horizon_value, mix_values
 from thick_agents.nn.distributions import onehot_st
 from thick_agents.nn.mlp import MLP
 from thick_agents.nn.optim import adam
 from thick_agents.world_model.abstract import abstract_predict
-from thick_agents.world_model.thick_world_model import _to_floats
-
-
-LONG_CRITIC_INPUTS = ("coarse_prior", "precise")
-
-
-@dataclass
-class BehaviorConfig:
-    """Behaviour hyper-parameters: Table 1 (THICK Dreamer) and DreamerV2 defaults
-    (danijar/dreamerv2 ``configs.yaml``) where Table 1 is silent."""
-
-    imag_horizon: int = 15            # H (Table 1)
-    lambda_: float = 0.95             # λ of V^λ (Table 1)
-    value_balance: float = 0.9        # ψ (Table 1)
-    discount: float = 0.99            # γ (Table 1)
-    actor_layers: int = 4             # DreamerV2 actor 4 x 400, ELU
-    actor_units: int = 400
-    actor_dist: str = "auto"          # "onehot" | "trunc_normal"; auto: by action space (DreamerV2)
-    actor_min_std: float = 0.1        # DreamerV2
-    actor_lr: float = 8e-5            # DreamerV2 actor_opt
-    actor_ent: float = 2e-3           # DreamerV2 entropy scale
-    actor_grad: str = "auto"          # "reinforce" | "dynamics" | "both"; auto: reinforce if discrete
-    actor_grad_mix: float = 0.1       # DreamerV2, only for "both"
-    actor_target: str = "lambda"      # actor maximises V^λ ("lambda", as the authors' code) or V ("mixed")
-    critic_layers: int = 4            # DreamerV2 critic v_ξ 4 x 400
-    critic_units: int = 400
-    critic_lr: float = 2e-4           # DreamerV2 critic_opt
-    lh_critic_layers: int = 4         # v_χ 4 x 400 (Table 1)
-    lh_critic_units: int = 400
-    lh_critic_lr: float = 2e-4        # Table 1
-    slow_target_update: int = 100     # copy critics every 100 updates (Suppl. D.4, DreamerV2)
-    slow_target_fraction: float = 1.0  # DreamerV2 (1 = hard copy)
-    adam_eps: float = 1e-5            # DreamerV2 actor/critic optimisers
-    weight_decay: float = 1e-6
-    decoupled_weight_decay: bool = True  # the release: weights x (1 - wd) per step (see nn.optim.adam)
-    grad_clip: float = 100.0
-    abstract_sample: bool = True      # Alg. 1 samples ẑ_{τ-1}, â_{τ-1}, ẑ^c_τ (False: modes)
-    long_critic_input: str = "coarse_prior"  # v_χ trained on [c, ẑ^c] (release) or [c, z] ("precise")
-    max_delta: float = 50.0           # Δτ̂ clamped to [1, max_delta] (the replay window length)
-
-    @classmethod
-    def from_dict(cls, d: dict | None = None, **overrides) -> "BehaviorConfig":
-        """Build from a dict (unknown keys raise ``TypeError`` listing the valid ones)."""
-        d = {**(d or {}), **overrides}
-        valid = [f.name for f in fields(cls)]
-        bad = sorted(set(d) - set(valid))
-        if bad:
-            raise TypeError(f"unknown behaviour key(s) {bad}; valid keys: {', '.join(valid)}")
-        cfg = cls(**d)
-        if cfg.actor_dist not in ("auto", "onehot", "trunc_normal"):
-            raise ValueError(f"actor_dist must be auto, onehot or trunc_normal, got {cfg.actor_dist!r}")
-        if cfg.actor_grad not in ("auto", "reinforce", "dynamics", "both"):
-            raise ValueError(f"actor_grad must be auto, reinforce, dynamics or both, got {cfg.actor_grad!r}")
-        if cfg.actor_target not in ("lambda", "mixed"):
-            raise ValueError(f"actor_target must be lambda or mixed, got {cfg.actor_target!r}")
-        if cfg.long_critic_input not in LONG_CRITIC_INPUTS:
-            raise ValueError(f"long_critic_input must be one of {LONG_CRITIC_INPUTS}, got {cfg.long_critic_input!r}")
-        return cfg
-
-    @classmethod
-    def from_thick(cls, thick_cfg, **overrides) -> "BehaviorConfig":
-        """Take every field that a ``ThickConfig`` also has (H, λ, ψ, γ, lrs, v_χ size, ...;
-        ``max_delta`` from ``seq_len``), then ``overrides``."""
-        names = {f.name for f in fields(cls)}
-        d = {k: v for k, v in asdict(thick_cfg).items() if k in names}
-        if hasattr(thick_cfg, "seq_len") and "max_delta" not in d:
-            d["max_delta"] = float(thick_cfg.seq_len)
-        return cls.from_dict(d, **overrides)
+from thick_agents.nn.metrics import to_floats
 
 
 # ------------------------------------------------------------------------------ policies
@@ -205,9 +138,12 @@ class ActorCritic(nn.Module):
     """
 
     def __init__(self, feat_dim: int, action_dim: int, discrete: bool, cfg: BehaviorConfig | dict | None = None,
-                 thick: bool = False, coarse_feat_dim: int | None = None, actor: nn.Module | None = None):
+                 thick: bool = False, coarse_feat_dim: int | None = None, actor: nn.Module | None = None, *,
+                 optim: OptimConfig | None = None, max_delta: float = 50.0):
         super().__init__()
         cfg = cfg if isinstance(cfg, BehaviorConfig) else BehaviorConfig.from_dict(cfg)
+        self.optim = optim = optim if optim is not None else OptimConfig()
+        self.max_delta = float(max_delta)    # Δτ̂ clamped to [1, max_delta] (the replay window length)
         self.cfg, self.action_dim, self.discrete, self.thick = cfg, action_dim, discrete, thick
         dist = cfg.actor_dist if cfg.actor_dist != "auto" else ("onehot" if discrete else "trunc_normal")
         self.actor_grad = cfg.actor_grad if cfg.actor_grad != "auto" else ("reinforce" if discrete else "dynamics")
@@ -216,7 +152,7 @@ class ActorCritic(nn.Module):
         self.actor = actor if actor is not None else Actor(feat_dim, action_dim, dist, cfg.actor_layers,
                                                            cfg.actor_units, cfg.actor_min_std)
         self.critic, self.slow_critic = _critic(feat_dim, cfg.critic_layers, cfg.critic_units)
-        opt = lambda params, lr: adam(params, lr, cfg.adam_eps, cfg.weight_decay, cfg.decoupled_weight_decay)  # noqa: E731
+        opt = lambda params, lr: adam(params, lr, optim.adam_eps, optim.weight_decay, optim.decoupled_weight_decay)  # noqa: E731
         self.actor_opt = opt(self.actor.parameters(), cfg.actor_lr)
         self.critic_opt = opt(self.critic.parameters(), cfg.critic_lr)
         self.long_critic = self.slow_long_critic = self.long_critic_opt = None
@@ -232,15 +168,14 @@ class ActorCritic(nn.Module):
     def for_world_model(cls, wm, thick: bool | None = None, cfg: BehaviorConfig | dict | None = None,
                         **overrides) -> "ActorCritic":
         """Sizes from a ``ThickWorldModel``; ``thick`` defaults to whether it has a high level;
-        ``cfg`` defaults to ``BehaviorConfig.from_thick(wm.cfg, **overrides)``."""
+        ``cfg`` defaults to the world model's ``behavior`` section, with ``overrides``; the
+        optimisers follow its ``optim`` section and Δτ̂ is clamped to its replay window."""
         thick = (wm.high_level is not None) if thick is None else thick
         if thick and wm.high_level is None:
             raise ValueError("thick=True needs a world model with a high level (use_context=True)")
-        if cfg is None:
-            cfg = BehaviorConfig.from_thick(wm.cfg, **overrides)
-        elif isinstance(cfg, dict):
-            cfg = BehaviorConfig.from_dict(cfg, **overrides)
-        ac = cls(wm.rssm.feat_dim, wm.action_dim, wm.discrete, cfg, thick, wm.rssm.coarse_feat_dim)
+        base = wm.cfg.behavior if cfg is None else cfg if isinstance(cfg, BehaviorConfig) else BehaviorConfig.from_dict(cfg)
+        ac = cls(wm.rssm.feat_dim, wm.action_dim, wm.discrete, base.replace(**overrides), thick,
+                 wm.rssm.coarse_feat_dim, optim=wm.cfg.optim, max_delta=wm.cfg.data.seq_len)
         return ac.to(wm.device)
 
     # ---------------------------------------------------------------------------- policy
@@ -311,12 +246,12 @@ class ActorCritic(nn.Module):
         N, H = c.shape[:2]
         A = onehot_st(wm.high_level.prior_logits(c, z).unsqueeze(-2), True).squeeze(-2)  # Alg. 1 line 2
         out = abstract_predict(wm, c, z, A, sample=cfg.abstract_sample)                 # Alg. 1 lines 3-9
-        dt = out["delta"].clamp(1.0, cfg.max_delta)
+        dt = out["delta"].clamp(1.0, self.max_delta)
         disc = cfg.discount * out["discount"] if "discount" in out else torch.full_like(out["reward"], cfg.discount)
         v = self.slow_long_critic(torch.cat([out["c"], out["z"].flatten(-2)], -1)).squeeze(-1)
         v_long = long_horizon_value(out["reward_gamma"], dt, out["reward"], disc, v, cfg.discount)  # Eq. 19
         mets = {"delta_mean": dt.mean(), "long_value_slow": v.mean(), "hl_reward_gamma": out["reward_gamma"].mean()}
-        return v_long.reshape(N, H), (_to_floats(mets) if float_metrics else mets)
+        return v_long.reshape(N, H), (to_floats(mets) if float_metrics else mets)
 
     # --------------------------------------------------------------------------- training
     def train_step(self, wm, posts: dict, is_terminal: torch.Tensor | None = None,
@@ -363,7 +298,7 @@ class ActorCritic(nn.Module):
         grads = torch.autograd.grad(actor_loss, params)  # only the actor: no .grad on the world model
         for p, g in zip(params, grads):
             p.grad = g
-        mets["ac/actor_grad_norm"] = nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+        mets["ac/actor_grad_norm"] = nn.utils.clip_grad_norm_(params, self.optim.grad_clip)
         self.actor_opt.step()
         self.actor_opt.zero_grad(set_to_none=True)
 
@@ -380,14 +315,14 @@ class ActorCritic(nn.Module):
                      "ac/imag_reward": traj["reward"].detach().mean(),
                      "ac/imag_discount": traj["discount"].detach().mean(),
                      "ac/updates": float(updates)})
-        return _to_floats(mets)   # one conversion for the whole step
+        return to_floats(mets)   # one conversion for the whole step
 
     def _regress(self, net, opt, x, target, w, name, mets) -> torch.Tensor:
         v = net(x.detach()).squeeze(-1)
         loss = (w * 0.5 * (v - target) ** 2).mean()                                            # Eq. 21
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        mets[f"ac/{name}_grad_norm"] = nn.utils.clip_grad_norm_(net.parameters(), self.cfg.grad_clip)
+        mets[f"ac/{name}_grad_norm"] = nn.utils.clip_grad_norm_(net.parameters(), self.optim.grad_clip)
         opt.step()
         opt.zero_grad(set_to_none=True)
         mets[f"ac/{name}"] = v.detach().mean()

@@ -37,11 +37,11 @@ import math
 import torch
 from torch import nn
 
-from thick_agents.behavior.actor_critic import ActorCritic, BehaviorConfig, OneHotDist
+from thick_agents.behavior.actor_critic import ActorCritic, OneHotDist
 from thick_agents.nn.distributions import onehot_st
 from thick_agents.nn.mlp import MLP
 from thick_agents.nn.optim import adam
-from thick_agents.world_model.thick_world_model import _to_floats
+from thick_agents.nn.metrics import to_floats
 
 
 def cosine_max(goal: torch.Tensor, state: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
@@ -146,22 +146,25 @@ def _strip(prefix: str, metrics: dict) -> dict:
 
 class Hierarchy(nn.Module):
     """Manager, worker and goal autoencoder of Director on a flat ``ThickWorldModel`` ``wm``
-    (see the module docstring); ``cfg`` is the agent's ``ThickConfig``."""
+    (see the module docstring); ``cfg`` is the agent's ``ThickConfig``, of which it keeps the
+    ``director`` section (``self.cfg``) and γ."""
 
     def __init__(self, wm, cfg):
         super().__init__()
-        self.cfg = cfg
+        self.cfg, self.gamma = cfg.director, cfg.behavior.discount     # this component's section, and γ
+        dc, opt = cfg.director, cfg.optim
         F, D = wm.rssm.feat_dim, wm.rssm.H
-        G, C = cfg.skill_categoricals, cfg.skill_classes
+        G, C = dc.skill_categoricals, dc.skill_classes
         self.skill_dim = G * C
-        bcfg = BehaviorConfig.from_thick(cfg, imag_horizon=cfg.director_horizon)
-        self.worker = ActorCritic(F + D, wm.action_dim, wm.discrete, bcfg)   # worker_inputs [deter, stoch, goal]
-        mcfg = BehaviorConfig.from_dict({**bcfg.__dict__, "actor_dist": "onehot", "actor_grad": "reinforce"})
+        bcfg = cfg.behavior.replace(imag_horizon=dc.director_horizon)
+        shared = dict(optim=opt, max_delta=cfg.data.seq_len)
+        self.worker = ActorCritic(F + D, wm.action_dim, wm.discrete, bcfg, **shared)  # worker_inputs [deter, stoch, goal]
+        mcfg = bcfg.replace(actor_dist="onehot", actor_grad="reinforce")
         self.manager = ActorCritic(F, self.skill_dim, True, mcfg,               # manager_grad: reinforce
-                                   actor=SkillActor(F, G, C, bcfg.actor_layers, bcfg.actor_units))
-        self.goal_vae = GoalAutoencoder(D, G, C, cfg.goal_vae_layers, cfg.goal_vae_units, cfg.goal_vae_lr,
-                                        cfg.goal_kl_target, cfg.adam_eps, cfg.weight_decay,
-                                        cfg.decoupled_weight_decay, cfg.grad_clip)
+                                   actor=SkillActor(F, G, C, bcfg.actor_layers, bcfg.actor_units), **shared)
+        self.goal_vae = GoalAutoencoder(D, G, C, dc.goal_vae_layers, dc.goal_vae_units, dc.goal_vae_lr,
+                                        dc.goal_kl_target, opt.adam_eps, opt.weight_decay,
+                                        opt.decoupled_weight_decay, opt.grad_clip)
 
     # ------------------------------------------------------------------------------ acting
     @torch.no_grad()
@@ -205,10 +208,10 @@ class Hierarchy(nn.Module):
                 deters.append(state["h"])
             feat = torch.stack(feats, 1)
             out = wm.heads.scalars(feat)
-            disc = cfg.discount * out["discount"] if "discount" in out else torch.full_like(out["reward"], cfg.discount)
+            disc = self.gamma * out["discount"] if "discount" in out else torch.full_like(out["reward"], self.gamma)
             if is_terminal is not None:
                 term = torch.as_tensor(is_terminal, device=disc.device).reshape(-1).to(disc.dtype)
-                disc = torch.cat([(cfg.discount * (1.0 - term))[:, None], disc[:, 1:]], 1)
+                disc = torch.cat([(self.gamma * (1.0 - term))[:, None], disc[:, 1:]], 1)
             weight = torch.cumprod(torch.cat([torch.ones_like(disc[:, :1]), disc[:, :-1]], 1), 1).detach()
             return {"feat": feat, "h": torch.stack(deters, 1), "action": torch.stack(actions, 1),
                     "skill": torch.stack(skills, 1), "goal": torch.stack(goals, 1), "reward": out["reward"],
@@ -233,7 +236,7 @@ class Hierarchy(nn.Module):
         expl_weight · novelty, each step weighted by P(no termination so far in the segment);
         discount γ · Π P(continue) over the segment."""
         cfg = self.cfg
-        K, J, gamma = cfg.skill_duration, cfg.director_horizon // cfg.skill_duration, cfg.discount
+        K, J, gamma = cfg.skill_duration, cfg.director_horizon // cfg.skill_duration, self.gamma
         with torch.no_grad():
             reward = (cfg.manager_extr_weight * traj["reward"]                        # manager_rews.extr
                       + cfg.manager_expl_weight * self.goal_vae.novelty(traj["h"]))  # manager_rews.expl
@@ -260,4 +263,4 @@ class Hierarchy(nn.Module):
         mets.update(_strip("worker", self.worker.train_step(wm, posts, traj=wtraj)))
         mets.update(_strip("manager", self.manager.train_step(wm, posts, traj=mtraj)))
         mets["manager/goal_reward"] = wtraj["reward"][:, 1:].detach().mean()
-        return _to_floats(mets)
+        return to_floats(mets)

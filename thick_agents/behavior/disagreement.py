@@ -71,19 +71,18 @@ def disagreement(preds: torch.Tensor, stat: str = "std") -> torch.Tensor:
 
 class Disagreement(nn.Module):
     """The ensemble, its optimiser, its loss on replay posteriors and the intrinsic reward of
-    imagined trajectories (module docstring). ``cfg``: a ``ThickConfig`` (its ``disag_*``,
-    ``expl_*_scale``, ``adam_eps``, ``weight_decay``, ``decoupled_weight_decay``, ``grad_clip``)."""
+    imagined trajectories (module docstring). ``cfg``: the agent's ``ThickConfig``; the ensemble
+    keeps its ``plan2explore`` section (``self.cfg``) and its ``optim`` section."""
 
     def __init__(self, rssm, action_dim: int, cfg):
         super().__init__()
-        if cfg.disag_target not in TARGETS:
-            raise ValueError(f"disag_target must be one of {TARGETS}, got {cfg.disag_target!r}")
-        self.cfg = cfg
-        self.target_dim = {"stoch": rssm.Z, "deter": rssm.H, "feat": rssm.feat_dim}[cfg.disag_target]
-        in_dim = rssm.feat_dim + (action_dim if cfg.disag_action_cond else 0)
-        self.ensemble = EnsembleMLP(cfg.disag_models, in_dim, self.target_dim, cfg.disag_layers, cfg.disag_units)
-        self.opt = adam(self.ensemble.parameters(), cfg.disag_lr, cfg.adam_eps, cfg.weight_decay,
-                        cfg.decoupled_weight_decay)
+        self.cfg, self.optim = cfg.plan2explore, cfg.optim       # this component's sections
+        pc, opt = self.cfg, self.optim
+        self.target_dim = {"stoch": rssm.Z, "deter": rssm.H, "feat": rssm.feat_dim}[pc.disag_target]
+        in_dim = rssm.feat_dim + (action_dim if pc.disag_action_cond else 0)
+        self.ensemble = EnsembleMLP(pc.disag_models, in_dim, self.target_dim, pc.disag_layers, pc.disag_units)
+        self.opt = adam(self.ensemble.parameters(), pc.disag_lr, opt.adam_eps, opt.weight_decay,
+                        opt.decoupled_weight_decay)
 
     # ------------------------------------------------------------------------------ inputs
     def inputs(self, feat: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -125,7 +124,7 @@ class Disagreement(nn.Module):
         loss = self.loss(rssm, posts, actions, is_first)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
-        norm = nn.utils.clip_grad_norm_(self.ensemble.parameters(), self.cfg.grad_clip)
+        norm = nn.utils.clip_grad_norm_(self.ensemble.parameters(), self.optim.grad_clip)
         self.opt.step()
         self.opt.zero_grad(set_to_none=True)
         return {"expl/ensemble_loss": loss.detach(), "expl/ensemble_grad_norm": norm}

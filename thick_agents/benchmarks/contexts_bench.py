@@ -262,7 +262,8 @@ def train_world_model(cfg, replay, updates: int, device: str, progress: bool):
 
     from thick_agents.world_model.thick_world_model import ThickWorldModel
 
-    replay.seq_len, replay.batch_size, replay.prioritize_ends = cfg.seq_len, cfg.batch_size, cfg.prioritize_ends
+    data_cfg = cfg.data
+    replay.seq_len, replay.batch_size, replay.prioritize_ends = data_cfg.seq_len, data_cfg.batch_size, data_cfg.prioritize_ends
     n_actions = replay.episodes[0]["action"].shape[-1]
     model = ThickWorldModel(cfg, n_actions, True, get_device(device))
     for _ in tqdm(range(updates), desc="world model", disable=not progress):
@@ -275,7 +276,7 @@ def train_and_score(env_id: str, cfg, steps: int, updates: int, noise: float = 0
     """Steps 1-3 of the module docstring: ``(model, data, score)`` with ``score`` as
     :func:`score_events` returns it (used by :func:`run` and by ``thick demo``)."""
     torch.manual_seed(seed)
-    data = collect_scripted(env_id, steps, noise, seed, cfg.image_size, detour_fraction)
+    data = collect_scripted(env_id, steps, noise, seed, cfg.data.image_size, detour_fraction)
     if not data.replay.num_episodes:
         raise ValueError(f"no episode finished within {steps} steps; collect more steps")
     model = train_world_model(cfg, data.replay, updates, device, progress)

@@ -55,11 +55,11 @@ def bench(algos: list[str] | None = None, preset: str = "cpu-small", env_id: str
         row = {"algo": algo, "s_per_action": round(float(np.mean(times[algo])), 4),
                "episode_50_steps_s": round(float(np.mean(times[algo])) * 50, 1), "actions": steps,
                "preset": cfg.name, "env": env_id, "trained": bool((models or {}).get(algo)),
-               "cem": {"horizon": cfg.cem_horizon, "candidates": cfg.cem_candidates, "top_k": cfg.cem_top_k,
-                       "iterations": cfg.cem_iterations}}
+               "cem": {"horizon": cfg.planner.cem_horizon, "candidates": cfg.planner.cem_candidates,
+                       "top_k": cfg.planner.cem_top_k, "iterations": cfg.planner.cem_iterations}}
         if agent.THICK:
             row["high_level_plans"] = len(agent.policy.subgoal_log)
-            row["mcts_simulations"] = cfg.mcts_simulations
+            row["mcts_simulations"] = cfg.planner.mcts_simulations
         results.append(row)
         envs_[algo].close()
         if agent.env is not None:                       # a loaded agent holds no env

@@ -29,7 +29,7 @@ def ready_agents(algos, env_id: str, preset: str, seed: int, device: str, overri
     agents = {}
     for algo in algos:
         agent = _agent(algo, env_id, preset, seed, device, {**(overrides or {}), "prefill": 1})
-        agent.learn(agent.cfg.seq_len + 1)
+        agent.learn(agent.cfg.data.seq_len + 1)
         agents[algo] = agent
     return agents
 
@@ -51,7 +51,7 @@ def bench(algos: list[str], presets: list[str], env_id: str = "thick/KeyRoom-Fix
             rate = (agent.num_timesteps - steps0) / (time.perf_counter() - start)
             results.append({"preset": preset, "algo": algo, "env": env_id,
                             "s_per_update": round(statistics.median(times[algo]), 4),
-                            "env_steps_per_s": round(rate, 2), "train_every": agent.cfg.train_every})
+                            "env_steps_per_s": round(rate, 2), "train_every": agent.cfg.loop.train_every})
             agent.env.close()
     out = {"results": results}
     by = {(r["preset"], r["algo"]): r["s_per_update"] for r in results}

@@ -47,8 +47,8 @@ def bench_preset(preset: str, updates: int = 3, device: str = "auto", overrides:
         thick_times += _time_updates(thick, batch, 1)
         flat_times += _time_updates(flat, batch, 1)
     t, f = statistics.median(thick_times), statistics.median(flat_times)
-    return {"preset": preset, "device": str(dev), "batch": [cfg.batch_size, cfg.seq_len],
-            "image_size": cfg.image_size, "updates": updates, "thick_s_per_update": round(t, 4),
+    return {"preset": preset, "device": str(dev), "batch": [cfg.data.batch_size, cfg.data.seq_len],
+            "image_size": cfg.data.image_size, "updates": updates, "thick_s_per_update": round(t, 4),
             "flat_s_per_update": round(f, 4), "ratio": round(t / f, 3),
             "torch_threads": torch.get_num_threads()}
 

@@ -110,7 +110,7 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
             stepped = minari_out.wrap(env)
             replay.add_episodes(minari_out.replay_episodes())   # appending: the explorer sees them too
         elif out.is_dir() and any(out.glob("*.npz")):
-            _check_appendable(out, env_id, image_size, action_dim(env.action_space))
+            check_appendable(out, env_id, image_size, action_dim(env.action_space))
             replay.load(out)                 # appending: keep the numbering of what is there
         elif find_minari_data(out) is not None:
             raise ValueError(f"{out} holds a Minari dataset; collect with --format minari to append to it, or "
@@ -150,7 +150,7 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
     return {**meta, "path": str(out)}
 
 
-def _check_appendable(out: Path, env_id: str, image_size: int, n_actions: int) -> None:
+def check_appendable(out: Path, env_id: str, image_size: int, n_actions: int) -> None:
     """A dataset holds one task at one image size: appending anything else is refused."""
     meta = read_metadata(out)
     if meta.get("env_id") not in (None, env_id):

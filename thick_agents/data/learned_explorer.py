@@ -37,7 +37,7 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
     import thick_envs  # noqa: F401
     from thick_agents.algorithms.plan2explore import Plan2Explore
     from thick_agents.data.collect import action_dim
-    from thick_agents.data.datasets import _check_appendable, read_metadata
+    from thick_agents.data.datasets import check_appendable, read_metadata
     from thick_agents.train import check_env_id
 
     if steps < 1:
@@ -49,7 +49,7 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
     try:
         has_episodes = out.is_dir() and any(out.glob("*.npz"))
         if has_episodes:
-            _check_appendable(out, env_id, image_size, action_dim(env.action_space))
+            check_appendable(out, env_id, image_size, action_dim(env.action_space))
         agent_path = out / AGENT_FILE
         resumed = agent_path.is_file()
         if resumed:

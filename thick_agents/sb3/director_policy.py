@@ -36,7 +36,7 @@ class DirectorPolicy(ThickPolicy):
         base = super().initial_state(n_envs)
         return DirectorState(*base, skill=np.zeros((n_envs, self.hierarchy.skill_dim), np.float32),
                              goal=np.zeros((n_envs, self.world_model.rssm.H), np.float32),
-                             goal_age=np.full(n_envs, self.cfg.skill_duration, np.int64))
+                             goal_age=np.full(n_envs, self.cfg.director.skill_duration, np.int64))
 
     def pack_state(self, post, model_action, previous=None) -> DirectorState:
         base = super().pack_state(post, model_action)
@@ -54,7 +54,7 @@ class DirectorPolicy(ThickPolicy):
         memory = DirectorState.of(state) or self.initial_state(n)
         age = np.asarray(memory.goal_age, np.int64).reshape(n)
         starts = np.zeros(n, bool) if episode_start is None else np.asarray(episode_start, bool).reshape(n)
-        new = starts | (age >= self.cfg.skill_duration)                                # env_skill_duration
+        new = starts | (age >= self.cfg.director.skill_duration)                                # env_skill_duration
         feat = self.world_model.rssm.features(post)
         skill = torch.as_tensor(memory.skill, device=dev, dtype=torch.float32)
         goal = torch.as_tensor(memory.goal, device=dev, dtype=torch.float32)

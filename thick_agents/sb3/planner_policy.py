@@ -28,12 +28,13 @@ class PlannerPolicy(ThickPolicy):
 
     def build_behaviour(self) -> None:
         cfg = self.cfg
-        common = dict(horizon=cfg.cem_horizon, candidates=cfg.cem_candidates, top_k=cfg.cem_top_k,
-                      iterations=cfg.cem_iterations, continuation=cfg.cem_continuation)
+        pc = cfg.planner
+        common = dict(horizon=pc.cem_horizon, candidates=pc.cem_candidates, top_k=pc.cem_top_k,
+                      iterations=pc.cem_iterations, continuation=pc.cem_continuation)
         if self.thick:
-            self.planner = SubgoalMPC(self.world_model, kappa=cfg.long_horizon_scale, similarity=cfg.subgoal_similarity,
-                                      simulations=cfg.mcts_simulations, discount=cfg.mcts_discount,
-                                      inhibit=cfg.replan_inhibit, rng=np.random.default_rng(0), **common)
+            self.planner = SubgoalMPC(self.world_model, kappa=pc.long_horizon_scale, similarity=pc.subgoal_similarity,
+                                      simulations=pc.mcts_simulations, discount=pc.mcts_discount,
+                                      inhibit=pc.replan_inhibit, rng=np.random.default_rng(0), **common)
         else:
             self.planner = FlatMPC(self.world_model, **common)
         self.record_subgoals = False
@@ -43,7 +44,8 @@ class PlannerPolicy(ThickPolicy):
         base = super().initial_state(n_envs)
         if not self.thick:
             return base
-        return PlannerState.build(base, SubgoalState.empty(n_envs, self.cfg.stoch_categoricals, self.cfg.stoch_classes))
+        wmc = self.cfg.world_model
+        return PlannerState.build(base, SubgoalState.empty(n_envs, wmc.stoch_categoricals, wmc.stoch_classes))
 
     def pack_state(self, post, model_action, previous=None) -> AgentState | PlannerState:
         base = super().pack_state(post, model_action)

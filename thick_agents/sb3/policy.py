@@ -112,7 +112,7 @@ class ThickPolicy(BasePolicy):
         """``(n, H, W, 3)`` uint8 -> ``(n, S, S, 3)`` at the model's image size."""
         from thick_envs.common import resize_frame
 
-        S = self.cfg.image_size
+        S = self.cfg.data.image_size
         obs = check_images(obs)
         if obs.shape[1:3] != (S, S):
             obs = np.stack([resize_frame(o, S) for o in obs])

@@ -118,7 +118,7 @@ def viz_contexts(model_path: str, env_id: str, out: str = "runs/contexts.png", s
     from thick_agents.viz.images import save_png
 
     wm = load_world_model(model_path)
-    env = gym.make(env_id, image_size=wm.cfg.image_size)
+    env = gym.make(env_id, image_size=wm.cfg.data.image_size)
     act = None
     if policy in ("auto", "scripted"):
         try:

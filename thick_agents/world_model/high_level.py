@@ -11,6 +11,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from thick_agents.nn.distributions import balanced_kl, categorical_nll, gaussian_nll, mse_nll, onehot_st
+from thick_agents.nn.metrics import to_floats
 from thick_agents.nn.mlp import MLP
 from thick_agents.world_model.segmentation import Segments, segment
 
@@ -117,9 +118,7 @@ class HighLevel(nn.Module):
         logged["hl/mean_delta"] = (seg.delta.to(c.dtype) * m).sum() / n
         logged = {k: v.detach() for k, v in logged.items()}
         if float_metrics:
-            from thick_agents.world_model.thick_world_model import _to_floats  # (imports this module)
-
-            logged = _to_floats(logged)                                               # one conversion
+            logged = to_floats(logged)                                               # one conversion
         return loss, logged, seg
 
 

@@ -12,6 +12,7 @@ from thick_agents.atomic import torch_load, torch_save
 from thick_agents.config import ThickConfig, config_from_saved, load_preset
 from thick_agents.nn.conv import ConvEncoder, preprocess_image
 from thick_agents.nn.distributions import balanced_kl
+from thick_agents.nn.metrics import to_floats
 from thick_agents.world_model.crssm import CRSSM, State
 from thick_agents.nn.optim import adam
 from thick_agents.world_model.gatel0rd import (AdaptiveSparsity, change_rate, context_changed, sparsity_loss,
@@ -24,8 +25,8 @@ CHECKPOINT_VERSION = 1
 
 
 class ThickWorldModel(nn.Module):
-    """Both levels of a THICK world model (``cfg.use_context=False``: DreamerV2's flat RSSM with
-    no high level).
+    """Both levels of a THICK world model (``cfg.world_model.use_context=False``: DreamerV2's flat RSSM
+    with no high level).
 
     Batches are dicts of ``(B, T, ...)`` arrays or tensors:
     ``image`` uint8 ``(B, T, S, S, 3)``, ``action`` float ``(B, T, A)`` (one-hot if discrete;
@@ -38,28 +39,30 @@ class ThickWorldModel(nn.Module):
         if isinstance(cfg, str):
             cfg = load_preset(cfg)
         self.cfg, self.action_dim, self.discrete = cfg, action_dim, discrete
-        self.encoder = ConvEncoder(cfg.cnn_depth, cfg.image_size)
-        self.rssm = CRSSM(self.encoder.out_dim, action_dim, context_dim=cfg.context_dim, deter_dim=cfg.deter_dim,
-                          stoch_categoricals=cfg.stoch_categoricals, stoch_classes=cfg.stoch_classes,
-                          hidden_dim=cfg.hidden_dim, gate_noise=cfg.gate_noise, gate_layers=cfg.gate_layers,
-                          use_context=cfg.use_context, gate_input=cfg.gate_input,
-                          coarse_prior_layers=cfg.coarse_prior_layers, gate_noise_always=cfg.gate_noise_always,
-                          gate_grad=cfg.gate_grad)
-        hk = dict(depth=cfg.cnn_depth, image_size=cfg.image_size, layers=cfg.head_layers,
-                  units=cfg.head_units, predict_discount=cfg.predict_discount)
+        wmc, hlc, opt = cfg.world_model, cfg.high_level, cfg.optim
+        self.encoder = ConvEncoder(wmc.cnn_depth, cfg.data.image_size)
+        self.rssm = CRSSM(self.encoder.out_dim, action_dim, context_dim=wmc.context_dim, deter_dim=wmc.deter_dim,
+                          stoch_categoricals=wmc.stoch_categoricals, stoch_classes=wmc.stoch_classes,
+                          hidden_dim=wmc.hidden_dim, gate_noise=wmc.gate_noise, gate_layers=wmc.gate_layers,
+                          use_context=wmc.use_context, gate_input=wmc.gate_input,
+                          coarse_prior_layers=wmc.coarse_prior_layers, gate_noise_always=wmc.gate_noise_always,
+                          gate_grad=wmc.gate_grad)
+        hk = dict(depth=wmc.cnn_depth, image_size=cfg.data.image_size, layers=wmc.head_layers,
+                  units=wmc.head_units, predict_discount=wmc.predict_discount)
         self.heads = Heads(self.rssm.feat_dim, **hk)                          # o (Eq. 7)
-        self.coarse_heads = Heads(self.rssm.coarse_feat_dim, **hk) if cfg.use_context else None  # o^c (Eq. 8)
-        self.high_level = (HighLevel(self.rssm.C, cfg.stoch_categoricals, cfg.stoch_classes, action_dim,
-                                     discrete, cfg.hl_actions, cfg.hl_ap_layers, cfg.hl_ap_units,
-                                     cfg.hl_f_layers, cfg.hl_f_units) if cfg.use_context else None)
+        self.coarse_heads = Heads(self.rssm.coarse_feat_dim, **hk) if wmc.use_context else None  # o^c (Eq. 8)
+        self.high_level = (HighLevel(self.rssm.C, wmc.stoch_categoricals, wmc.stoch_classes, action_dim, discrete,
+                                     n_actions=hlc.hl_actions, ap_layers=hlc.hl_ap_layers, ap_units=hlc.hl_ap_units,
+                                     f_layers=hlc.hl_f_layers, f_units=hlc.hl_f_units)
+                           if wmc.use_context else None)
         # sparsity_scale auto: beta^sparse is a dual variable driven by the change rate
-        self.sparsity = (AdaptiveSparsity(cfg.target_change_rate, cfg.sparsity_init, cfg.sparsity_lr)
-                         if cfg.use_context and cfg.adaptive_sparsity else None)
+        self.sparsity = (AdaptiveSparsity(wmc.target_change_rate, wmc.sparsity_init, wmc.sparsity_lr)
+                         if wmc.use_context and wmc.adaptive_sparsity else None)
         self.to(device)
         low = [p for n, p in self.named_parameters() if not n.startswith("high_level.")]
-        wd = dict(eps=cfg.adam_eps, weight_decay=cfg.weight_decay, decoupled=cfg.decoupled_weight_decay)
-        self.opt_low = adam(low, cfg.lr, **wd)
-        self.opt_high = adam(self.high_level.parameters(), cfg.hl_lr, **wd) if self.high_level else None
+        wd = dict(eps=opt.adam_eps, weight_decay=opt.weight_decay, decoupled=opt.decoupled_weight_decay)
+        self.opt_low = adam(low, wmc.lr, **wd)
+        self.opt_high = adam(self.high_level.parameters(), hlc.hl_lr, **wd) if self.high_level else None
         self._low_params = low
 
     @property
@@ -81,10 +84,10 @@ class ThickWorldModel(nn.Module):
             v = batch[k]
             v = torch.from_numpy(np.asarray(v)) if not torch.is_tensor(v) else v
             out[k] = v.to(device=dev, dtype=dt)
-        if self.cfg.reward_transform == "tanh":
+        if self.cfg.world_model.reward_transform == "tanh":
             out["reward"] = torch.tanh(out["reward"])          # the release's clip_rewards: tanh
         B, T = out["reward"].shape
-        S = self.cfg.image_size
+        S = self.cfg.data.image_size
         if out["image"].shape != (B, T, S, S, 3):
             raise ValueError(f"image must be (B, T, {S}, {S}, 3) uint8, got {tuple(out['image'].shape)}")
         if out["action"].shape != (B, T, self.action_dim):
@@ -101,7 +104,7 @@ class ThickWorldModel(nn.Module):
 
     def low_level_loss(self, data: dict[str, torch.Tensor], state: State | None = None):
         """Eq. 9 on one batch of tensors. Returns ``(loss, metrics, posts)``."""
-        cfg = self.cfg
+        cfg = self.cfg.world_model
         image = preprocess_image(data["image"])
         embed = self.encoder(image)
         posts, priors = self.rssm.observe(embed, data["action"], data["is_first"], state)
@@ -138,22 +141,22 @@ class ThickWorldModel(nn.Module):
 
     def sparsity_scale(self) -> torch.Tensor | float:
         """β^sparse now: the preset's number, or the adapted one (``sparsity_scale: auto``)."""
-        return self.sparsity.beta if self.sparsity is not None else self.cfg.sparsity_scale
+        return self.sparsity.beta if self.sparsity is not None else self.cfg.world_model.sparsity_scale
 
     def sparsity_weight(self) -> torch.Tensor | float:
         """The factor of ``mean_{B,T} Σ_units Θ(Λ)`` in Eq. 9 (see ``gatel0rd.sparsity_weight``)."""
-        return sparsity_weight(self.sparsity_scale(), self.rssm.C, self.cfg.sparsity_convention,
+        return sparsity_weight(self.sparsity_scale(), self.rssm.C, self.cfg.world_model.sparsity_convention,
                                adaptive=self.sparsity is not None)
 
     def high_level_loss(self, data: dict[str, torch.Tensor], posts: State, float_metrics: bool = True):
         """Eq. 18 on detached low-level posteriors. Returns ``(loss, metrics, segments)``; the
         metrics are python floats, or detached 0-d tensors with ``float_metrics=False``."""
-        cfg = self.cfg
+        hlc = self.cfg.high_level
         changes = context_changed(posts["gate"])
-        scales = {k: getattr(cfg, k) for k in ("alpha_action", "alpha_state", "alpha_time", "alpha_reward", "alpha_kl")}
         return self.high_level.loss(posts["c"], posts["z"], data["action"], changes, data["reward"],
-                                    data["is_first"], data["is_terminal"] if cfg.use_terminations else None,
-                                    cfg.discount, scales, cfg.hl_kl_balance, float_metrics=float_metrics)
+                                    data["is_first"], data["is_terminal"] if hlc.use_terminations else None,
+                                    gamma=self.cfg.behavior.discount, scales=hlc.loss_scales(),
+                                    kl_balance=hlc.hl_kl_balance, float_metrics=float_metrics)
 
     def train_step(self, batch: dict, state: State | None = None, return_posts: bool = False):
         """One update of both levels on a batch (see class docstring). Returns logging metrics:
@@ -164,7 +167,7 @@ class ThickWorldModel(nn.Module):
         loss, logged, posts = self.low_level_loss(data, state)
         self.opt_low.zero_grad(set_to_none=True)
         loss.backward()
-        logged["wm/grad_norm"] = nn.utils.clip_grad_norm_(self._low_params, self.cfg.grad_clip)
+        logged["wm/grad_norm"] = nn.utils.clip_grad_norm_(self._low_params, self.cfg.optim.grad_clip)
         self.opt_low.step()
         if self.sparsity is not None:                       # sparsity_scale auto: one dual step
             self.sparsity.update(logged["wm/change_rate"])
@@ -173,10 +176,10 @@ class ThickWorldModel(nn.Module):
                                                           float_metrics=False)
             self.opt_high.zero_grad(set_to_none=True)
             hl_loss.backward()
-            logged["hl/grad_norm"] = nn.utils.clip_grad_norm_(self.high_level.parameters(), self.cfg.grad_clip)
+            logged["hl/grad_norm"] = nn.utils.clip_grad_norm_(self.high_level.parameters(), self.cfg.optim.grad_clip)
             self.opt_high.step()
             logged.update(hl_metrics)
-        metrics = _to_floats(logged)   # every metric of both levels in one conversion (one sync)
+        metrics = to_floats(logged)   # every metric of both levels in one conversion (one sync)
         if return_posts:
             return metrics, {k: v.detach() for k, v in posts.items()}
         return metrics
@@ -225,13 +228,3 @@ class ThickWorldModel(nn.Module):
         model = cls(cfg, ckpt["action_dim"], ckpt["discrete"], device)
         model.load_checkpoint(path)
         return model
-
-
-def _to_floats(values: dict[str, torch.Tensor | float]) -> dict[str, float]:
-    """Metrics -> python floats, in the same order: the scalar tensors (float32 or integer, on
-    one device) with one stacked conversion (one sync on an accelerator), python numbers as
-    they are. ``float(t)`` of each tensor would give the same values, with a sync each."""
-    keys = [k for k, v in values.items() if torch.is_tensor(v)]
-    vals = torch.stack([values[k].detach().reshape(()).float() for k in keys]).tolist() if keys else []
-    conv = dict(zip(keys, vals))
-    return {k: conv[k] if k in conv else float(v) for k, v in values.items()}
