@@ -29,8 +29,14 @@ class MissingExtra(ImportError):
     The command line reports it in one line (a plain ImportError, a bug, keeps its traceback)."""
 
 
-def require(module: str, extra: str) -> ModuleType:
-    """Import an optional dependency or say which extra installs it.
+def install_hint(extra: str, what: str) -> str:
+    """One line: what needs the extra, and the command that installs it."""
+    return f"{what} needs the {extra} extra: pip install thick-toolkit[{extra}] (or `make install` in a checkout)"
+
+
+def require(module: str, extra: str, what: str = "This environment") -> ModuleType:
+    """Import an optional dependency, or raise ``MissingExtra`` saying what needs it and which
+    extra installs it (the one place every optional import of the toolkit goes through).
 
     >>> require("numpy", "minihack").__name__
     'numpy'
@@ -38,11 +44,7 @@ def require(module: str, extra: str) -> ModuleType:
     try:
         return importlib.import_module(module)
     except ImportError as exc:  # ModuleNotFoundError included
-        raise MissingExtra(
-            f"This environment needs the optional dependency '{module}', which could not be "
-            f"imported ({exc}). Install it with:  pip install 'thick-toolkit[{extra}]'  "
-            f"(or `make install` in a checkout)."
-        ) from exc
+        raise MissingExtra(f"{install_hint(extra, what)}; '{module}' could not be imported ({exc})") from exc
 
 
 def validate_action(space: spaces.Space, action: Any) -> Any:

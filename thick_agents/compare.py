@@ -114,7 +114,7 @@ def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overri
 
     agent = algo_class(algo)(env_id, preset=preset, seed=seed, device=device, verbose=0, **overrides)
     agent.learn(steps)
-    return agent, agent.cfg.image_size
+    return agent, agent.cfg.data.image_size
 
 
 def overrides_key(overrides: dict | None) -> str:
@@ -227,7 +227,7 @@ def plot_comparison(summary: list[dict], out: Path, title: str) -> Path:
     bx.set_xlabel("return: a run's mean evaluation return over seeds")
     bx.legend(fontsize=7, loc="best")
     if summary and summary[0].get("iqm_ci95") is None:
-        bx.set_title(stats.INSTALL_HINT.split(":")[1].strip() + " for the IQM's 95% CI", fontsize=7)
+        bx.set_title("pip install thick-toolkit[stats] for the IQM's 95% CI", fontsize=7)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     save_figure(fig, out)

@@ -44,7 +44,7 @@ every trial that trains kills its own worker (SIGKILL) right after its first che
 """
 from __future__ import annotations
 
-from thick_envs.common import MissingExtra
+from thick_envs.common import require
 
 import contextlib
 import hashlib
@@ -60,7 +60,6 @@ import time
 from pathlib import Path
 
 KILL_ONCE_ENV = "THICK_TUNE_KILL_ONCE"
-INSTALL_HINT = "the ray backend needs Ray Tune: pip install thick-toolkit[ray]"
 
 
 class TrialsUnfinished(RuntimeError):
@@ -70,12 +69,7 @@ class TrialsUnfinished(RuntimeError):
 
 def import_tune():
     """``(ray, ray.tune)``, or an ImportError naming the extra to install."""
-    try:
-        import ray
-        from ray import tune
-    except ImportError as exc:
-        raise MissingExtra(f"{INSTALL_HINT} ({exc})") from exc
-    return ray, tune
+    return require("ray", "ray", "the ray backend (Ray Tune)"), require("ray.tune", "ray", "the ray backend (Ray Tune)")
 
 
 def experiment_name(setup: dict, trials) -> str:
@@ -314,7 +308,7 @@ def _train_world_model(algo: str, seed: int, overrides: dict, config: dict, repo
     # log_interval=0: no log dumps, so train_metrics keeps every update's wm/change_rate
     agent.learn(max(steps - agent.num_timesteps, 0), callback=callback, log_interval=0,
                 reset_num_timesteps=not resumed)
-    return agent, agent.cfg.image_size
+    return agent, agent.cfg.data.image_size
 
 
 def _train_ppo(seed: int, config: dict, reporter: _Reporter):

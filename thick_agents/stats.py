@@ -23,7 +23,7 @@ says whether it imports, and the functions raise an ImportError naming the extra
 """
 from __future__ import annotations
 
-from thick_envs.common import MissingExtra
+from thick_envs.common import install_hint, require
 
 import warnings
 from collections.abc import Mapping, Sequence
@@ -33,7 +33,8 @@ import numpy as np
 REPS = 2000
 SEED = 0
 CONFIDENCE = 0.95
-INSTALL_HINT = "IQM, its 95% CIs and the probability of improvement need rliable: pip install thick-toolkit[stats]"
+WHAT = "IQM, its 95% CIs and the probability of improvement (rliable)"
+INSTALL_HINT = install_hint("stats", WHAT)
 METHOD = ("score: a run's mean evaluation return; score matrix runs x tasks (one task); IQM = 25% trimmed "
           "mean (rliable.metrics.aggregate_iqm); 95% CIs: stratified bootstrap, percentile method "
           "(rliable.library.get_interval_estimates); probability of improvement P(X > Y) = Mann-Whitney U / "
@@ -41,11 +42,8 @@ METHOD = ("score: a run's mean evaluation return; score matrix runs x tasks (one
 
 
 def _rliable():
-    try:
-        from rliable import library, metrics
-    except ImportError as e:
-        raise MissingExtra(f"{INSTALL_HINT} ({e})") from e
-    return library, metrics
+    require("rliable", "stats", WHAT)   # the package itself first (its submodules may be cached)
+    return require("rliable.library", "stats", WHAT), require("rliable.metrics", "stats", WHAT)
 
 
 def available() -> bool:

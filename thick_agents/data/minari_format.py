@@ -37,7 +37,7 @@ trains on the exact pixels. ``infos`` hold ``success`` and, where the env report
 """
 from __future__ import annotations
 
-from thick_envs.common import MissingExtra
+from thick_envs.common import require
 
 import contextlib
 import json
@@ -54,7 +54,6 @@ from gymnasium import spaces
 
 from thick_agents.atomic import is_temporary, remove_stale_temporaries, save_npz, write_json
 
-INSTALL_HINT = "Minari datasets need the minari extra: pip install 'thick-toolkit[minari]'"
 WORKING_COPY = ".thick-episodes"
 INFO_KEYS = ("success", "item_picked_up")
 _STAGED = re.compile(r"(?P<index>\d+)-(?P<length>\d+)\.npz")
@@ -63,12 +62,8 @@ _ARRAYS = ("observations", "actions", "rewards", "terminations", "truncations")
 
 def require_minari():
     """``import minari`` (with its HDF5 backend), or an ImportError naming the extra."""
-    try:
-        import h5py  # noqa: F401  Minari's default storage
-        import minari
-    except ImportError as exc:
-        raise MissingExtra(f"{INSTALL_HINT} ({exc})") from exc
-    return minari
+    require("h5py", "minari", "Minari datasets")            # Minari's default storage
+    return require("minari", "minari", "Minari datasets")
 
 
 def dataset_id_for(env_id: str, explorer: str) -> str:

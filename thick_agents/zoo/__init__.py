@@ -23,7 +23,7 @@ refuses those, saying so.
 """
 from __future__ import annotations
 
-from thick_envs.common import MissingExtra
+from thick_envs.common import require as require_extra
 
 import subprocess
 import sys
@@ -31,7 +31,6 @@ from pathlib import Path
 
 ZOO_PREFIX = "zoo:"
 ZOO_ALGOS = ("zoo:ppo",)
-INSTALL_HINT = "--algo zoo:ppo needs rl-zoo3: pip install thick-toolkit[zoo]"
 # Hyper-parameters that change what the policy sees or is fed: evaluate_model runs the bare env.
 WRAPPING_KEYS = ("normalize", "frame_stack", "env_wrapper", "vec_env_wrapper")
 
@@ -52,11 +51,8 @@ def hyperparams(algo: str = "ppo") -> Path:
 
 
 def require() -> None:
-    """ImportError naming the extra when rl_zoo3 is missing."""
-    try:
-        import rl_zoo3  # noqa: F401
-    except ImportError as e:
-        raise MissingExtra(f"{INSTALL_HINT} ({e})") from e
+    """``MissingExtra`` naming the extra when rl_zoo3 is missing."""
+    require_extra("rl_zoo3", "zoo", "--algo zoo:ppo (rl-zoo3)")
 
 
 def _yaml_loader():
