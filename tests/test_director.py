@@ -152,3 +152,17 @@ def test_worker_reaches_a_shown_goal_more_often_than_random():
     """~2-3 min on 2 cores: `python -m thick_agents.benchmarks.director_goal_bench` runs the same."""
     result = run(updates=300, seed=0)
     assert result["worker_success"] >= result["random_success"] + 0.4, result
+
+
+def test_thick_bench_director_goal_reports_every_pair_against_the_exact_random_walk(capsys):
+    """`thick bench director-goal` wiring (1 update: no claim about the worker; the slow test above makes it)."""
+    import json
+
+    from thick_agents.cli import main
+
+    assert main(["bench", "director-goal", "--updates", "1", "--device", "cpu", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    pairs = [(s, g) for s in range(7) for g in range(7) if abs(s - g) >= 3]
+    assert (result["pairs"], result["budget"], result["updates"]) == (len(pairs), 8, 1) == (20, 8, 1)
+    assert result["random_success"] == pytest.approx(np.mean([random_walk_success(s, g) for s, g in pairs]))
+    assert 0.0 <= result["worker_success"] <= 1.0 and len(result["failed_pairs"]) == round(20 * (1 - result["worker_success"]))

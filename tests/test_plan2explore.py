@@ -327,3 +327,18 @@ def test_coverage_counts_of_the_readme_table():
         door(angle, {"door_angle": angle}, False)
     assert door.max_angle == 0.4 and door.rewarded == 2
     assert set(door.row("thick/Door-v0", "x", 1.0)) >= {"max_door_angle", "rewarded_steps"}
+
+
+def test_thick_bench_coverage_runs_both_explorers_for_the_same_steps(capsys):
+    """`thick bench coverage`: one row per (task, explorer), each over exactly --steps env steps
+    (40 steps stay inside Plan2Explore's random prefill, so this checks the wiring, not learning)."""
+    from thick_agents.cli import main
+
+    assert main(["bench", "coverage", "--env", "thick/PinPadThree-v0", "--steps", "40", "--seed", "1",
+                 "--device", "cpu", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert (result["benchmark"], result["steps"], result["seed"]) == ("coverage", 40, 1)
+    assert [(r["task"], r["explorer"]) for r in result["rows"]] == [("thick/PinPadThree-v0", "sticky-random"),
+                                                                   ("thick/PinPadThree-v0", "plan2explore")]
+    for row in result["rows"]:
+        assert row["steps"] == 40 and 0 <= row["pad_presses"] <= 40 and "puck_moved_steps" not in row

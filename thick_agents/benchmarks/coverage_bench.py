@@ -10,8 +10,9 @@ counts come from each step's reward and ``info``:
 - Pusher: steps with the puck moved, i.e. its goal distance more than 1 cm off the initial one;
 - Door: the largest door angle reached (radians; 1.0 is success).
 
-Run: ``python -m thick_agents.benchmarks.coverage_bench 10000 [TASK ...] [--set k=v ...]``;
-prints one JSON object (``rows``: one per task and explorer).
+Run: ``thick bench coverage [--steps 10000] [--env TASK ...] [--set k=v ...] --json`` (or
+``python -m thick_agents.benchmarks.coverage_bench 10000 [TASK ...] [--set k=v ...]``); one JSON
+object (``rows``: one per task and explorer).
 """
 from __future__ import annotations
 
@@ -72,7 +73,7 @@ def sticky_random(task: str, steps: int, seed: int = 0, image_size: int = 32) ->
     return cov
 
 
-def plan2explore(task: str, steps: int, seed: int = 0, overrides: dict | None = None) -> Coverage:
+def plan2explore(task: str, steps: int, seed: int = 0, overrides: dict | None = None, device: str = "cpu") -> Coverage:
     from stable_baselines3.common.callbacks import BaseCallback
 
     from thick_agents.algorithms.plan2explore import Plan2Explore
@@ -85,7 +86,7 @@ def plan2explore(task: str, steps: int, seed: int = 0, overrides: dict | None = 
                 cov(float(reward), info, bool(done))
             return True
 
-    agent = Plan2Explore(task, preset="cpu-small", seed=seed, device="cpu", **(overrides or {}))
+    agent = Plan2Explore(task, preset="cpu-small", seed=seed, device=device, **(overrides or {}))
     agent.learn(steps, callback=Count())
     return cov
 
@@ -97,14 +98,19 @@ def main(argv: list[str] | None = None) -> dict:
     steps = int(args.pop(0)) if args else 10_000
     sets = [args[i + 1] for i, a in enumerate(args) if a == "--set"]
     tasks = [a for i, a in enumerate(args) if a != "--set" and (i == 0 or args[i - 1] != "--set")] or list(TASKS)
-    overrides = parse_overrides(sets)
+    return bench(tasks, steps, overrides=parse_overrides(sets))
+
+
+def bench(tasks: list[str], steps: int, seed: int = 0, device: str = "cpu", overrides: dict | None = None) -> dict:
+    """Both explorers on every task: ``{"benchmark", "steps", "seed", "overrides", "rows"}``."""
+    overrides = overrides or {}
     rows = []
     for task in tasks:
-        for name, run in (("sticky-random", lambda t: sticky_random(t, steps)),
-                          ("plan2explore", lambda t: plan2explore(t, steps, overrides=overrides))):
+        for name, run in (("sticky-random", lambda t: sticky_random(t, steps, seed)),
+                          ("plan2explore", lambda t: plan2explore(t, steps, seed, overrides, device))):
             start = time.time()
             rows.append(run(task).row(task, name, time.time() - start))
-    return {"benchmark": "coverage", "steps": steps, "overrides": overrides, "rows": rows}
+    return {"benchmark": "coverage", "steps": steps, "seed": seed, "overrides": overrides, "rows": rows}
 
 
 if __name__ == "__main__":

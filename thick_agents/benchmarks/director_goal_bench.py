@@ -11,7 +11,8 @@ instead of a manager goal, and the worker gets ``budget`` = 8 steps to reach the
 The random baseline is the exact probability that a uniform random walk (clipped at the walls)
 visits the target within the budget (``random_walk_success``).
 
-``python -m thick_agents.benchmarks.director_goal_bench [--updates 300] [--seed 0]``
+``thick bench director-goal [--updates 300] [--seed 0] --json`` (or ``python -m
+thick_agents.benchmarks.director_goal_bench [--updates 300] [--seed 0]``)
 """
 from __future__ import annotations
 
@@ -112,21 +113,21 @@ def reaches(agent, env: ShownGoalCorridor, start: int, target: int, goal: np.nda
     return False
 
 
-def train_agent(updates: int = 300, seed: int = 0, data_steps: int = 600, **overrides):
+def train_agent(updates: int = 300, seed: int = 0, data_steps: int = 600, device: str = "cpu", **overrides):
     """A Director agent trained for ``updates`` on ``data_steps`` random-policy steps."""
     from thick_agents.algorithms.director import Director
 
-    agent = Director(ShownGoalCorridor(), seed=seed, device="cpu", **{**TINY, "prefill": 10 ** 9, **overrides})
+    agent = Director(ShownGoalCorridor(), seed=seed, device=device, **{**TINY, "prefill": 10 ** 9, **overrides})
     agent.learn(data_steps)            # all prefill: random actions into the replay
     for _ in range(updates):
         agent.train()
     return agent
 
 
-def run(updates: int = 300, seed: int = 0, **overrides) -> dict:
+def run(updates: int = 300, seed: int = 0, device: str = "cpu", **overrides) -> dict:
     torch.manual_seed(seed)
     start_time = time.perf_counter()
-    agent = train_agent(updates, seed, **overrides)
+    agent = train_agent(updates, seed, device=device, **overrides)
     train_s = time.perf_counter() - start_time
     env = ShownGoalCorridor()
     pairs = [(s, g) for s in range(LENGTH) for g in range(LENGTH) if abs(s - g) >= MIN_DISTANCE]

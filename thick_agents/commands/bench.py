@@ -77,6 +77,14 @@ def register(sub) -> None:
     bzs.add_argument("--planner", action="append", dest="planner", metavar="KEY=VALUE",
                      help="planner setting for both agents, e.g. cem_candidates=200 (default: the preset's)")
     add_run_options(bzs, "print one JSON object (no progress bars)")
+    bcov = bench_sub.add_parser("coverage", help="exploration coverage: Plan2Explore vs sticky-random at one step budget")
+    bcov.add_argument("--env", action="append", dest="env_ids", metavar="ID",
+                      help="task (repeatable; default PinPadThree, Pusher-Sparse, Door)")
+    bcov.add_argument("--steps", type=count_arg, default=10_000, help="env steps per explorer per task (default 10000)")
+    add_run_options(bcov)
+    bdg = bench_sub.add_parser("director-goal", help="Director's worker reaching a shown goal vs a random walk")
+    bdg.add_argument("--updates", type=count_arg, default=300, help="Director updates on random data (default 300)")
+    add_run_options(bdg)
     benv.set_defaults(run=bench_env)
     bwm.set_defaults(run=bench_world_model)
     bup.set_defaults(run=bench_update)
@@ -84,6 +92,8 @@ def register(sub) -> None:
     bctx.set_defaults(run=bench_contexts)
     bpl.set_defaults(run=bench_plan)
     bzs.set_defaults(run=bench_zero_shot)
+    bcov.set_defaults(run=bench_coverage)
+    bdg.set_defaults(run=bench_director_goal)
 
 
 def bench_env(args) -> int:
@@ -165,3 +175,24 @@ def bench_zero_shot(args) -> int:
     return emit(args, result, "results", lambda r: f"{r['env']:24s} {r['algo']:13s} return {r['mean_return']:.3f} "
                                                     f"± {r['stderr']:.3f}, success {r['success_rate']:.2f}, "
                                                     f"{r['s_per_action']:.2f} s/action")
+
+
+def bench_coverage(args) -> int:
+    from thick_agents.benchmarks.coverage_bench import TASKS, bench
+
+    result = bench(args.env_ids or list(TASKS), args.steps, args.seed, args.device, parse_overrides(args.overrides))
+    return emit(args, result, "rows", lambda r: f"{r['task']:24s} {r['explorer']:13s} "
+                                                 + "  ".join(f"{k} {v}" for k, v in r.items()
+                                                             if k not in ("task", "explorer")))
+
+
+def bench_director_goal(args) -> int:
+    from thick_agents.benchmarks.director_goal_bench import run
+
+    result = run(args.updates, args.seed, device=args.device, **parse_overrides(args.overrides))
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"worker reaches the shown goal in {result['worker_success']:.2f} of {result['pairs']} (start, goal) "
+              f"pairs within {result['budget']} steps; a random walk {result['random_success']:.2f}")
+    return 0
