@@ -244,7 +244,7 @@ def test_load_replay_buffer_from_a_dataset_leaves_it_unchanged(dataset):
         agent = cls("thick/Corridor-v0", preset="cpu-small", seed=0, device="cpu", **{**TINY, "prefill": 50})
         agent.load_replay_buffer(dataset)
         assert agent.replay.directory is None                        # a dataset is never attached
-        assert agent.replay.num_episodes == len(episodes) and agent._dataset_steps == transitions
+        assert agent.replay.num_episodes == len(episodes) and agent.dataset_steps == transitions
         np.testing.assert_array_equal(agent.replay.episodes[0]["image"], episodes[0]["image"])
         if cls is not DreamerV2:      # the same inherited method; only DreamerV2 also learns (time)
             continue
@@ -281,7 +281,7 @@ def test_thick_train_dataset_initialises_the_run_replay_and_resumes(dataset, tmp
     from thick_agents.train import load_agent
 
     agent = load_agent(logdir / "model.zip", device="cpu")
-    assert agent.num_timesteps == 24 and agent._dataset_steps == sum(len(e["image"]) - 1 for e in data)
+    assert agent.num_timesteps == 24 and agent.dataset_steps == sum(len(e["image"]) - 1 for e in data)
     assert SequenceReplay().load(logdir / "replay").num_episodes >= run_replay.num_episodes
     assert _folder_digest(dataset) == before
 

@@ -132,7 +132,7 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
         if dataset is not None:      # read the dataset (never attached), then copy it into the run's replay/
             agent.load_replay_buffer(dataset, attach=False)
             print(f"replay initialised from {dataset}: {agent.replay.num_episodes} episodes, "
-                  f"{agent._dataset_steps} transitions")
+                  f"{agent.dataset_steps} transitions")
         agent.replay.attach(run.replay_dir)
     else:
         agent.tensorboard_log, agent.verbose = str(logdir), verbose

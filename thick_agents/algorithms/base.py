@@ -271,6 +271,16 @@ class WorldModelAgent(BaseAlgorithm):
         """Write the replay as a folder of ``.npz`` episodes (resumable, see ``replay.py``)."""
         self.replay.save(Path(path))
 
+    @property
+    def dataset_steps(self) -> int:
+        """Transitions a dataset put into the replay before learning (they count toward ``prefill``)."""
+        return self._dataset_steps
+
+    def count_replay_toward_prefill(self) -> None:
+        """Count the transitions the replay holds now as data from elsewhere: the random
+        ``prefill`` is shortened by them, as DreamerV2's prefill counts what its replay holds."""
+        self._dataset_steps = sum(len(e["image"]) - 1 for e in self.replay.all_episodes())
+
     def load_replay_buffer(self, path: str | Path, truncate_last_traj: bool = True, snapshot: dict | None = None,
                            attach: bool | None = None) -> None:
         """Read a replay folder (``save_replay_buffer``, a ``thick train`` run's ``replay/`` or a
@@ -301,7 +311,7 @@ class WorldModelAgent(BaseAlgorithm):
         self._check_replay_actions(path, replay)
         self.replay = replay
         if replay.directory is None:  # data from elsewhere: its transitions count toward the random prefill
-            self._dataset_steps = sum(len(e["image"]) - 1 for e in replay.all_episodes())
+            self.count_replay_toward_prefill()
 
     def _check_replay_actions(self, path, replay: SequenceReplay) -> None:
         """A replay folder or dataset must hold this agent's task: its env id (``dataset.json``)

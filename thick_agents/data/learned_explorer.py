@@ -66,7 +66,7 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
         agent.replay.save(out)                          # the closed unfinished episode replaces ongoing-*.npz
         before = agent.replay.num_episodes
         if not resumed:                                 # another explorer's data: part of the random prefill
-            agent._dataset_steps = sum(len(e["image"]) - 1 for e in agent.replay.episodes)
+            agent.count_replay_toward_prefill()
     else:
         agent.replay.attach(out)
 
