@@ -338,7 +338,7 @@ def test_thick_bench_coverage_runs_both_explorers_for_the_same_steps(capsys):
                  "--device", "cpu", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert (result["benchmark"], result["steps"], result["seed"]) == ("coverage", 40, 1)
-    assert [(r["task"], r["explorer"]) for r in result["rows"]] == [("thick/PinPadThree-v0", "sticky-random"),
-                                                                   ("thick/PinPadThree-v0", "plan2explore")]
+    assert [r["explorer"] for r in result["rows"]] == ["sticky-random", "uniform-random", "plan2explore"]
+    assert {r["task"] for r in result["rows"]} == {"thick/PinPadThree-v0"}
     for row in result["rows"]:
         assert row["steps"] == 40 and 0 <= row["pad_presses"] <= 40 and "puck_moved_steps" not in row

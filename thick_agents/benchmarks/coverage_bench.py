@@ -1,4 +1,5 @@
-"""Exploration coverage: Plan2Explore against ``sticky-random`` at the same env-step budget.
+"""Exploration coverage: Plan2Explore against ``sticky-random`` (and i.i.d. ``uniform-random``
+actions, Plan2Explore's prefill) at the same env-step budget.
 
 The README's table. Each explorer steps the task for ``steps`` env steps (Plan2Explore learning
 online from a fresh agent, ``cpu-small`` + ``overrides``; sticky-random with p = 0.8) and the
@@ -54,14 +55,16 @@ class Coverage:
         return out
 
 
-def sticky_random(task: str, steps: int, seed: int = 0, image_size: int = 32) -> Coverage:
+def sticky_random(task: str, steps: int, seed: int = 0, image_size: int = 32, repeat_prob: float = 0.8) -> Coverage:
+    """``steps`` of the datasets' sticky-random explorer (``repeat_prob`` 0: i.i.d. uniform actions,
+    which is what Plan2Explore's random prefill is)."""
     import gymnasium as gym
 
     import thick_envs  # noqa: F401
     from thick_agents.data.datasets import StickyRandomPolicy
 
     env = gym.make(task, image_size=image_size)
-    policy, cov = StickyRandomPolicy(0.8, seed), Coverage()
+    policy, cov = StickyRandomPolicy(repeat_prob, seed), Coverage()
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
     for _ in range(steps):
@@ -107,6 +110,7 @@ def bench(tasks: list[str], steps: int, seed: int = 0, device: str = "cpu", over
     rows = []
     for task in tasks:
         for name, run in (("sticky-random", lambda t: sticky_random(t, steps, seed)),
+                          ("uniform-random", lambda t: sticky_random(t, steps, seed, repeat_prob=0.0)),
                           ("plan2explore", lambda t: plan2explore(t, steps, seed, overrides, device))):
             start = time.time()
             rows.append(run(task).row(task, name, time.time() - start))
