@@ -24,7 +24,7 @@ trained by rl-zoo3 from ``thick_agents/zoo/ppo.yml``, or read from a zoo log fol
 ``batch_size = 64``, so that it updates at all within small budgets; it sees the env's
 default 64x64 images, NatureCNN's minimum is 36x36), ``random`` (uniform actions, no training).
 
-``CPU_RECIPE``: the overrides of ``cpu-small`` that make the world-model agents learn within
+``CPU_RECIPE`` (``thick_agents.config``): the overrides of ``cpu-small`` that make the world-model agents learn within
 a few hundred steps on 2 cores (``make demo`` and the README comparison use them): update every
 2 env steps, learning rates 1e-3, a shorter replay window (the corridor episodes are <= 20
 steps) and a faster slow critic. They are a CPU-budget recipe, not the paper's Table 1.
@@ -45,12 +45,11 @@ import numpy as np
 
 from thick_agents import stats
 from thick_agents.atomic import save_figure, write_json
+from thick_agents.config import CPU_RECIPE  # noqa: F401  (compare.CPU_RECIPE, as before)
 from thick_agents.registry import algo_names
 from thick_agents.zoo import ZOO_ALGOS
 from thick_agents.evaluate import stderr
 
-CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_target_update=20, actor_ent=0.1,
-                  prefill=200, seq_len=16)
 WORLD_MODEL_ALGOS = algo_names("dreamer")
 ALGOS = (*WORLD_MODEL_ALGOS, "ppo", "random")
 # Without --algo: the paper's comparison (THICK Dreamer vs its flat baseline) and the two references;

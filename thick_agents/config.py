@@ -472,6 +472,15 @@ def field_docs() -> dict[str, dict[str, str]]:
     return {sec: {f.name: f.metadata["doc"] for f in fields(cls)} for sec, cls in SECTIONS.items()}
 
 
+# Overrides of cpu-small that make the world-model agents learn within a few hundred env steps on
+# 2 cores (make demo, thick compare and sweeps with cpu_recipe: true start from them): an update
+# every 2 env steps, learning rates 1e-3, a replay window of 16 (the corridor's episodes are <= 20
+# steps), a faster slow critic, more entropy and a short prefill. A CPU-budget recipe, not Table 1.
+# Flat keys, as users' overrides merged over it usually are (a later key wins either way).
+CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_target_update=20, actor_ent=0.1,
+                  prefill=200, seq_len=16)
+
+
 # The values that reproduce models saved before a field existed (checkpoints store their config).
 LEGACY_DEFAULTS = {"subgoal_similarity": "log_probs", "gate_noise_always": False, "gate_input": "raw",
                    "gate_grad": "exact", "coarse_prior_layers": 0, "sparsity_convention": "eq30",

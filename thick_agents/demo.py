@@ -1,6 +1,6 @@
 """``make demo`` / ``thick demo``: THICK Dreamer learns a task on CPU, in about ten minutes.
 
-1. trains ``ThickDreamer`` (``cpu-small`` + ``compare.CPU_RECIPE``) on ``thick/Corridor-v0`` for
+1. trains ``ThickDreamer`` (``cpu-small`` + ``config.CPU_RECIPE``) on ``thick/Corridor-v0`` for
    ``steps`` env steps, with SB3's EvalCallback / CheckpointCallback and TensorBoard logs
    (``thick train``'s run layout: ``model.zip``, ``replay/``, ``checkpoints/``,
    ``evaluations.npz``, ``learning_curve.png``, ``thick-dreamer_1/``);
@@ -122,7 +122,8 @@ def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int =
     from rich.console import Console
     from rich.table import Table
 
-    from thick_agents.compare import CPU_RECIPE, evaluate_model
+    from thick_agents.compare import evaluate_model
+    from thick_agents.config import CPU_RECIPE
     from thick_agents.train import train_agent
 
     out = Path(out)

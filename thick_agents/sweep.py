@@ -8,7 +8,7 @@ The YAML file (every key but ``env`` and ``grid`` optional; ``thick compare``'s 
     steps: 800                    # env steps per run
     episodes: 20                  # evaluation episodes per run
     preset: cpu-small
-    cpu_recipe: true              # start from compare.CPU_RECIPE, as thick compare does
+    cpu_recipe: true              # start from config.CPU_RECIPE, as thick compare does
     overrides: {gate_grad: exact} # fields every run of a world-model agent gets
     grid:                         # every combination of these is one grid point
       sparsity_scale: [0.1, 1, 5, 10, 25, 50]
@@ -71,7 +71,8 @@ def _count(where: str, key: str, value, allow_none: bool = False) -> None:
 def check_sweep(data, where: str = "sweep") -> dict:
     """``data`` (the parsed YAML) with the defaults filled in, or a ValueError/TypeError/KeyError
     naming the key at fault."""
-    from thick_agents.compare import ALGOS, BACKENDS, CPU_RECIPE, check_trials, plan_trials
+    from thick_agents.compare import ALGOS, BACKENDS, check_trials, plan_trials
+    from thick_agents.config import CPU_RECIPE
     from thick_agents.train import check_env_id
 
     if not isinstance(data, dict):
