@@ -216,3 +216,25 @@ def test_ctrl_c_keeps_every_step_and_a_rerun_appends(tmp_path, monkeypatch):
     dataset = minari.MinariDataset(str(find_minari_data(out)))
     assert not r["interrupted"] and dataset.total_steps == 47
     assert len(dataset[18]) == 1 and dataset[18].truncations[-1]    # the cut episode kept in its place
+
+
+def test_plan2explore_collects_a_minari_dataset_and_resumes_its_agent(tmp_path, capsys):
+    """`thick collect --explorer plan2explore --format minari`: the learning explorer's steps go into
+    a Minari dataset like any explorer's; the same command again continues the agent (saved in the
+    working copy) and appends, every step once."""
+    out = tmp_path / "p2e"
+    base = ["collect", "--env", ENV, "--out", str(out), "--image-size", str(SIZE), "--format", "minari",
+            "--explorer", "plan2explore", "--device", "cpu", *TINY, "--set", "prefill=20", "--set", "disag_models=2",
+            "--set", "disag_units=16", "--set", "actor_units=16", "--set", "critic_units=16", "--steps"]
+    assert main(base + ["40"]) == 0
+    work = out / ".thick-episodes"
+    assert (work / "explorer-agent.zip").is_file() and not (out / "dataset.json").exists()
+    first = json.loads((work / "collection.json").read_text())
+    assert first["explorer"] == "plan2explore" and first["agent_steps"] == 40 and first["agent_updates"] > 0
+    dataset = minari.MinariDataset(str(find_minari_data(out)))
+    assert dataset.total_steps == 40 and dataset_id_for(ENV, "plan2explore") == first["dataset_id"]
+    assert main(base + ["24"]) == 0
+    again = json.loads((work / "collection.json").read_text())
+    assert again["agent_steps"] == 64 and again["agent_updates"] > first["agent_updates"]   # the agent continued
+    assert minari.MinariDataset(str(find_minari_data(out))).total_steps == 64               # nothing lost or doubled
+    assert "Minari" in capsys.readouterr().out

@@ -76,12 +76,10 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
     as ``format`` (``npz`` or ``minari``, module docstring). ``plan2explore`` learns while it
     collects (``learned_explorer.py``; ``preset``, ``overrides`` and ``device`` are its agent's)."""
     if explorer == "plan2explore":
-        if format != "npz":
-            raise ValueError("--explorer plan2explore writes npz datasets for now (its replay is the dataset); "
-                             "collect with --format npz")
         from thick_agents.data.learned_explorer import collect_plan2explore
 
-        return collect_plan2explore(env_id, steps, out, image_size, seed, preset, overrides, device, progress)
+        return collect_plan2explore(env_id, steps, out, image_size, seed, preset, overrides, device, progress,
+                                    format=format)
     import gymnasium as gym
 
     import thick_envs  # noqa: F401

@@ -28,29 +28,53 @@ AGENT_FILE = "explorer-agent.zip"
 
 def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: int = 64, seed: int = 0,
                          preset: str = "cpu-small", overrides: dict | None = None, device: str = "auto",
-                         progress: bool = True, checkpoint_every: int = 5000) -> dict:
+                         progress: bool = True, checkpoint_every: int = 5000, format: str = "npz") -> dict:
     """Collect ``steps`` env steps of ``env_id`` into ``out`` with a learning Plan2Explore agent
-    (module docstring). Returns the ``dataset.json`` fields plus ``path``."""
+    (module docstring). ``format`` ``"minari"``: the env is recorded into a Minari dataset as the
+    other explorers' (its working copy in ``out/.thick-episodes/``, the agent saved there too).
+    Returns the dataset's metadata fields plus ``path``."""
+    import gymnasium as gym
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
 
     import thick_envs  # noqa: F401
     from thick_agents.algorithms.plan2explore import Plan2Explore
     from thick_agents.data.collect import action_dim
-    from thick_agents.data.datasets import check_appendable, read_metadata
+    from thick_agents.data.datasets import FORMATS, check_appendable, read_metadata
+    from thick_agents.data.minari_format import find_minari_data
     from thick_agents.train import check_env_id
 
     if steps < 1:
         raise ValueError(f"steps must be positive, got {steps}")
+    if format not in FORMATS:
+        raise ValueError(f"unknown dataset format {format!r}; choose one of {', '.join(FORMATS)}")
     check_env_id(env_id)
     out = Path(out)
     overrides = {**(overrides or {}), "image_size": image_size}
-    env = make_vec_env(env_id, n_envs=1, seed=seed, env_kwargs={"image_size": image_size})
+    minari_out = None
+    spec_env = gym.make(env_id, image_size=image_size)       # its spec and spaces (Minari records them)
+    if format == "minari":
+        from thick_agents.data.minari_format import MinariCollection
+
+        try:
+            minari_out = MinariCollection(out, env_id, image_size, "plan2explore", spec_env.action_space)
+        except BaseException:
+            spec_env.close()
+            raise
+        wrapper = minari_out.wrap                            # the VecEnv's env, recorded
+    elif find_minari_data(out) is not None:
+        spec_env.close()
+        raise ValueError(f"{out} holds a Minari dataset; collect with --format minari to append to it, or "
+                         f"--format npz into another --out")
+    else:
+        wrapper = None
+    env = make_vec_env(env_id, n_envs=1, seed=seed, env_kwargs={"image_size": image_size}, wrapper_class=wrapper)
+    home = out if minari_out is None else minari_out.work    # where the agent is saved
     try:
-        has_episodes = out.is_dir() and any(out.glob("*.npz"))
+        has_episodes = minari_out is None and out.is_dir() and any(out.glob("*.npz"))
         if has_episodes:
             check_appendable(out, env_id, image_size, action_dim(env.action_space))
-        agent_path = out / AGENT_FILE
+        agent_path = home / AGENT_FILE
         resumed = agent_path.is_file()
         if resumed:
             agent = Plan2Explore.load(agent_path, env=env, device=device)
@@ -59,9 +83,15 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
             agent.env_id = env_id
     except BaseException:
         env.close()
+        spec_env.close()
         raise
     before = 0
-    if has_episodes:
+    if minari_out is not None:
+        agent.replay.add_episodes(minari_out.replay_episodes())   # what it saw before (or another explorer's)
+        before = agent.replay.num_episodes
+        if before and not resumed:
+            agent.count_replay_toward_prefill()
+    elif has_episodes:
         agent.load_replay_buffer(out, attach=True)       # the dataset is this agent's replay
         agent.replay.save(out)                          # the closed unfinished episode replaces ongoing-*.npz
         before = agent.replay.num_episodes
@@ -72,33 +102,40 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
 
     class Checkpoint(BaseCallback):
         def _on_step(self) -> bool:
+            if minari_out is not None:
+                minari_out.flush(every=20)
             if self.n_calls % max(checkpoint_every, 1) == 0:
                 self.model.save(agent_path)
             return True
 
     interrupted = False
+    written: dict = {}
     try:
         agent.learn(steps, callback=Checkpoint(), progress_bar=progress, reset_num_timesteps=not resumed,
                     log_interval=0)
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        agent.replay.save(out)                          # finished episodes + the unfinished one
+        if minari_out is not None:
+            written = minari_out.finish(spec_env)       # the unfinished episode too, then the Minari dataset
+        else:
+            agent.replay.save(out)                      # finished episodes + the unfinished one
         agent.save(agent_path)
         env.close()
+        spec_env.close()
     replay = agent.replay
     new = replay.episodes[before:]
     returns = [float(e["reward"].sum()) for e in new]
-    old = read_metadata(out)
+    old = read_metadata(out) if minari_out is None else minari_out.info
     meta = {"env_id": env_id, "explorer": "plan2explore", "image_size": image_size, "seed": seed,
             "repeat_prob": None, "noise": None,
             "episodes": replay.num_episodes, "frames": replay.num_steps,
             "steps": replay.num_steps - replay.num_episodes,
             "new_episodes": len(new), "mean_return": float(np.mean(returns)) if returns else None,
-            "interrupted": interrupted, "format": "npz",
+            "interrupted": interrupted, "format": format,
             "preset": agent.preset, "agent": AGENT_FILE, "agent_steps": int(agent.num_timesteps),
-            "agent_updates": int(agent._n_updates)}
+            "agent_updates": int(agent._n_updates), **written}
     if old.get("explorer") and "plan2explore" not in old["explorer"]:
         meta["explorer"] = f"{old['explorer']}+plan2explore"   # appended to another explorer's data
-    write_json(out / "dataset.json", meta)
+    write_json(out / "dataset.json" if minari_out is None else minari_out.work / "collection.json", meta)
     return {**meta, "path": str(out)}
