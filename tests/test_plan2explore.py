@@ -70,9 +70,21 @@ def test_intrinsic_reward_is_the_ensembles_disagreement(stat):
     assert reward.shape == (1, 3)
     np.testing.assert_allclose(reward[0].detach().numpy(), expected, rtol=1e-5)
     # the default mixes no extrinsic reward; expl_extr_scale adds the reward head's r̂_t
-    d.cfg = _cfg(disag_models=3, disag_layers=0, disag_stat=stat, expl_extr_scale=0.5, expl_intr_scale=2.0)
+    d.cfg = _cfg(disag_models=3, disag_layers=0, disag_stat=stat, expl_extr_scale=0.5, expl_intr_scale=2.0).plan2explore
     mixed = d.reward({"feat": feat, "action": action, "reward": torch.full((1, 3), 7.0)})
     np.testing.assert_allclose(mixed[0].detach().numpy(), [2 * e + 3.5 for e in expected], rtol=1e-5)
+
+
+def test_reward_norm_divides_by_a_running_mean_magnitude_and_is_off_by_default():
+    """The release's StreamNorm (expl_reward_norm = momentum m): mag <- m mag + (1 - m) mean|r|, r / mag."""
+    d = _fixed_ensemble(torch.zeros(2, 1, 1), torch.zeros(2, 1), _cfg(disag_models=2, disag_layers=0), 1, 0)
+    r = torch.tensor([[0.02, 0.04]])
+    assert torch.equal(d.normalise(r), r) and d.reward_mag.item() == 1.0           # default m = 1: off
+    d.cfg = _cfg(expl_reward_norm=0.5).plan2explore
+    first = d.normalise(r)                                                       # mag = 0.5 + 0.5 * 0.03
+    np.testing.assert_allclose(first.numpy(), [[0.02 / 0.515, 0.04 / 0.515]], rtol=1e-6)
+    second = d.normalise(r)                                                      # mag = 0.5 * 0.515 + 0.015
+    np.testing.assert_allclose(second.numpy(), [[0.02 / 0.2725, 0.04 / 0.2725]], rtol=1e-6)
 
 
 def test_disagreement_of_agreeing_members_is_zero_and_log_option():

@@ -314,6 +314,8 @@ class Plan2ExploreConfig(Section):
                          choices=("std", "var"))
     expl_intr_scale: float = _f(1.0, "reward = intr_scale * disagreement + extr_scale * reward head")
     expl_extr_scale: float = _f(0.0, "weight of the reward head in the explorer's reward")
+    expl_reward_norm: float = _f(1.0, "momentum of the release's StreamNorm on the intrinsic reward (expl_reward_norm): "
+                                      "1 = off (its default); < 1 divides by a running mean of |reward|", unit=True)
 
 
 @dataclass

@@ -83,6 +83,8 @@ class Disagreement(nn.Module):
         self.ensemble = EnsembleMLP(pc.disag_models, in_dim, self.target_dim, pc.disag_layers, pc.disag_units)
         self.opt = adam(self.ensemble.parameters(), pc.disag_lr, opt.adam_eps, opt.weight_decay,
                         opt.decoupled_weight_decay)
+        # the release's StreamNorm of the intrinsic reward: a running mean of |reward| (1 = no normalisation)
+        self.register_buffer("reward_mag", torch.ones((), dtype=torch.float64))
 
     # ------------------------------------------------------------------------------ inputs
     def inputs(self, feat: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -135,6 +137,21 @@ class Disagreement(nn.Module):
         d = disagreement(self.ensemble(self.inputs(feat, action)), self.cfg.disag_stat)
         return d.clamp(min=1e-8).log() if self.cfg.disag_log else d
 
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # agents saved before the reward norm existed: mag 1 (no normalisation, what they trained with)
+        state_dict.setdefault(prefix + "reward_mag", torch.ones((), dtype=torch.float64))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def normalise(self, intr: torch.Tensor) -> torch.Tensor:
+        """The release's ``StreamNorm`` (``expl_reward_norm``, momentum m): mag <- m * mag + (1 - m) *
+        mean |intr|, then intr / (mag + 1e-8). m = 1 (the default) leaves mag at 1: intr unchanged."""
+        m = self.cfg.expl_reward_norm
+        if m >= 1.0:
+            return intr
+        with torch.no_grad():
+            self.reward_mag.mul_(m).add_((1.0 - m) * intr.detach().abs().mean().double())
+        return intr / (self.reward_mag.to(intr.dtype) + 1e-8)
+
     def reward(self, traj: dict) -> torch.Tensor:
         """Rewards of an imagined trajectory (``ActorCritic.imagine``): ``(N, H+1)``, index t + 1
         holding the disagreement about (s_t, a_t), index 0 zero; plus the reward head's r̂_t
@@ -142,6 +159,7 @@ class Disagreement(nn.Module):
         cfg = self.cfg
         feat, action = traj["feat"], traj["action"]
         intr = self.intrinsic(feat[:, :-1], action)                                    # (N, H)
+        intr = self.normalise(intr)
         reward = cfg.expl_intr_scale * torch.cat([torch.zeros_like(intr[:, :1]), intr], 1)
         if cfg.expl_extr_scale:
             reward = reward + cfg.expl_extr_scale * traj["reward"]
