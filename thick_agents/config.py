@@ -352,10 +352,6 @@ for _sec, _cls in SECTIONS.items():
         FIELD_SECTION[_fld.name] = _sec
 
 
-def _section_field(name: str):
-    return lambda: SECTIONS[name]()
-
-
 @dataclass
 class ThickConfig:
     """All hyper-parameters of one agent: a name and one config per component (module docstring).
@@ -396,7 +392,10 @@ class ThickConfig:
         if key in FIELD_SECTION:
             section = getattr(self, FIELD_SECTION[key])
             object.__setattr__(self, FIELD_SECTION[key], section.replace(**{key: value}))
-        elif key == "name" or key in SECTIONS:
+        elif key in SECTIONS:                               # a section: its dataclass, or a dict of its fields
+            cls = SECTIONS[key]
+            object.__setattr__(self, key, value if isinstance(value, cls) else cls.from_dict(value))
+        elif key == "name":
             object.__setattr__(self, key, value)
         else:
             raise AttributeError(f"{type(self).__name__} has no field {key!r}{_did_you_mean([key])}")
@@ -458,11 +457,12 @@ def nest(values: dict, what: str = "config") -> dict:
             out.setdefault(key, {}).update({k: v for k, v in items.items() if k not in unknown})
         elif key in FIELD_SECTION:
             out.setdefault(FIELD_SECTION[key], {})[key] = value
-        elif "." in key and key.split(".", 1)[1] in FIELD_SECTION and FIELD_SECTION[key.split(".", 1)[1]] == key.split(".", 1)[0]:
-            sec, k = key.split(".", 1)
-            out.setdefault(sec, {})[k] = value
         else:
-            bad.append(key)
+            sec, _, name = key.partition(".")
+            if FIELD_SECTION.get(name) == sec:                 # "section.field"
+                out.setdefault(sec, {})[name] = value
+            else:
+                bad.append(key)
     if bad:
         raise TypeError(f"unknown {what} key(s) {sorted(bad)}{_did_you_mean(sorted(bad))}; valid keys: the fields "
                         f"of {', '.join(SECTIONS)}, flat or as section.field (`thick config show --docs` lists them)")

@@ -28,8 +28,8 @@ import math
 import torch
 from torch import nn
 
-from thick_agents.config import BehaviorConfig, OptimConfig
 from thick_agents.behavior.returns import lambda_return, long_horizon_value, mix_values
+from thick_agents.config import BehaviorConfig, OptimConfig
 from thick_agents.nn.distributions import onehot_st
 from thick_agents.nn.mlp import MLP
 from thick_agents.nn.optim import adam
