@@ -32,8 +32,6 @@ from torch import nn
 
 from thick_agents.nn.optim import adam
 
-TARGETS = ("stoch", "deter", "feat")
-
 
 class EnsembleMLP(nn.Module):
     """K independent ELU MLPs evaluated in one batched matmul per layer: the same input

@@ -51,11 +51,11 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
     check_env_id(env_id)
     out = Path(out)
     overrides = {**(overrides or {}), "image_size": image_size}
-    minari_out = None
-    spec_env = gym.make(env_id, image_size=image_size)       # its spec and spaces (Minari records them)
+    minari_out = spec_env = None
     if format == "minari":
         from thick_agents.data.minari_format import MinariCollection
 
+        spec_env = gym.make(env_id, image_size=image_size)   # its spec and spaces (Minari records them)
         try:
             minari_out = MinariCollection(out, env_id, image_size, "plan2explore", spec_env.action_space)
         except BaseException:
@@ -63,7 +63,6 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
             raise
         wrapper = minari_out.wrap                            # the VecEnv's env, recorded
     elif find_minari_data(out) is not None:
-        spec_env.close()
         raise ValueError(f"{out} holds a Minari dataset; collect with --format minari to append to it, or "
                          f"--format npz into another --out")
     else:
@@ -83,7 +82,8 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
             agent.env_id = env_id
     except BaseException:
         env.close()
-        spec_env.close()
+        if spec_env is not None:
+            spec_env.close()
         raise
     before = 0
     if minari_out is not None:
@@ -122,7 +122,8 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
             agent.replay.save(out)                      # finished episodes + the unfinished one
         agent.save(agent_path)
         env.close()
-        spec_env.close()
+        if spec_env is not None:
+            spec_env.close()
     replay = agent.replay
     new = replay.episodes[before:]
     returns = [float(e["reward"].sum()) for e in new]
