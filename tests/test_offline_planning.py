@@ -124,6 +124,8 @@ def test_bench_zero_shot_json_contract_and_reuse(tmp_path, capsys):
     assert r["results"][1]["high_level_plans_per_episode"] >= 1
     assert r["setup"]["planner"]["cem_candidates"] == 20 and r["setup"]["explorer"] == "sticky-random"
     assert set(r["ratio"]) == {ENV}
+    data = r["datasets"][ENV]                                 # what the planners learnt from
+    assert data["steps"] >= 60 and data["episodes"] >= 1 and 0 <= data["rewarded_steps"] <= data["steps"]
     model = tmp_path / ENV.replace("/", "_") / "planet" / "model.zip"
     stamp = model.stat().st_mtime_ns
     assert main(args) == 0                                    # datasets and agents are reused

@@ -1,15 +1,17 @@
 """``thick bench zero-shot``: PlaNet vs THICK PlaNet, zero-shot from the same offline dataset.
 
 The paper's Sec. 3.3 set-up at CPU scale: for each task one dataset is collected by an exploring
-policy (``explorer``, default sticky-random; ``thick collect``; not Plan2Explore, see
-``thick_agents.data.datasets``), both
+policy (``explorer``, default sticky-random; ``plan2explore`` is the paper's, its agent built
+from ``preset`` and ``overrides``; ``thick collect``, ``thick_agents.data.datasets``), both
 agents train their world models on it for the same number of updates (``thick train --dataset``),
 and both are evaluated zero-shot on the same episode seeds (``thick eval``). Everything is kept
 under ``out/<task>/`` and reused when the command is run again (delete a folder to redo it).
 ``planner`` settings (e.g. fewer CEM candidates than Table 1's 1000) apply to both agents.
 
 Output: ``{"results": [{"env", "algo", "mean_return", "stderr", "success_rate", "s_per_action",
-"high_level_plans_per_episode"}, ...], "ratio": {env: thick / flat mean return}, "setup": {...}}``.
+"high_level_plans_per_episode"}, ...], "ratio": {env: thick / flat mean return}, "datasets": {env:
+{"episodes", "steps", "mean_return", "rewarded_steps"}}, "setup": {...}}``: what the planners
+learnt from (a dataset without a rewarded step cannot teach a reward head anything).
 """
 from __future__ import annotations
 
@@ -31,12 +33,14 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int = 5000
     from thick_agents.train import load_agent, train_offline
 
     image_size = load_preset(preset, **(overrides or {})).image_size
-    rows, ratio = [], {}
+    rows, ratio, datasets = [], {}, {}
     for env_id in env_ids:
         folder = Path(out) / env_id.replace("/", "_")
         data = folder / "dataset"
         if not (data / "dataset.json").exists():
-            collect_dataset(env_id, steps, data, explorer, image_size=image_size, seed=seed, progress=progress)
+            collect_dataset(env_id, steps, data, explorer, image_size=image_size, seed=seed, progress=progress,
+                            preset=preset, overrides=overrides, device=device)
+        datasets[env_id] = dataset_summary(data)
         by_algo = {}
         for algo in ALGOS:
             logdir = folder / algo
@@ -55,10 +59,21 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int = 5000
             rows.append(row)
             by_algo[algo] = r["mean_return"]
         ratio[env_id] = round(by_algo["thick-planet"] / by_algo["planet"], 3) if by_algo["planet"] else None
-    result = {"results": rows, "ratio": ratio,
+    result = {"results": rows, "ratio": ratio, "datasets": datasets,
               "setup": {"dataset_steps": steps, "updates": updates, "episodes": episodes, "preset": preset,
                         "seed": seed, "planner": planner or {}, "overrides": overrides or {},
                         "explorer": explorer}}
     Path(out).mkdir(parents=True, exist_ok=True)
     write_json(Path(out) / "zero_shot.json", result, indent=1)
     return result
+
+
+def dataset_summary(path) -> dict:
+    """Episodes, env steps, mean episode return and steps with a positive reward of a dataset."""
+    from thick_agents.data.datasets import open_dataset
+
+    episodes = open_dataset(path).episodes
+    returns = [float(e["reward"].sum()) for e in episodes]
+    return {"episodes": len(episodes), "steps": sum(len(e["reward"]) - 1 for e in episodes),
+            "mean_return": round(sum(returns) / len(returns), 4) if returns else None,
+            "rewarded_steps": int(sum((e["reward"] > 0).sum() for e in episodes))}

@@ -5,6 +5,7 @@ import json
 
 from thick_agents.commands.common import add_device, add_preset, add_run_options, count_arg, emit, fraction_arg
 from thick_agents.config import parse_overrides
+from thick_agents.data.datasets import EXPLORERS
 
 
 def register(sub) -> None:
@@ -73,7 +74,9 @@ def register(sub) -> None:
     bzs.add_argument("--episodes", type=count_arg, default=5, help="zero-shot evaluation episodes (default 5)")
     add_preset(bzs)
     bzs.add_argument("--out", default="runs/zero_shot", metavar="DIR", help="datasets, agents, evals (reused)")
-    bzs.add_argument("--explorer", default="sticky-random", help="dataset explorer: sticky-random, random, scripted")
+    bzs.add_argument("--explorer", default="sticky-random", choices=EXPLORERS,
+                     help="dataset explorer (default sticky-random; plan2explore: the paper's, learns while it "
+                          "collects, with --preset and --set)")
     bzs.add_argument("--planner", action="append", dest="planner", metavar="KEY=VALUE",
                      help="planner setting for both agents, e.g. cem_candidates=200 (default: the preset's)")
     add_run_options(bzs, "print one JSON object (no progress bars)")

@@ -92,7 +92,6 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
         raise ValueError(f"unknown dataset format {format!r}; choose one of {', '.join(FORMATS)}")
     out = Path(out)
     from thick_agents.data.collect import action_dim
-    from thick_agents.data.minari_format import find_minari_data
     from thick_agents.train import check_env_id
 
     check_env_id(env_id)
@@ -110,9 +109,8 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
         elif out.is_dir() and any(out.glob("*.npz")):
             check_appendable(out, env_id, image_size, action_dim(env.action_space))
             replay.load(out)                 # appending: keep the numbering of what is there
-        elif find_minari_data(out) is not None:
-            raise ValueError(f"{out} holds a Minari dataset; collect with --format minari to append to it, or "
-                             f"--format npz into another --out")
+        else:
+            check_not_minari(out)
     except BaseException:
         env.close()
         raise
@@ -146,6 +144,15 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
             "interrupted": interrupted, "format": format, **written}
     write_json(out / "dataset.json" if minari_out is None else minari_out.work / "collection.json", meta)
     return {**meta, "path": str(out)}
+
+
+def check_not_minari(out: Path) -> None:
+    """An npz collection is refused where ``out`` holds a Minari dataset (it would be mixed in)."""
+    from thick_agents.data.minari_format import find_minari_data
+
+    if find_minari_data(out) is not None:
+        raise ValueError(f"{out} holds a Minari dataset; collect with --format minari to append to it, or "
+                         f"--format npz into another --out")
 
 
 def check_appendable(out: Path, env_id: str, image_size: int, n_actions: int) -> None:

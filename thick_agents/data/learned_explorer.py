@@ -40,8 +40,7 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
     import thick_envs  # noqa: F401
     from thick_agents.algorithms.plan2explore import Plan2Explore
     from thick_agents.data.collect import action_dim
-    from thick_agents.data.datasets import FORMATS, check_appendable, read_metadata
-    from thick_agents.data.minari_format import find_minari_data
+    from thick_agents.data.datasets import FORMATS, check_appendable, check_not_minari, read_metadata
     from thick_agents.train import check_env_id
 
     if steps < 1:
@@ -62,10 +61,8 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
             spec_env.close()
             raise
         wrapper = minari_out.wrap                            # the VecEnv's env, recorded
-    elif find_minari_data(out) is not None:
-        raise ValueError(f"{out} holds a Minari dataset; collect with --format minari to append to it, or "
-                         f"--format npz into another --out")
     else:
+        check_not_minari(out)
         wrapper = None
     env = make_vec_env(env_id, n_envs=1, seed=seed, env_kwargs={"image_size": image_size}, wrapper_class=wrapper)
     home = out if minari_out is None else minari_out.work    # where the agent is saved
