@@ -281,3 +281,41 @@ def test_save_load_round_trip_and_corrupt_files(tmp_path):
     other = ThickWorldModel(tiny(deter_dim=16), action_dim=3)
     with pytest.raises(ValueError, match="do not fit"):
         other.load_checkpoint(path)
+
+
+# ------------------------------------------------------------------------- image decoder
+def _decode_plain(dec, feat):
+    """ConvDecoder.forward with every layer as the plain nn module (no sub-pixel form)."""
+    from thick_agents.nn.conv import ConvDecoder
+
+    first = dec.net[0]
+    k, cout = first.kernel_size[0], first.out_channels
+    w = first.weight.permute(0, 2, 3, 1).reshape(dec.width, k * k * cout)
+    x = torch.addmm(first.bias.repeat(k * k), dec.fc(feat), w).view(-1, k, k, cout).permute(0, 3, 1, 2)
+    assert isinstance(dec, ConvDecoder)
+    return dec.net[1:](x).permute(0, 2, 3, 1)
+
+
+@pytest.mark.parametrize("size,depth", [(32, 4), (64, 4), (64, 16)])
+def test_decoder_subpixel_path_equals_transposed_convolutions(size, depth):
+    """The kernel-6 deconvolutions run as sub-pixel convolutions (nn/conv.py): same image, and the
+    gradients of ConvTranspose2d itself, for every layer and the input."""
+    from thick_agents.nn.conv import ConvDecoder, _subpixel
+
+    torch.manual_seed(0)
+    dec = ConvDecoder(24, depth, size)
+    assert any(_subpixel(m) for m in dec.net)                # the fast path is taken
+    feat = torch.randn(5, 24, requires_grad=True)
+    target = torch.randn(5, size, size, 3)
+    grads = []
+    for fn in (dec, lambda f: _decode_plain(dec, f)):
+        out = fn(feat)
+        assert out.shape == (5, size, size, 3)
+        loss = ((out - target) ** 2).sum()
+        grads.append((out.detach(), torch.autograd.grad(loss, [feat, *dec.parameters()])))
+    (fast, g_fast), (plain, g_plain) = grads
+    torch.testing.assert_close(fast, plain, rtol=1e-5, atol=1e-5)
+    for a, b in zip(g_fast, g_plain):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    dec.net[-1].bias.data += 1.0                             # the bias reaches every output pixel
+    torch.testing.assert_close(dec(feat) - fast, torch.ones_like(fast), rtol=1e-5, atol=1e-5)

@@ -5,14 +5,64 @@ Encoder: stride-2 convolutions with kernel 4 and ``depth * 2**i`` channels, ELU
 Decoder: a Linear to ``32*depth`` channels at 1x1, then stride-2 transposed convolutions
 (64x64: kernels 5,5,6,6 -> 5,13,30,64; 32x32: kernels 5,6,6 -> 5,14,32), giving the mean
 of a unit-variance Gaussian over pixels scaled to [-0.5, 0.5].
+
+Speed (same maths): the decoder's kernel-6 transposed convolutions with at most
+``SUBPIXEL_MAX_CHANNELS`` output channels run forward as the equivalent sub-pixel convolution
+(:class:`SubpixelDeconv`) and backward with the transposed convolution's own kernels.
 """
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 _ENC_LAYERS = {64: 4, 32: 3}
 _DEC_KERNELS = {64: (5, 5, 6, 6), 32: (5, 6, 6)}
+# Up to this many output channels the sub-pixel form of a kernel-6 deconvolution is faster on CPU
+# (measured, 2 cores, fwd + bwd: 16 -> 3 channels 82 -> 35 ms, 32 -> 16 72 -> 31 ms, 64 -> 32 181 ->
+# 165 ms at 800 images); above it (96 -> 48) oneDNN's deconvolution wins (1.80 s against 1.99 s).
+SUBPIXEL_MAX_CHANNELS = 32
+
+
+def subpixel_weight(weight: torch.Tensor) -> torch.Tensor:
+    """The 3x3 convolution kernel ``(4 * Cout, Cin, 3, 3)``, output channels ordered (r, u, o),
+    equivalent to a ``ConvTranspose2d`` weight ``(Cin, Cout, 6, 6)`` with stride 2.
+
+    With stride 2 an output pixel (2m + r, 2n + u) of the transposed convolution only meets the
+    kernel taps i = r + 2s, j = u + 2t (s, t in {0, 1, 2}) and the inputs (m - s, n - t):
+    out[o, 2m+r, 2n+u] = b[o] + sum_{c,s,t} W[c, o, r+2s, u+2t] x[c, m-s, n-t], i.e. a plain 3x3
+    correlation of the input padded by 2 with the flipped taps, one output channel per (r, u, o).
+    """
+    cin, cout = weight.shape[:2]
+    k = weight.view(cin, cout, 3, 2, 3, 2).flip(2, 4)             # (c, o, a, r, b, u) with a = 2 - s
+    return k.permute(3, 5, 1, 0, 2, 4).reshape(4 * cout, cin, 3, 3)
+
+
+class SubpixelDeconv(torch.autograd.Function):
+    """``ConvTranspose2d(Cin, Cout, 6, stride=2)`` of a channels-last ``x (N, Cin, H, W)`` with its
+    ``weight`` and ``bias``, returned NHWC ``(N, 2H + 4, 2W + 4, Cout)``.
+
+    Forward: the sub-pixel convolution of :func:`subpixel_weight` (one 3x3 convolution with
+    4 * Cout channels, then the pixel shuffle), which oneDNN runs 2-4x faster than the transposed
+    convolution for few output channels; equal up to float rounding (~1e-6). Backward: the
+    transposed convolution's own gradient kernels (``aten.convolution_backward``) on the
+    channels-last gradient, so the gradients are those of ``ConvTranspose2d`` for this output."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias):
+        cout = weight.shape[1]
+        y = F.conv2d(x, subpixel_weight(weight), bias.repeat(4), padding=2)     # (N, 4 Cout, H + 2, W + 2)
+        n, _, h, w = y.shape
+        y = y.permute(0, 2, 3, 1).reshape(n, h, w, 2, 2, cout)                     # (N, m, n, r, u, o)
+        ctx.save_for_backward(x, weight)
+        return y.permute(0, 1, 3, 2, 4, 5).reshape(n, 2 * h, 2 * w, cout)         # (N, 2m + r, 2n + u, o)
+
+    @staticmethod
+    def backward(ctx, grad):
+        x, weight = ctx.saved_tensors
+        go = grad.permute(0, 3, 1, 2).contiguous(memory_format=torch.channels_last)
+        return torch.ops.aten.convolution_backward(go, x, weight, [weight.shape[1]], [2, 2], [0, 0], [1, 1], True,
+                                                   [0, 0], 1, list(ctx.needs_input_grad))
 
 
 def preprocess_image(image: torch.Tensor) -> torch.Tensor:
@@ -79,5 +129,18 @@ class ConvDecoder(nn.Module):
         x = torch.addmm(first.bias.repeat(k * k), x, w).view(-1, k, k, cout)
         # NHWC storage viewed as NCHW (channels-last): the remaining deconvolutions run in
         # channels-last, and the final NCHW -> NHWC permute is then free.
-        x = self.net[1:](x.permute(0, 3, 1, 2))
+        x = x.permute(0, 3, 1, 2)
+        for layer in self.net[1:]:
+            if _subpixel(layer):
+                x = SubpixelDeconv.apply(x, layer.weight, layer.bias).permute(0, 3, 1, 2)
+            else:
+                x = layer(x)
         return x.permute(0, 2, 3, 1).reshape(*lead, self.image_size, self.image_size, 3)
+
+
+def _subpixel(layer: nn.Module) -> bool:
+    """Whether ``layer`` runs as a :class:`SubpixelDeconv` (a kernel-6, stride-2, unpadded
+    transposed convolution with at most ``SUBPIXEL_MAX_CHANNELS`` outputs)."""
+    return (isinstance(layer, nn.ConvTranspose2d) and layer.kernel_size == (6, 6) and layer.stride == (2, 2)
+            and layer.padding == (0, 0) and layer.output_padding == (0, 0) and layer.groups == 1
+            and layer.dilation == (1, 1) and layer.out_channels <= SUBPIXEL_MAX_CHANNELS)
