@@ -166,3 +166,43 @@ def test_thick_bench_director_goal_reports_every_pair_against_the_exact_random_w
     assert (result["pairs"], result["budget"], result["updates"]) == (len(pairs), 8, 1) == (20, 8, 1)
     assert result["random_success"] == pytest.approx(np.mean([random_walk_success(s, g) for s, g in pairs]))
     assert 0.0 <= result["worker_success"] <= 1.0 and len(result["failed_pairs"]) == round(20 * (1 - result["worker_success"]))
+
+
+class ContinuousShownGoalCorridor(ShownGoalCorridor):
+    """The same corridor with a ``Box(-1, 1, (1,))`` action: positive moves right, else left."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        import gymnasium as gym
+
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def step(self, action):
+        assert self.action_space.contains(np.asarray(action, np.float32)), action
+        return super().step(1 if float(np.asarray(action).reshape(-1)[0]) > 0 else 0)
+
+
+def test_continuous_actions_learn_act_save_load(tmp_path):
+    """Director on a Box action space: the worker's actor is a truncated normal, actions stay in
+    the box, the world model's action head is Gaussian, and save/load keeps the policy."""
+    from thick_agents.behavior.actor_critic import TruncNormalDist
+
+    agent = tiny_director(ContinuousShownGoalCorridor())
+    assert not agent.world_model.discrete and agent.world_model.action_dim == 1
+    agent.learn(60)
+    metrics = agent.train()
+    for key in ("goal/rec", "worker/actor_loss", "manager/actor_loss", "worker/actor_grad_norm"):
+        assert np.isfinite(metrics[key]), key
+    assert agent.hierarchy.worker.actor_grad == "dynamics"        # DreamerV2's rule for continuous actions
+    feat = torch.zeros(1, agent.hierarchy.worker.actor.net.net[0].in_features)
+    assert isinstance(agent.hierarchy.worker.actor(feat), TruncNormalDist)
+    obs, _ = agent.env.envs[0].reset(seed=1) if hasattr(agent.env, "envs") else agent.env.reset()
+    actions = [agent.predict(obs, deterministic=False)[0] for _ in range(20)]
+    assert all(a.shape == (1,) and -1.0 <= float(a[0]) <= 1.0 for a in actions)
+    assert len({round(float(a[0]), 4) for a in actions}) > 1       # sampled, not constant
+    agent.save(tmp_path / "director.zip")
+    loaded = type(agent).load(tmp_path / "director.zip", env=ContinuousShownGoalCorridor())
+    state = agent.policy.set_goal(agent.policy.initial_state(1), np.zeros((1, agent.world_model.rssm.H)))
+    a1, _ = agent.predict(obs, state=state, episode_start=np.array([False]), deterministic=True)
+    a2, _ = loaded.predict(obs, state=state, episode_start=np.array([False]), deterministic=True)
+    np.testing.assert_allclose(a1, a2, atol=1e-6)
