@@ -135,6 +135,32 @@ def test_train_step_updates_behaviour_only(discrete, thick):
         assert "ac/long_critic_loss" not in mets
 
 
+@pytest.mark.parametrize("discrete", [True, False])
+def test_actor_runs_once_per_imagined_state_and_its_loss_matches_a_second_pass(discrete):
+    """The actor loss reuses imagine's actor outputs (``actor_out``): the actor sees each of the
+    N·H imagined states once per update, not N·(2H - 1) times, and the loss and gradients equal
+    those of a fresh actor pass over the same states (the code before the reuse)."""
+    wm, ac, posts = _setup(discrete, thick=False)
+    rows = []
+    handle = ac.actor.net.register_forward_hook(lambda m, i, o: rows.append(i[0].shape[:-1].numel()))
+    N, H = posts["h"].shape[:2].numel(), ac.cfg.imag_horizon
+    ac.train_step(wm, posts)
+    handle.remove()
+    assert sum(rows) == N * H, rows
+    torch.manual_seed(3)
+    traj = ac.imagine(wm, posts)
+    assert traj["actor_out"].shape[:2] == (N, H - 1) and traj["actor_out"].requires_grad
+    fresh = ac.actor.net(traj["feat"][:, :-2].detach())
+    torch.testing.assert_close(traj["actor_out"], fresh, rtol=1e-6, atol=1e-6)
+    a = traj["action"][:, :-1].detach()
+    losses = [-(ac.actor.dist_from(out).log_prob(a) + ac.actor.dist_from(out).entropy()).mean()
+              for out in (traj["actor_out"], fresh)]
+    grads = [torch.autograd.grad(loss, list(ac.actor.parameters()), retain_graph=True) for loss in losses]
+    torch.testing.assert_close(losses[0], losses[1])
+    for g0, g1 in zip(*grads):
+        torch.testing.assert_close(g0, g1, rtol=1e-5, atol=1e-6)
+
+
 def test_thick_mode_trains_long_critic():
     wm, ac, posts = _setup(thick=True)
     before = _snap(ac.long_critic)

@@ -99,7 +99,10 @@ class Actor(nn.Module):
         self.net = MLP(feat_dim, action_dim if dist == "onehot" else 2 * action_dim, layers, units)
 
     def forward(self, feat: torch.Tensor):
-        out = self.net(feat)
+        return self.dist_from(self.net(feat))
+
+    def dist_from(self, out: torch.Tensor):
+        """The distribution for the network's raw output ``out`` (``self.net(feat)``)."""
         if self.dist == "onehot":
             return OneHotDist(out)
         mean, std = out.chunk(2, -1)
@@ -196,15 +199,25 @@ class ActorCritic(nn.Module):
         Returns ``feat (N, H+1, F)``, ``coarse_feat (N, H+1, C+Z)`` (v_χ's training input, see
         ``long_critic_input``), ``c``, ``z``, ``action (N, H, A)``, ``reward``, ``discount``
         (γ̂_t = γ · P(continue), or γ without a discount head) and ``weight`` (Π_{k<t} γ̂_k)
-        ``(N, H+1)``; N = B·T.
+        ``(N, H+1)``; N = B·T. With the built-in :class:`Actor` also ``actor_out (N, H-1, ·)``:
+        the actor's raw output on s_0..s_{H-2}, the states its loss is taken on, with a graph to
+        the actor's weights only, so ``train_step`` needs no second actor pass over them.
         """
         cfg, rssm = self.cfg, wm.rssm
+        keep_out = isinstance(self.actor, Actor) and torch.is_grad_enabled()
+        outs = []
         with torch.set_grad_enabled(grad):
             state, term = _flatten_starts(start_posts, is_terminal)
             states, actions = [state], []
             feats = [rssm.features(state)]
-            for _ in range(cfg.imag_horizon):  # the imagination recurrence
-                a = self.actor(feats[-1].detach()).sample()
+            for t in range(cfg.imag_horizon):  # the imagination recurrence
+                if keep_out and t < cfg.imag_horizon - 1:
+                    with torch.enable_grad():      # the actor's weights only: its input is detached
+                        out = self.actor.net(feats[-1].detach())
+                    outs.append(out)
+                    a = self.actor.dist_from(out.detach()).sample()
+                else:
+                    a = self.actor(feats[-1].detach()).sample()
                 state = rssm.img_step(state, a, coarse=False)
                 states.append(state)
                 actions.append(a)
@@ -222,8 +235,12 @@ class ActorCritic(nn.Module):
             coarse = seq
             if self.thick and cfg.long_critic_input == "coarse_prior":
                 coarse = {"c": seq["c"], "z": self._coarse_prior_sample(rssm, _start_coarse_logits(start_posts), seq, action)}
-            return {"feat": feat, "coarse_feat": rssm.coarse_features(coarse), "c": seq["c"], "z": seq["z"],
+            traj = {"feat": feat, "coarse_feat": rssm.coarse_features(coarse), "c": seq["c"], "z": seq["z"],
                     "action": action, "reward": out["reward"], "discount": disc, "weight": weight}
+            if outs:
+                with torch.enable_grad():
+                    traj["actor_out"] = torch.stack(outs, 1)
+            return traj
 
     @staticmethod
     @torch.no_grad()
@@ -284,7 +301,10 @@ class ActorCritic(nn.Module):
             target, actor_target = v_lam.detach(), v_lam
 
         # actor: DreamerV2 objective on s_0..s_{H-2}, advantage V(s_{t+1}) - v_slow(s_t)
-        dist = self.actor(feat[:, :-2].detach())
+        if "actor_out" in traj:          # computed by imagine on these states: no second forward pass
+            dist = self.actor.dist_from(traj["actor_out"])
+        else:
+            dist = self.actor(feat[:, :-2].detach())
         if self.actor_grad == "dynamics":
             objective = actor_target[:, 1:]
         else:
