@@ -94,6 +94,33 @@ def test_is_first_resets_state():
     assert not torch.allclose(carried["h"][:, k], tail["h"][:, 0])
 
 
+@pytest.mark.parametrize("use_context", [True, False])
+def test_observe_equals_a_loop_of_filter_steps(use_context):
+    """observe computes the priors p^h and p^c after the scan, batched over all steps; it must
+    give what a loop of obs_step (a full prior step, then the posterior) gives: the same
+    posterior samples (the random stream is kept), the same logits, resets included."""
+    wm = ThickWorldModel(tiny(use_context=use_context), action_dim=3).train()
+    batch = random_batch(np.random.default_rng(4), B=3, T=7)
+    batch["is_first"][1, 3] = True
+    data = wm.to_tensors(batch)
+    embed = wm.encoder(data["image"].float() / 255.0 - 0.5)
+    torch.manual_seed(5)
+    posts, priors = wm.rssm.observe(embed, data["action"], data["is_first"])
+    torch.manual_seed(5)
+    state = wm.rssm.initial(3)
+    loop_posts, loop_priors = [], []
+    for t in range(7):
+        state, prior = wm.rssm.obs_step(state, data["action"][:, t], embed[:, t], data["is_first"][:, t])
+        loop_posts.append(state)
+        loop_priors.append(prior)
+    keys = ["c", "h", "z", "logits"] + (["gate", "coarse_logits"] if use_context else [])
+    for key in keys:
+        torch.testing.assert_close(posts[key], torch.stack([p[key] for p in loop_posts], 1), rtol=1e-5, atol=1e-6)
+    for key in ["logits"] + (["coarse_logits", "gate"] if use_context else []):
+        torch.testing.assert_close(priors[key], torch.stack([p[key] for p in loop_priors], 1), rtol=1e-5, atol=1e-6)
+    assert "z" not in priors                         # no prior sample is drawn for an observed step
+
+
 # ------------------------------------------------------------------------------ sparsity
 def test_sparsity_gradient_reaches_gate_network():
     torch.manual_seed(0)

@@ -33,6 +33,13 @@ def onehot_st(logits: torch.Tensor, sample: bool = True) -> torch.Tensor:
     return onehot + (probs - probs.detach())  # exact one-hot values, gradient of probs
 
 
+def skip_onehot_sample(logits: torch.Tensor) -> None:
+    """Draw (and discard) the random numbers ``onehot_st(logits, True)`` would draw, without the
+    sample: a caller that skips a sample it does not need keeps the random stream, so every
+    later sample is the one it would have been."""
+    torch.rand(logits.shape[:-1] + (1,), dtype=logits.dtype, device=logits.device)
+
+
 def categorical_kl(logits_p: torch.Tensor, logits_q: torch.Tensor) -> torch.Tensor:
     """KL[p || q] for ``(..., n_cat, n_cls)`` logits, summed over categoricals -> ``(...)``."""
     logp = logits_p.log_softmax(-1)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from thick_agents.nn.distributions import onehot_st
+from thick_agents.nn.distributions import onehot_st, skip_onehot_sample
 from thick_agents.nn.mlp import MLP
 from thick_agents.world_model.gatel0rd import GateL0RDCell
 
@@ -144,18 +144,23 @@ class CRSSM(nn.Module):
         needs, not imagination (behaviour, planning)."""
         z_prev = state["z"].flatten(-2)
         out: State = {}
+        c, gate, h = self._recurrence(state, action, z_prev, noise)                      # Eqs. 2-3
         if self.use_context:
-            c, gate, x = self._context(action, state["c"], z_prev, noise)              # Eq. 2
             if coarse:
                 out["coarse_logits"] = self._coarse_logits(action, c, z_prev)          # Eq. 5
             out["gate"] = gate
-        else:
-            c = state["c"]
-            x = self.gru_in(torch.cat([action, z_prev], -1))
-        h = self.gru(x, state["h"])                                                     # Eq. 3
         logits = self._logits(self.prior_net, torch.cat([c, h], -1))                   # Eq. 6
         out.update(c=c, h=h, logits=logits, z=onehot_st(logits, sample))
         return out
+
+    def _recurrence(self, state: State, action: torch.Tensor, z_prev_flat: torch.Tensor, noise: bool | None):
+        """The recurrent part of a step: ``(c_t, Λ_t, h_t)`` (Eqs. 2-3; Λ_t None for the flat RSSM)."""
+        if self.use_context:
+            c, gate, x = self._context(action, state["c"], z_prev_flat, noise)         # Eq. 2
+        else:
+            c, gate = state["c"], None
+            x = self.gru_in(torch.cat([action, z_prev_flat], -1))
+        return c, gate, self.gru(x, state["h"])                                         # Eq. 3
 
     def obs_step(self, state: State, action: torch.Tensor, embed: torch.Tensor,
                  is_first: torch.Tensor | None = None, sample: bool = True,
@@ -190,19 +195,38 @@ class CRSSM(nn.Module):
                 noise: bool | None = None) -> tuple[State, State]:
         """Filter a sequence. ``embed (B, T, E)``, ``actions (B, T, A)`` (a_{t-1} at index t),
         ``is_first (B, T)``; ``state`` the state before step 0 (zeros when None).
-        Returns ``(posts, priors)``, dicts of ``(B, T, ...)`` tensors."""
+        Returns ``(posts, priors)``, dicts of ``(B, T, ...)`` tensors; the priors hold the logits
+        (and, for the C-RSSM, ``coarse_logits`` and ``gate``) but no sample ``z``, which nothing uses."""
         B, T = embed.shape[:2]
         if state is None:
             state = self.initial(B, embed.device)
         # obs_step's reset of the actions, for all steps at once (the same products)
         keep = (~is_first.bool()).to(actions.dtype)
         actions = actions * keep[..., None]
-        posts, priors = [], []
+        # The scan carries only what the recurrence needs: c, Λ, h and the posterior (Eqs. 2-4).
+        # The priors p^h (Eq. 6) and p^c (Eq. 5) feed nothing inside the scan, only the KL terms, so
+        # they are computed afterwards for all steps in one batched call each: the same logits as a
+        # per-step prior step, in ~15 kernels instead of ~15 per step.
+        posts, z_prev = [], []
         for t in range(T):  # the RSSM scan: the only loop over time
-            state, prior = self._filter(self._reset(state, keep[:, t]), actions[:, t], embed[:, t], sample, noise)
+            prev = self._reset(state, keep[:, t])
+            z_prev.append(prev["z"])
+            c, gate, h = self._recurrence(prev, actions[:, t], prev["z"].flatten(-2), noise)    # Eqs. 2-3
+            if sample:   # the random numbers of the prior's sample, which observe does not return:
+                skip_onehot_sample(prev["z"])  # the posteriors draw what a full prior step leaves them
+            logits = self._logits(self.post_net, torch.cat([c, h, embed[:, t]], -1))          # Eq. 4
+            state = {"c": c, "h": h, "logits": logits, "z": onehot_st(logits, sample)}
+            if gate is not None:
+                state["gate"] = gate
             posts.append(state)
-            priors.append(prior)
-        return _stack(posts), _stack(priors)
+        posts = _stack(posts)
+        priors = {"c": posts["c"], "h": posts["h"],
+                  "logits": self._logits(self.prior_net, torch.cat([posts["c"], posts["h"]], -1))}   # Eq. 6
+        if self.use_context:
+            z_prev = torch.stack(z_prev, 1).flatten(-2)
+            priors["coarse_logits"] = posts["coarse_logits"] = self._coarse_logits(actions, posts["c"], z_prev)  # Eq. 5
+            priors["gate"] = posts["gate"]
+        return posts, priors
 
     def imagine(self, actions: torch.Tensor, state: State, sample: bool = True,
                 noise: bool | None = None, coarse: bool = True) -> State:
