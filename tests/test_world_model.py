@@ -341,6 +341,12 @@ def test_decoder_subpixel_path_equals_transposed_convolutions(size, depth):
         loss = ((out - target) ** 2).sum()
         grads.append((out.detach(), torch.autograd.grad(loss, [feat, *dec.parameters()])))
     (fast, g_fast), (plain, g_plain) = grads
+    from thick_agents.nn.conv import plain_deconvolutions
+
+    with plain_deconvolutions():
+        assert not any(_subpixel(m) for m in dec.net)
+        torch.testing.assert_close(dec(feat).detach(), plain, rtol=0, atol=0)   # the same as the plain loop
+    assert any(_subpixel(m) for m in dec.net)
     torch.testing.assert_close(fast, plain, rtol=1e-5, atol=1e-5)
     for a, b in zip(g_fast, g_plain):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)

@@ -60,11 +60,16 @@ def matmul_peak_gflops(device: torch.device | str = "cpu", sizes=PEAK_SIZES, rep
 
 
 def update_flops(agent) -> int:
-    """FLOPs of one full update ``agent.train()`` (which it runs)."""
+    """FLOPs of one full update ``agent.train()`` (which it runs), counted on the plain
+    transposed convolutions: the decoder's sub-pixel form (``nn/conv.py``) also multiplies the
+    zero border it pads with (up to 2x that layer's FLOPs), work the maths does not need, which
+    would lower ``x_floor`` without making anything faster."""
     from torch.utils.flop_counter import FlopCounterMode
 
+    from thick_agents.nn.conv import plain_deconvolutions
+
     counter = FlopCounterMode(display=False)
-    with counter:
+    with counter, plain_deconvolutions():
         agent.train()
     return counter.get_total_flops()
 

@@ -12,6 +12,8 @@ Speed (same maths): the decoder's kernel-6 transposed convolutions with at most
 """
 from __future__ import annotations
 
+import contextlib
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -22,6 +24,18 @@ _DEC_KERNELS = {64: (5, 5, 6, 6), 32: (5, 6, 6)}
 # (measured, 2 cores, fwd + bwd: 16 -> 3 channels 82 -> 35 ms, 32 -> 16 72 -> 31 ms, 64 -> 32 181 ->
 # 165 ms at 800 images); above it (96 -> 48) oneDNN's deconvolution wins (1.80 s against 1.99 s).
 SUBPIXEL_MAX_CHANNELS = 32
+
+
+@contextlib.contextmanager
+def plain_deconvolutions():
+    """Within this block every decoder runs its transposed convolutions as ``nn.ConvTranspose2d``
+    (e.g. to count the FLOPs of the maths, or to compare both paths)."""
+    global SUBPIXEL_MAX_CHANNELS
+    saved, SUBPIXEL_MAX_CHANNELS = SUBPIXEL_MAX_CHANNELS, 0
+    try:
+        yield
+    finally:
+        SUBPIXEL_MAX_CHANNELS = saved
 
 
 def subpixel_weight(weight: torch.Tensor) -> torch.Tensor:
