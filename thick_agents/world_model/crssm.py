@@ -208,13 +208,16 @@ class CRSSM(nn.Module):
         # they are computed afterwards for all steps in one batched call each: the same logits as a
         # per-step prior step, in ~15 kernels instead of ~15 per step.
         posts, z_prev = [], []
+        # per-step views by unbind: its backward is one stack, where a slice per step would
+        # scatter each step's gradient into a zero tensor of the whole sequence
+        embeds, step_actions, step_keep = embed.unbind(1), actions.unbind(1), keep.unbind(1)
         for t in range(T):  # the RSSM scan: the only loop over time
-            prev = self._reset(state, keep[:, t])
+            prev = self._reset(state, step_keep[t])
             z_prev.append(prev["z"])
-            c, gate, h = self._recurrence(prev, actions[:, t], prev["z"].flatten(-2), noise)    # Eqs. 2-3
+            c, gate, h = self._recurrence(prev, step_actions[t], prev["z"].flatten(-2), noise)    # Eqs. 2-3
             if sample:   # the random numbers of the prior's sample, which observe does not return:
                 skip_onehot_sample(prev["z"])  # the posteriors draw what a full prior step leaves them
-            logits = self._logits(self.post_net, torch.cat([c, h, embed[:, t]], -1))          # Eq. 4
+            logits = self._logits(self.post_net, torch.cat([c, h, embeds[t]], -1))            # Eq. 4
             state = {"c": c, "h": h, "logits": logits, "z": onehot_st(logits, sample)}
             if gate is not None:
                 state["gate"] = gate
