@@ -28,10 +28,11 @@ def lambda_return(rewards: torch.Tensor, values: torch.Tensor, discounts: torch.
     if values.shape[1] != H + 1 or discounts.shape[1] != H:
         raise ValueError(f"need rewards (B, H), values (B, H+1), discounts (B, H); got "
                          f"{tuple(rewards.shape)}, {tuple(values.shape)}, {tuple(discounts.shape)}")
-    nxt = values[:, H]
+    r, d, v = rewards.unbind(1), discounts.unbind(1), values.unbind(1)   # one stack each in backward
+    nxt = v[H]
     out = []
     for t in reversed(range(H)):  # the recursion runs backwards in time
-        nxt = rewards[:, t] + discounts[:, t] * ((1 - lam) * values[:, t + 1] + lam * nxt)  # Eq. 33
+        nxt = r[t] + d[t] * ((1 - lam) * v[t + 1] + lam * nxt)                               # Eq. 33
         out.append(nxt)
     return torch.stack(out[::-1], 1)
 
