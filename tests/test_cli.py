@@ -75,6 +75,36 @@ def test_compare_summarises_seeds_saves_each_run_and_resumes(tmp_path, capsys):
     assert "unknown algorithms" in capsys.readouterr().err
 
 
+def test_compare_dataset_initialises_the_world_model_agents_replay_only(tmp_path, capsys):
+    """thick compare --dataset (the paper's PinPad protocol): the world-model rows say how many
+    dataset transitions they started with (all of them), PPO and random none; the dataset is part
+    of the setup; a missing folder or another image size fails before anything runs."""
+    data = tmp_path / "data"
+    assert main(["collect", "--env", "thick/Corridor-v0", "--steps", "60", "--out", str(data), "--image-size", "32"]) == 0
+    steps = json.loads((data / "dataset.json").read_text())["steps"]
+    tiny = sum([["--set", f"{k}={v}"] for k, v in dict(batch_size=2, seq_len=8, prefill=50, train_every=10, cnn_depth=4,
+                                                           deter_dim=16, hidden_dim=16, stoch_categoricals=4,
+                                                           stoch_classes=4, head_units=16, head_layers=1,
+                                                           actor_units=16, critic_units=16, imag_horizon=3).items()], [])
+    args = ["compare", "--env", "thick/Corridor-v0", "--algo", "dreamer", "--algo", "random", "--steps", "20",
+            "--seeds", "1", "--episodes", "2", "--dataset", str(data), "--out", str(tmp_path / "cmp"), "--json"] + tiny
+    assert main(args) == 0
+    capsys.readouterr()
+    saved = json.loads((tmp_path / "cmp" / "compare.json").read_text())
+    assert saved["dataset"] == str(data)
+    rows = {r["algo"]: r for r in saved["runs"]}
+    assert rows["dreamer"]["dataset_steps"] == steps >= 50 and rows["random"]["dataset_steps"] == 0
+    args[args.index("--dataset") + 1] = str(tmp_path / "nope")
+    assert main(args) == 2
+    assert "no dataset folder" in capsys.readouterr().err
+    big = tmp_path / "big"
+    assert main(["collect", "--env", "thick/Corridor-v0", "--steps", "5", "--out", str(big), "--image-size", "64"]) == 0
+    capsys.readouterr()
+    args[args.index("--dataset") + 1] = str(big)
+    assert main(args[:args.index("--out") + 1] + [str(tmp_path / "cmp2")] + args[args.index("--out") + 2:]) == 2
+    assert "64 px" in capsys.readouterr().err and not (tmp_path / "cmp2" / "compare.json").exists()
+
+
 def test_config_show_prints_the_resolved_preset(capsys):
     import yaml
 

@@ -90,10 +90,12 @@ def evaluate_model(model, env_id: str, episodes: int, image_size: int | None = N
 
 
 def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overrides: dict, device: str = "auto",
-              zoo: dict | None = None):
+              zoo: dict | None = None, dataset: str | None = None):
     """Train one agent for ``steps`` env steps; returns ``(model, image_size)`` (None for random).
     ``zoo:ppo``: ``thick_agents.zoo.model_for(**zoo)`` (``log_dir``, ``logs``, ``conf``) trains it
-    through rl-zoo3 or reads a finished zoo run; the model carries that run as ``zoo_run``."""
+    through rl-zoo3 or reads a finished zoo run; the model carries that run as ``zoo_run``.
+    ``dataset``: a world-model agent's replay starts with it (``load_replay_buffer``, the paper's
+    PinPad protocol); PPO (on-policy) and random cannot use offline data and learn as before."""
     if algo == "random":
         return None, None
     if algo in ZOO_ALGOS:
@@ -112,6 +114,8 @@ def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overri
     from thick_agents.train import algo_class
 
     agent = algo_class(algo)(env_id, preset=preset, seed=seed, device=device, verbose=0, **overrides)
+    if dataset is not None:
+        agent.load_replay_buffer(dataset, attach=False)
     agent.learn(steps)
     return agent, agent.cfg.data.image_size
 
@@ -238,7 +242,7 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
             episodes: int = 20, preset: str = "cpu-small", overrides: dict | None = None, out: str = "runs/compare",
             device: str = "auto", progress: bool = True, grid: list[dict] | None = None, backend: str = "local",
             address: str | None = None, cpus_per_trial: int = 1, checkpoint_every: int | None = None,
-            zoo_logs: str | None = None, zoo_conf: str | None = None) -> dict:
+            zoo_logs: str | None = None, zoo_conf: str | None = None, dataset: str | None = None) -> dict:
     """Train and evaluate every (algo, seed, grid point); ``grid``: a list of preset overrides
     (``thick sweep``), each applied on top of ``overrides`` for the world-model agents.
     ``backend="local"`` runs them one after another in this process; ``"ray"`` runs each as one
@@ -247,7 +251,9 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
     Either way the rows land in ``<out>/compare.json``, keyed by (algo, seed, overrides).
     ``zoo:ppo`` rows (``thick_agents.zoo``) train through rl-zoo3 with ``zoo_conf`` (default: the
     shipped ``thick_agents/zoo/ppo.yml``), logging under ``<out>/zoo``, or, with ``zoo_logs``,
-    evaluate the finished zoo runs found there."""
+    evaluate the finished zoo runs found there. ``dataset`` (a ``thick collect`` folder of
+    ``env_id``): every world-model agent's replay starts with it (see ``train_one``); it is part
+    of the setup, so rows from another dataset are never mixed in."""
     from tqdm import tqdm
 
     bad = sorted(set(algos) - set(ALGOS) - set(ZOO_ALGOS))
@@ -264,12 +270,20 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; choose {' or '.join(BACKENDS)}")
     overrides = dict(CPU_RECIPE if overrides is None else overrides)
+    if dataset is not None:
+        from thick_agents.train import check_online_dataset
+
+        check_online_dataset(dataset, env_id)
+        dataset = str(dataset)
     trials = plan_trials(algos, seeds, grid)
     check_trials(trials, preset, overrides)  # a bad field fails here, before anything runs or is written
+    if dataset is not None:
+        check_dataset_size(dataset, trials, preset, overrides)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "compare.json"
-    setup = {"env": env_id, "steps": steps, "episodes": episodes, "preset": preset, "overrides": overrides}
+    setup = {"env": env_id, "steps": steps, "episodes": episodes, "preset": preset, "overrides": overrides,
+             "dataset": dataset}
     runs, previous = [], {}
     if path.exists():
         previous = json.loads(path.read_text())
@@ -290,7 +304,7 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
     else:
         for algo, seed, point in tqdm(todo, desc=f"compare on {env_id}", disable=not progress or not todo):
             record(run_one(algo, env_id, steps, seed, preset, {**overrides, **point}, episodes, device, point,
-                           zoo=dict(log_dir=out / "zoo", logs=zoo_logs, conf=zoo_conf)))
+                           zoo=dict(log_dir=out / "zoo", logs=zoo_logs, conf=zoo_conf), dataset=dataset))
     wanted = {trial_key(t) for t in trials}
     mine = [r for r in runs if run_key(r) in wanted]
     result = report(setup, mine)
@@ -318,15 +332,38 @@ def check_trials(trials, preset: str, overrides: dict) -> None:
         load_preset(preset, **{**overrides, **json.loads(point)})
 
 
+def check_dataset_size(dataset: str, trials, preset: str, overrides: dict) -> None:
+    """The dataset's images have the size every world-model trial's preset uses (checked before
+    any run, not when the first world-model run reads it)."""
+    from thick_agents.config import load_preset
+    from thick_agents.data.datasets import read_metadata
+
+    size = read_metadata(dataset).get("image_size")
+    for point in dict.fromkeys(overrides_key(p) for a, _, p in trials if a in WORLD_MODEL_ALGOS):
+        want = load_preset(preset, **{**overrides, **json.loads(point)}).image_size
+        if size is not None and size != want:
+            raise ValueError(f"--dataset {dataset} holds {size} px images; the world-model agents use {want} px "
+                             f"(collect with --image-size {want} or --set image_size={size})")
+
+
 def run_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overrides: dict, episodes: int,
-            device: str = "auto", point: dict | None = None, zoo: dict | None = None) -> dict:
+            device: str = "auto", point: dict | None = None, zoo: dict | None = None,
+            dataset: str | None = None) -> dict:
     """One row of compare.json: train (``overrides``: preset + recipe + grid point) and evaluate.
-    ``zoo``: ``train_one``'s rl-zoo3 settings."""
+    ``zoo``, ``dataset``: ``train_one``'s."""
     start = time.perf_counter()
-    model, size = train_one(algo, env_id, steps, seed, preset, overrides, device, zoo)
+    model, size = train_one(algo, env_id, steps, seed, preset, overrides, device, zoo, dataset)
     train_s = time.perf_counter() - start
-    result = evaluate_model(model, env_id, episodes, size, seed)
+    return result_row(algo, seed, point, train_s, evaluate_model(model, env_id, episodes, size, seed), model, dataset)
+
+
+def result_row(algo: str, seed: int, point: dict | None, train_s: float, result: dict, model,
+               dataset: str | None = None) -> dict:
+    """One row of compare.json (both backends): the trial, its training time, its evaluation and,
+    where they apply, the rl-zoo3 run it evaluated and the dataset transitions it started with."""
     row = {"algo": algo, "seed": seed, "overrides": dict(point or {}), "train_s": round(train_s, 1), **result}
     if getattr(model, "zoo_run", None):
         row["zoo"] = model.zoo_run           # which rl-zoo3 model this row evaluated, and its budget
+    if dataset is not None:                  # 0 for ppo and random: they cannot use offline data
+        row["dataset_steps"] = int(getattr(model, "dataset_steps", 0) or 0)
     return row

@@ -294,6 +294,8 @@ def _train_world_model(algo: str, seed: int, overrides: dict, config: dict, repo
         run.start({"algo": algo, "env_id": env_id, "preset": preset, "overrides": overrides, "seed": seed,
                    "steps": steps}, overwrite=True)
         agent = cls(env_id, preset=preset, seed=seed, device=config["device"], verbose=0, **overrides)  # = train_one
+        if config.get("dataset"):        # copied into the run's replay/, so a restored trial has it too
+            agent.load_replay_buffer(config["dataset"], attach=False)
         agent.replay.attach(run.replay_dir)
 
     def fill(model, stage: Path) -> None:  # the pair RunCheckpoint just wrote: run.json, its zip, replay/
@@ -348,7 +350,7 @@ def trial(config: dict) -> None:
     import thick_envs  # noqa: F401  (registers the thick/* ids in this worker)
     from ray import tune
 
-    from thick_agents.compare import WORLD_MODEL_ALGOS, evaluate_model
+    from thick_agents.compare import WORLD_MODEL_ALGOS, evaluate_model, result_row
 
     spec = json.loads(config["trial"])
     algo, seed, point = spec["algo"], int(spec["seed"]), spec["overrides"]
@@ -364,7 +366,7 @@ def trial(config: dict) -> None:
             model, size = None, None
         train_s = reporter.train_s()
         result = evaluate_model(model, config["env"], config["episodes"], size, seed)
-        row = {"algo": algo, "seed": seed, "overrides": point, "train_s": round(train_s, 1), **result}  # = run_one
+        row = result_row(algo, seed, point, train_s, result, model, config.get("dataset"))
         tune.report({"eval/mean_return": result["mean_return"], "eval/success_rate": result["success_rate"],
                      "wm/change_rate": reporter.change_rate(), "time/wall_s": time.perf_counter() - reporter.start,
                      "train_s": train_s, "step": int(getattr(model, "num_timesteps", 0) or 0),

@@ -101,7 +101,7 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
                 "steps": steps}
     if dataset is not None:
         if not resume:            # a resumed run's replay/ holds the dataset already
-            _check_online_dataset(dataset, env_id, logdir)
+            check_online_dataset(dataset, env_id, logdir)
         settings["dataset"] = str(dataset)
     manifest = run.read_manifest() if resume else None
     agent = checkpoint = None
@@ -169,14 +169,15 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
             "interrupted": interrupted, "agent": agent}
 
 
-def _check_online_dataset(dataset, env_id: str, logdir) -> None:
-    """``thick train --dataset`` for an online agent: a dataset folder of ``env_id``, not the run's own replay."""
+def check_online_dataset(dataset, env_id: str, logdir=None) -> None:
+    """``--dataset`` for an online agent (``thick train``, ``thick compare``): a dataset folder of
+    ``env_id``, not the run's own replay (``logdir``'s)."""
     from thick_agents.data.datasets import read_metadata
 
     path = Path(dataset)
     if not path.is_dir():
         raise FileNotFoundError(f"--dataset: no dataset folder at {path} (make one with `thick collect`)")
-    if path.resolve() == (Path(logdir) / "replay").resolve():
+    if logdir is not None and path.resolve() == (Path(logdir) / "replay").resolve():
         raise ValueError(f"--dataset {path} is this run's own replay folder; pass a `thick collect` dataset")
     meta = read_metadata(path)
     if meta.get("env_id") and meta["env_id"] != env_id:

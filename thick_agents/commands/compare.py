@@ -21,6 +21,9 @@ def register(sub) -> None:
     cp.add_argument("--episodes", type=count_arg, default=20, help="evaluation episodes per run (default 20)")
     add_preset(cp)
     add_overrides(cp, "world-model agents: override a field of the preset + CPU recipe")
+    cp.add_argument("--dataset", default=None, metavar="DIR",
+                    help="a thick collect dataset of --env: every world-model agent's replay starts with it (the "
+                         "paper's PinPad protocol); ppo and random learn without it")
     cp.add_argument("--out", default="runs/compare", metavar="DIR")
     cp.add_argument("--zoo-logs", default=None, metavar="DIR",
                     help="zoo:ppo: train nothing, evaluate the finished runs in this rl-zoo3 log folder "
@@ -64,7 +67,7 @@ def run(args) -> int:
         r = compare(args.env, args.algos or DEFAULT_ALGOS, args.steps, tuple(range(args.seeds)), args.episodes, args.preset,
                     {**CPU_RECIPE, **parse_overrides(args.overrides)}, args.out, args.device, progress=not args.json,
                     backend=backend, address=args.address, cpus_per_trial=args.cpus_per_trial or 1,
-                    zoo_logs=args.zoo_logs, zoo_conf=args.zoo_conf)
+                    zoo_logs=args.zoo_logs, zoo_conf=args.zoo_conf, dataset=args.dataset)
     except (MissingExtra, TrialsUnfinished) as exc:  # no ray extra; trials failed or stopped (rows kept)
         return fail("compare", exc)
     return report(args, r)
