@@ -51,6 +51,23 @@ def test_trivial_models_score_no_better_than_chance():
     assert out["table2_pct"] == out["chance_pct"] == 0.0 and out["change_rate"] == 0.0
 
 
+def test_where_changes_by_hand():
+    """Changes are counted by the action that led to them and by their distance to the latest
+    event; step 0 never counts."""
+    from thick_agents.benchmarks.contexts_bench import where_changes
+
+    eye = np.eye(3)
+    ch = [np.array([1, 1, 0, 1, 0, 0, 1, 0, 0, 0, 0, 0, 0, 1], bool), np.array([0, 0, 1], bool)]
+    acts = [eye[[0, 2, 1, 1, 0, 0, 2, 0, 0, 0, 0, 0, 0, 1]], eye[[0, 1, 2]]]
+    mk = [np.array([0, 0, 1] + [0] * 11, bool), np.zeros(3, bool)]
+    w = where_changes(ch, acts, mk, ("N", "E", "PICKUP"))
+    # changes at t = 1 (before the event at 2), 3 (1 after), 6 (4 after), 13 (11 after); episode 2: t = 2
+    assert w["changes"] == 5
+    assert w["after_action"] == {"PICKUP": 3, "E": 2}
+    assert w["steps_after_event"] == {"0": 0, "1": 1, "2-4": 1, "5-9": 0, "10+": 1, "before": 2}
+    assert where_changes(ch, acts, mk)["after_action"] == {"2": 3, "1": 2}     # no names: indices
+
+
 def test_score_rejects_misaligned_episodes():
     with pytest.raises(ValueError, match="differ"):
         score([np.zeros(5, bool)], [np.zeros(6, bool)])
@@ -136,6 +153,9 @@ def test_run_json_contract():
     assert d["detour"].startswith("door_first: ") and d["episodes"] == result["episodes"] >= 1
     assert 0 <= d["solved_episodes"] <= d["episodes"] and 0 <= d["detour_episodes"] <= d["episodes"]
     assert "boulder (Table 2)" in _contexts_summary(result)
+    where = result["where"]                                   # where the changes are, by action and offset
+    assert sum(where["after_action"].values()) == where["changes"] == sum(where["steps_after_event"].values())
+    assert set(where["after_action"]) <= {"N", "E", "S", "W", "PICKUP", "APPLY"}
 
 
 def test_cli_parses_detour_fraction():

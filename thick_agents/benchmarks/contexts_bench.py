@@ -251,6 +251,37 @@ def score_events(changes: list[np.ndarray], events: dict[str, list[np.ndarray]],
     return out
 
 
+OFFSET_BINS = ((0, 0, "0"), (1, 1, "1"), (2, 4, "2-4"), (5, 9, "5-9"), (10, None, "10+"))
+
+
+def where_changes(changes: list[np.ndarray], actions: list[np.ndarray], marks: list[np.ndarray],
+                  action_names: tuple[str, ...] | None = None) -> dict:
+    """Where the (scorable) changes are: ``after_action`` counts them by the action a_{t-1} that
+    led to the changed step t (``actions``: an episode's ``(T, A)`` one-hot replay actions, row t =
+    a_{t-1}); ``steps_after_event`` by how many steps after the latest event (``marks``) of their
+    episode they come (``"before"``: no event yet); ``changes``: how many there are."""
+    names = list(action_names) if action_names else None
+    after: dict[str, int] = {}
+    offsets = {label: 0 for *_, label in OFFSET_BINS}
+    offsets["before"] = 0
+    total = 0
+    for ch, act, mk in zip(changes, actions, marks, strict=True):
+        events = np.flatnonzero(mk)
+        for t in np.flatnonzero(_scorable(ch)):
+            total += 1
+            a = int(np.argmax(act[t]))
+            key = names[a] if names and a < len(names) else str(a)
+            after[key] = after.get(key, 0) + 1
+            past = events[events <= t]
+            if not len(past):
+                offsets["before"] += 1
+                continue
+            d = int(t - past[-1])
+            offsets[next(label for lo, hi, label in OFFSET_BINS if d >= lo and (hi is None or d <= hi))] += 1
+    return {"changes": total, "after_action": dict(sorted(after.items(), key=lambda kv: -kv[1])),
+            "steps_after_event": offsets}
+
+
 def events_info(result: dict, kinds: dict[str, EventKind]) -> dict:
     return {k: {"what": kind.what, "count": result[f"{k}s"], "change_pct": result[f"{k}_change_pct"],
                 "chance_pct": result[f"{k}_chance_pct"]} for k, kind in kinds.items()}
@@ -281,7 +312,18 @@ def train_and_score(env_id: str, cfg, steps: int, updates: int, noise: float = 0
         raise ValueError(f"no episode finished within {steps} steps; collect more steps")
     model = train_world_model(cfg, data.replay, updates, device, progress)
     changes = [context_changes(model, ep) for ep in data.replay.episodes]
-    return model, data, score_events(changes, data.events, TABLE2_EVENT.get(env_id, "pickup"))
+    event = TABLE2_EVENT.get(env_id, "pickup")
+    result = score_events(changes, data.events, event)
+    actions = [ep["action"] for ep in data.replay.episodes]
+    result["where"] = where_changes(changes, actions, data.events[event], getattr(_env_class(env_id), "ACTIONS", None))
+    return model, data, result
+
+
+def _env_class(env_id: str):
+    """The class behind a registered ``env_id`` (its ``ACTIONS`` names the discrete actions)."""
+    from gymnasium.envs.registration import load_env_creator
+
+    return load_env_creator(gym.spec(env_id).entry_point)
 
 
 def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: int = 1250, noise: float = 0.2,

@@ -148,9 +148,16 @@ def contexts_summary(result: dict) -> str:
                        f"of {e['count']} with a context change within ±1 step (chance {e['chance_pct']:.1f} %)"
                        for kind, e in result["events"].items())
     d = result["dataset"]
-    return (f"{result['env']}: {events}; change rate {result['change_rate']:.3f} ({result['updates']} updates, "
+    text = (f"{result['env']}: {events}; change rate {result['change_rate']:.3f} ({result['updates']} updates, "
             f"{result['dataset_steps']} steps, {d['solved_episodes']}/{d['episodes']} episodes solved, "
             f"{d['detour_episodes']} with the detour)")
+    where = result.get("where")
+    if where and where["changes"]:
+        after = ", ".join(f"{a} {n}" for a, n in where["after_action"].items())
+        offsets = ", ".join(f"{k} {n}" for k, n in where["steps_after_event"].items())
+        text += (f"\n  where the {where['changes']} changes are: after action {after}; steps after the "
+                 f"{result['table2_event']}: {offsets}")
+    return text
 
 
 def bench_plan(args) -> int:
