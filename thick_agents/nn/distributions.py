@@ -36,7 +36,8 @@ def onehot_st(logits: torch.Tensor, sample: bool = True) -> torch.Tensor:
 def skip_onehot_sample(logits: torch.Tensor) -> None:
     """Draw (and discard) the random numbers ``onehot_st(logits, True)`` would draw, without the
     sample: a caller that skips a sample it does not need keeps the random stream, so every
-    later sample is the one it would have been."""
+    later sample is the one it would have been. Only the shape, dtype and device of ``logits``
+    ``(..., n_cat, n_cls)`` are read (any tensor of that shape will do, e.g. a one-hot state)."""
     torch.rand(logits.shape[:-1] + (1,), dtype=logits.dtype, device=logits.device)
 
 

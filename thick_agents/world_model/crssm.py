@@ -182,12 +182,16 @@ class CRSSM(nn.Module):
                 noise: bool | None) -> tuple[State, State]:
         """``obs_step`` after the reset: prior step, then the posterior (Eq. 4)."""
         prior = self.img_step(state, action, sample, noise)
-        logits = self._logits(self.post_net, torch.cat([prior["c"], prior["h"], embed], -1))  # Eq. 4
-        post = {"c": prior["c"], "h": prior["h"], "logits": logits, "z": onehot_st(logits, sample)}
+        post = self._posterior(prior["c"], prior["h"], embed, sample)
         if self.use_context:
             post["gate"] = prior["gate"]
             post["coarse_logits"] = prior["coarse_logits"]
         return post, prior
+
+    def _posterior(self, c: torch.Tensor, h: torch.Tensor, embed: torch.Tensor, sample: bool) -> State:
+        """q(z_t | c_t, h_t, i_t) (Eq. 4): the posterior state's c, h, logits and sample z."""
+        logits = self._logits(self.post_net, torch.cat([c, h, embed], -1))                # Eq. 4
+        return {"c": c, "h": h, "logits": logits, "z": onehot_st(logits, sample)}
 
     # ----------------------------------------------------------------------- sequences
     def observe(self, embed: torch.Tensor, actions: torch.Tensor, is_first: torch.Tensor,
@@ -217,8 +221,7 @@ class CRSSM(nn.Module):
             c, gate, h = self._recurrence(prev, step_actions[t], prev["z"].flatten(-2), noise)    # Eqs. 2-3
             if sample:   # the random numbers of the prior's sample, which observe does not return:
                 skip_onehot_sample(prev["z"])  # the posteriors draw what a full prior step leaves them
-            logits = self._logits(self.post_net, torch.cat([c, h, embeds[t]], -1))            # Eq. 4
-            state = {"c": c, "h": h, "logits": logits, "z": onehot_st(logits, sample)}
+            state = self._posterior(c, h, embeds[t], sample)                                    # Eq. 4
             if gate is not None:
                 state["gate"] = gate
             posts.append(state)
