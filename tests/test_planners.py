@@ -27,8 +27,13 @@ from toy_envs import TwoGoalCorridor
 FAST_PLANNER = dict(cem_horizon=6, cem_candidates=200, cem_top_k=20, cem_iterations=4, mcts_simulations=30)
 
 
-def test_imagined_returns_batched_equals_one_by_one(switch_world_model):
+def test_imagined_returns_batched_equals_one_by_one(switch_world_model, monkeypatch):
     wm = switch_world_model
+    # deterministic roll-outs (sample=False) also need deterministic gates: the preset's gate noise
+    # (gate_noise_always, the release's ctxt_always_sample) draws other numbers for 10 rows than for
+    # 1, and a gate near its threshold then opens in one roll-out and not in the other
+    monkeypatch.setattr(wm.rssm.cell, "noise_always", False)
+    assert not wm.training and not wm.rssm.cell.noisy(None)
     torch.manual_seed(0)
     B, N, H = 2, 5, 4
     start = wm.rssm.initial(B)
