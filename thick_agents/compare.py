@@ -276,9 +276,7 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
         check_online_dataset(dataset, env_id)
         dataset = str(dataset)
     trials = plan_trials(algos, seeds, grid)
-    check_trials(trials, preset, overrides)  # a bad field fails here, before anything runs or is written
-    if dataset is not None:
-        check_dataset_size(dataset, trials, preset, overrides)
+    check_trials(trials, preset, overrides, dataset)  # a bad field or dataset fails here, before anything runs
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "compare.json"
@@ -323,22 +321,15 @@ def trial_key(trial: tuple[str, int, dict]) -> tuple:
     return run_key({"algo": algo, "seed": seed, "overrides": point})
 
 
-def check_trials(trials, preset: str, overrides: dict) -> None:
+def check_trials(trials, preset: str, overrides: dict, dataset: str | None = None) -> None:
     """Every world-model trial's preset + overrides + grid point is a valid config
-    (``thick_agents.config`` raises one line naming a bad field or value)."""
-    from thick_agents.config import load_preset
-
-    for point in dict.fromkeys(overrides_key(p) for a, _, p in trials if a in WORLD_MODEL_ALGOS):
-        load_preset(preset, **{**overrides, **json.loads(point)})
-
-
-def check_dataset_size(dataset: str, trials, preset: str, overrides: dict) -> None:
-    """The dataset's images have the size every world-model trial's preset uses (checked before
-    any run, not when the first world-model run reads it)."""
+    (``thick_agents.config`` raises one line naming a bad field or value) and, with a
+    ``dataset``, uses the image size of the dataset's images (checked before any run, not when
+    the first world-model run reads it)."""
     from thick_agents.config import load_preset
     from thick_agents.data.datasets import read_metadata
 
-    size = read_metadata(dataset).get("image_size")
+    size = read_metadata(dataset).get("image_size") if dataset is not None else None
     for point in dict.fromkeys(overrides_key(p) for a, _, p in trials if a in WORLD_MODEL_ALGOS):
         want = load_preset(preset, **{**overrides, **json.loads(point)}).image_size
         if size is not None and size != want:
