@@ -69,11 +69,16 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int = 5000
 
 
 def dataset_summary(path) -> dict:
-    """Episodes, env steps, mean episode return and steps with a positive reward of a dataset."""
-    from thick_agents.data.datasets import open_dataset
+    """Episodes, env steps, mean episode return and steps with a positive reward of the finished
+    episodes of an npz dataset (``thick collect``'s format: ``<index>-<length>.npz``; an unfinished
+    ``ongoing-*.npz`` is left out), reading only their rewards, not their images."""
+    import numpy as np
 
-    episodes = open_dataset(path).episodes
-    returns = [float(e["reward"].sum()) for e in episodes]
-    return {"episodes": len(episodes), "steps": sum(len(e["reward"]) - 1 for e in episodes),
+    rewards = []
+    for file in sorted(Path(path).glob("[0-9]*-*.npz")):
+        with np.load(file) as episode:
+            rewards.append(episode["reward"])
+    returns = [float(r.sum()) for r in rewards]
+    return {"episodes": len(rewards), "steps": sum(len(r) - 1 for r in rewards),
             "mean_return": round(sum(returns) / len(returns), 4) if returns else None,
-            "rewarded_steps": int(sum((e["reward"] > 0).sum() for e in episodes))}
+            "rewarded_steps": int(sum((r > 0).sum() for r in rewards))}
