@@ -198,3 +198,24 @@ def test_event_kinds_once_and_onset_mark_the_right_steps():
         assert [t for t, x in enumerate(ep["every"]) if x] == [2, 3, 5]
         assert [t for t, x in enumerate(ep["onset"]) if x] == [2, 5]
         assert [t for t, x in enumerate(ep["once"]) if x] == [2]
+
+
+def test_trace_scores_during_training_without_changing_it():
+    """--trace-every N: the score after 0, N, 2N, ... updates and at the end; the last row is the
+    final score, and tracing leaves the training itself (its random stream) untouched."""
+    from thick_agents.cli import _build_parser
+    from thick_agents.commands.bench import contexts_summary as _contexts_summary
+
+    tiny = dict(steps=150, updates=3, device="cpu", batch_size=2, seq_len=8)
+    traced = run(KEYROOM, trace_every=2, **tiny)
+    plain = run(KEYROOM, **tiny)
+    assert "trace" not in plain
+    assert [row["update"] for row in traced["trace"]] == [0, 2, 3]
+    last = traced["trace"][-1]
+    assert (last["change_rate"], last["table2_pct"], last["chance_pct"]) == (
+        plain["change_rate"], plain["table2_pct"], plain["chance_pct"])
+    assert last["sparsity_scale"] == plain["sparsity_scale"]
+    assert traced["trace"][0]["sparsity_scale"] == 0.0          # sparsity_scale auto starts at β = 0
+    assert "update     2: change rate" in _contexts_summary(traced)
+    args = _build_parser().parse_args(["bench", "contexts", "--trace-every", "125"])
+    assert args.trace_every == 125

@@ -37,7 +37,11 @@ Result (one JSON object; the old keys first):
   ``pickup`` otherwise); ``table2_pct`` / ``chance_pct``: its hit % and chance %;
 * ``events``: per kind ``{"what": description of t*, "count", "change_pct", "chance_pct"}``;
 * ``dataset``: ``{"explorer": "scripted", "noise", "detour": "<option>: what it does",
-  "detour_fraction", "detour_episodes", "episodes", "solved_episodes"}``.
+  "detour_fraction", "detour_episodes", "episodes", "solved_episodes"}``;
+* ``where``: where the changes are (see :func:`where_changes`);
+* with ``trace_every`` N > 0 (``--trace-every N``), ``trace``: the score every N updates and at
+  the end, ``[{"update", "change_rate", "table2_pct", "chance_pct", "sparsity_scale"}]``, to see
+  when the contexts form (or collapse) during training.
 
 Percentages are of events (0.0 when there are none). The paper's fully trained models
 (on-policy rollouts of trained agents, not scripted data) reach 97.1 % (WaterCrossing),
@@ -288,7 +292,11 @@ def events_info(result: dict, kinds: dict[str, EventKind]) -> dict:
 
 
 # ------------------------------------------------------------------ benchmark
-def train_world_model(cfg, replay, updates: int, device: str, progress: bool):
+def train_world_model(cfg, replay, updates: int, device: str, progress: bool,
+                      every: int = 0, at_every: Callable[[int, object], None] | None = None):
+    """``updates`` world-model updates on ``replay``; with ``every`` > 0, ``at_every(u, model)``
+    is called after 0, ``every``, 2·``every``, ... and ``updates`` updates (it must not draw from
+    torch's random stream: scoring with deterministic gates and mode z does not)."""
     from tqdm import tqdm
 
     from thick_agents.world_model.thick_world_model import ThickWorldModel
@@ -297,25 +305,46 @@ def train_world_model(cfg, replay, updates: int, device: str, progress: bool):
     replay.seq_len, replay.batch_size, replay.prioritize_ends = data_cfg.seq_len, data_cfg.batch_size, data_cfg.prioritize_ends
     n_actions = replay.episodes[0]["action"].shape[-1]
     model = ThickWorldModel(cfg, n_actions, True, get_device(device))
-    for _ in tqdm(range(updates), desc="world model", disable=not progress):
+    for u in tqdm(range(updates), desc="world model", disable=not progress):
+        if every and at_every and u % every == 0:
+            at_every(u, model)
         model.train_step(replay.sample())
+    if every and at_every:
+        at_every(updates, model)
     return model
 
 
+def score_model(model, data: ScriptedData, env_id: str) -> dict:
+    """Step 3 of the module docstring: :func:`score_events` of ``model`` on every episode of ``data``."""
+    changes = [context_changes(model, ep) for ep in data.replay.episodes]
+    return changes, score_events(changes, data.events, TABLE2_EVENT.get(env_id, "pickup"))
+
+
 def train_and_score(env_id: str, cfg, steps: int, updates: int, noise: float = 0.2, seed: int = 0,
-                    device: str = "auto", progress: bool = False, detour_fraction: float = 0.5):
+                    device: str = "auto", progress: bool = False, detour_fraction: float = 0.5,
+                    trace_every: int = 0):
     """Steps 1-3 of the module docstring: ``(model, data, score)`` with ``score`` as
-    :func:`score_events` returns it (used by :func:`run` and by ``thick demo``)."""
+    :func:`score_events` returns it (used by :func:`run` and by ``thick demo``). With
+    ``trace_every`` > 0, ``score["trace"]`` lists the score every ``trace_every`` updates (the
+    training itself is unchanged: the scoring draws no random numbers)."""
     torch.manual_seed(seed)
     data = collect_scripted(env_id, steps, noise, seed, cfg.data.image_size, detour_fraction)
     if not data.replay.num_episodes:
         raise ValueError(f"no episode finished within {steps} steps; collect more steps")
-    model = train_world_model(cfg, data.replay, updates, device, progress)
-    changes = [context_changes(model, ep) for ep in data.replay.episodes]
-    event = TABLE2_EVENT.get(env_id, "pickup")
-    result = score_events(changes, data.events, event)
+    trace: list[dict] = []
+
+    def record(u: int, model) -> None:
+        res = score_model(model, data, env_id)[1]
+        trace.append({"update": u, "change_rate": res["change_rate"], "table2_pct": res["table2_pct"],
+                      "chance_pct": res["chance_pct"], "sparsity_scale": round(float(model.sparsity_scale()), 4)})
+
+    model = train_world_model(cfg, data.replay, updates, device, progress, trace_every, record)
+    changes, result = score_model(model, data, env_id)
     actions = [ep["action"] for ep in data.replay.episodes]
+    event = result["table2_event"]
     result["where"] = where_changes(changes, actions, data.events[event], getattr(_env_class(env_id), "ACTIONS", None))
+    if trace_every:
+        result["trace"] = trace
     return model, data, result
 
 
@@ -328,13 +357,13 @@ def _env_class(env_id: str):
 
 def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: int = 1250, noise: float = 0.2,
         preset: str = "cpu-small", seed: int = 0, device: str = "auto", progress: bool = False,
-        detour_fraction: float = 0.5, **overrides) -> dict:
+        detour_fraction: float = 0.5, trace_every: int = 0, **overrides) -> dict:
     """The benchmark (see the module docstring); ``overrides``: preset fields."""
     kinds = task_events(env_id)
     cfg = load_preset(preset, **overrides)
     start = time.perf_counter()
     model, data, result = train_and_score(env_id, cfg, steps, updates, noise, seed, device, progress,
-                                          detour_fraction)
+                                          detour_fraction, trace_every)
     return {"env": env_id, **result, "events": events_info(result, kinds), "updates": updates,
             "sparsity_scale": round(float(model.sparsity_scale()), 4),
             "dataset_steps": len(data.replay), "episodes": data.replay.num_episodes, "noise": noise,

@@ -55,6 +55,8 @@ def register(sub) -> None:
     bctx.add_argument("--detour-fraction", type=fraction_arg, default=0.5,
                       help="fraction of episodes in which the policy first tries the item's use without it, e.g. "
                            "APPLY at the door before taking the key (default 0.5)")
+    bctx.add_argument("--trace-every", type=count_arg, default=0, metavar="N",
+                      help="also score the model every N updates (JSON key trace; default 0: only at the end)")
     add_preset(bctx)
     add_run_options(bctx, "print one JSON object (no progress bar)")
     bpl = bench_sub.add_parser("plan", help="seconds per executed action, PlaNet vs THICK PlaNet")
@@ -138,7 +140,8 @@ def bench_contexts(args) -> int:
     from thick_agents.benchmarks.contexts_bench import run
 
     result = run(args.env, args.steps, args.updates, args.noise, args.preset, args.seed, args.device,
-                 progress=not args.json, detour_fraction=args.detour_fraction, **parse_overrides(args.overrides))
+                 progress=not args.json, detour_fraction=args.detour_fraction, trace_every=args.trace_every,
+                 **parse_overrides(args.overrides))
     print(json.dumps(result) if args.json else contexts_summary(result))
     return 0
 
@@ -157,6 +160,9 @@ def contexts_summary(result: dict) -> str:
         offsets = ", ".join(f"{k} {n}" for k, n in where["steps_after_event"].items())
         text += (f"\n  where the {where['changes']} changes are: after action {after}; steps after the "
                  f"{result['table2_event']}: {offsets}")
+    for row in result.get("trace", []):
+        text += (f"\n  update {row['update']:5d}: change rate {row['change_rate']:.3f}, {result['table2_event']} "
+                 f"{row['table2_pct']:.1f} % (chance {row['chance_pct']:.1f} %), beta {row['sparsity_scale']:.2f}")
     return text
 
 
