@@ -314,8 +314,9 @@ def train_world_model(cfg, replay, updates: int, device: str, progress: bool,
     return model
 
 
-def score_model(model, data: ScriptedData, env_id: str) -> dict:
-    """Step 3 of the module docstring: :func:`score_events` of ``model`` on every episode of ``data``."""
+def score_model(model, data: ScriptedData, env_id: str) -> tuple[list[np.ndarray], dict]:
+    """Step 3 of the module docstring: ``(changes, score)``, the change masks of ``model`` on
+    every episode of ``data`` and their :func:`score_events`."""
     changes = [context_changes(model, ep) for ep in data.replay.episodes]
     return changes, score_events(changes, data.events, TABLE2_EVENT.get(env_id, "pickup"))
 
