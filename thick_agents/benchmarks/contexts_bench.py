@@ -295,8 +295,8 @@ def events_info(result: dict, kinds: dict[str, EventKind]) -> dict:
 def train_world_model(cfg, replay, updates: int, device: str, progress: bool,
                       every: int = 0, at_every: Callable[[int, object], None] | None = None):
     """``updates`` world-model updates on ``replay``; with ``every`` > 0, ``at_every(u, model)``
-    is called after 0, ``every``, 2·``every``, ... and ``updates`` updates (it must not draw from
-    torch's random stream: scoring with deterministic gates and mode z does not)."""
+    is called after 0, ``every``, 2·``every``, ... updates, below ``updates`` (it must not draw
+    from torch's random stream: scoring with deterministic gates and mode z does not)."""
     from tqdm import tqdm
 
     from thick_agents.world_model.thick_world_model import ThickWorldModel
@@ -309,8 +309,6 @@ def train_world_model(cfg, replay, updates: int, device: str, progress: bool,
         if every and at_every and u % every == 0:
             at_every(u, model)
         model.train_step(replay.sample())
-    if every and at_every:
-        at_every(updates, model)
     return model
 
 
@@ -334,13 +332,15 @@ def train_and_score(env_id: str, cfg, steps: int, updates: int, noise: float = 0
         raise ValueError(f"no episode finished within {steps} steps; collect more steps")
     trace: list[dict] = []
 
-    def record(u: int, model) -> None:
-        res = score_model(model, data, env_id)[1]
+    def record(u: int, model, res: dict | None = None) -> None:
+        res = res if res is not None else score_model(model, data, env_id)[1]
         trace.append({"update": u, "change_rate": res["change_rate"], "table2_pct": res["table2_pct"],
                       "chance_pct": res["chance_pct"], "sparsity_scale": round(float(model.sparsity_scale()), 4)})
 
     model = train_world_model(cfg, data.replay, updates, device, progress, trace_every, record)
     changes, result = score_model(model, data, env_id)
+    if trace_every:
+        record(updates, model, result)   # the final row is the final score, not a second scoring
     actions = [ep["action"] for ep in data.replay.episodes]
     event = result["table2_event"]
     result["where"] = where_changes(changes, actions, data.events[event], getattr(_env_class(env_id), "ACTIONS", None))
