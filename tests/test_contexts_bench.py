@@ -9,7 +9,7 @@ import thick_envs  # noqa: F401  (registers the thick/ tasks)
 from thick_agents.benchmarks.contexts_bench import RecordEvents, run, score, score_events, task_events
 from thick_envs.minihack.scripted import make_scripted_policy
 
-KEYROOM, ESCAPE = "thick/KeyRoom-Fixed-S5-v0", "thick/EscapeRoom-v0"
+KEYROOM, ESCAPE, WATER = "thick/KeyRoom-Fixed-S5-v0", "thick/EscapeRoom-v0", "thick/WaterCrossing-Ring-v0"
 
 
 def _masks(length: int, *steps: int) -> np.ndarray:
@@ -109,6 +109,18 @@ def test_keyroom_pickup_event_and_door_first_detour():
         (ax, ay), (dx, dy) = before["agent"], before["closed_doors"][0]
         assert max(abs(ax - dx), abs(ay - dy)) == 1 and not before["inventory"]
         assert states[t]["closed_doors"] == before["closed_doors"]
+
+
+def test_water_crossing_marks_the_pickup_and_the_landing_on_the_far_bank():
+    env, actions, infos, states = _episode(WATER)
+    assert env.solved == [True]
+    pickup = [t for t, i in enumerate(infos) if i["item_picked_up"]]
+    assert len(pickup) == 1 and np.flatnonzero(env.events[0]["pickup"]).tolist() == pickup
+    river = max(x for x, _ in states[-1]["water"])
+    far = [t for t, ps in enumerate(states) if ps["agent"][0] > river]
+    crossing = np.flatnonzero(env.events[0]["crossing"]).tolist()
+    assert crossing == [far[0]] and pickup[0] < far[0]       # once: the first step on the far bank
+    assert states[far[0] - 1]["agent"][0] <= river           # the step before it was over the water
 
 
 def test_escape_room_boulder_event_precedes_the_push():

@@ -13,6 +13,10 @@
      (``info["item_picked_up"]``: the key, ring or wand; in EscapeRoom ring and key);
    * ``door`` (KeyRoom, not a Table-2 event; shown for information): the step at which
      the door opened;
+   * ``crossing`` (WaterCrossing, not a Table-2 event; shown for information): the first
+     step of the episode on the far bank of the river. Out of sight of the river the two
+     banks look alike in the 5x5 view, so the coarse pathway, which does not see h, needs
+     c to carry which bank the hero is on;
    * ``boulder`` (EscapeRoom): the first step of a stay on a cell from which a push
      moves the boulder into the water (the agent not levitating, see
      ``scripted.push_cells``): "the agent stands in front of a movable boulder blocking
@@ -90,6 +94,14 @@ def door_opened(env: gym.Env, info: dict) -> bool:
     return bool(env.unwrapped.privileged_state()["open_doors"])
 
 
+def on_far_bank(env: gym.Env, info: dict) -> bool:
+    """The agent stands on land east of every water cell seen so far: WaterCrossing's far bank."""
+    ps = env.unwrapped.privileged_state()
+    water = {tuple(w) for w in ps["water"] or ()}
+    agent = tuple(ps["agent"])
+    return bool(water) and agent not in water and agent[0] > max(x for x, _ in water)
+
+
 def _pickup(item: str) -> EventKind:
     return EventKind(f"step at which the {item} was picked up", picked_up)
 
@@ -98,9 +110,11 @@ BOULDER = EventKind("first step of a stay in front of the boulder (not levitatin
                     "a push moves it into the water)", in_front_of_boulder, onset=True)
 DOOR = EventKind("step at which the door opened (the first step of the episode an open door is seen)",
                  door_opened, once=True)
+CROSSING = EventKind("step at which the river was crossed (the first step of the episode on the far bank)",
+                     on_far_bank, once=True)
 TASK_EVENTS: dict[str, dict[str, EventKind]] = {
     "thick/KeyRoom-Fixed-S5-v0": {"pickup": _pickup("key"), "door": DOOR},
-    "thick/WaterCrossing-Ring-v0": {"pickup": _pickup("ring")},
+    "thick/WaterCrossing-Ring-v0": {"pickup": _pickup("ring"), "crossing": CROSSING},
     "thick/WandOfDeath-Advanced-v0": {"pickup": _pickup("wand")},
     "thick/EscapeRoom-v0": {"pickup": _pickup("ring or the key"), "boulder": BOULDER},
 }
