@@ -132,8 +132,10 @@ N_CELLS = 4
 TRAIN_B, TRAIN_T = 16, 16        # training batch
 UPDATES = 1000
 TARGET_RATE = 0.1                # ~ the flip rate: p_press 0.2 x P(on an end cell) 0.5
+# the dual step this recipe was tuned on (on the linear gate of SMALL); cpu-small's default is half
 AUTO = dict(sparsity_scale="auto", target_change_rate=TARGET_RATE, gate_grad="surrogate", sparsity_lr=0.003)
-SMALL = dict(context_dim=4, deter_dim=64, stoch_categoricals=8, stoch_classes=8, hidden_dim=64, cnn_depth=8,
+# gate_layers 0: the release's linear gate (cpu-small's has one hidden layer), which these tests use
+SMALL = dict(gate_layers=0, context_dim=4, deter_dim=64, stoch_categoricals=8, stoch_classes=8, hidden_dim=64, cnn_depth=8,
              head_layers=1, head_units=64, predict_discount=False, hl_ap_layers=1, hl_ap_units=64,
              hl_f_layers=2, hl_f_units=128, lr=3e-3, hl_lr=3e-3)
 

@@ -29,13 +29,18 @@ DEMO_ENV = "thick/Corridor-v0"
 DEMO_STEPS = 800
 CONTEXTS_ENV = "thick/KeyRoom-Fixed-S5-v0"   # a task whose contexts have events to mark
 CONTEXTS_STEPS, CONTEXTS_UPDATES = 3000, 1000
+# The contexts model has ~8 of the demo's ten minutes: the release's linear gate and the faster
+# dual step, which place KeyRoom's changes at the key pickup within 1000 updates (README, "make
+# demo"). cpu-small's one-hidden-layer gate needs ~2000 (``thick bench contexts``'s default).
+CONTEXTS_OVERRIDES = {"gate_layers": 0, "sparsity_lr": 0.003}
 
 
 def contexts_demo(out: str | Path = "runs/demo", env_id: str = CONTEXTS_ENV, steps: int = CONTEXTS_STEPS,
                   updates: int = CONTEXTS_UPDATES, seed: int = 0, progress: bool = True, **overrides) -> dict:
     """A THICK world model trained on the task's scripted data (``thick bench contexts``'s
-    data and training), saved as ``world_model_contexts.pt``, and ``contexts.png``: one solved
-    episode with its context changes and the task events (key pickup, door) marked.
+    data and training; ``cpu-small`` with ``CONTEXTS_OVERRIDES``, then ``overrides``), saved as
+    ``world_model_contexts.pt``, and ``contexts.png``: one solved episode with its context
+    changes and the task events (key pickup, door) marked.
     Returns the paths and the model's Table-2 score on the whole dataset."""
     from thick_agents.benchmarks.contexts_bench import train_and_score
     from thick_agents.config import load_preset
@@ -43,8 +48,8 @@ def contexts_demo(out: str | Path = "runs/demo", env_id: str = CONTEXTS_ENV, ste
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    model, data, score = train_and_score(env_id, load_preset("cpu-small", **overrides), steps, updates, seed=seed,
-                                         progress=progress)
+    cfg = load_preset("cpu-small", **{**CONTEXTS_OVERRIDES, **overrides})
+    model, data, score = train_and_score(env_id, cfg, steps, updates, seed=seed, progress=progress)
     wm_path = out / "world_model_contexts.pt"
     model.save(wm_path)
     # the episode drawn: the first solved one without the detour in which every event happened

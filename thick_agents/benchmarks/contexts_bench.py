@@ -370,7 +370,7 @@ def _env_class(env_id: str):
     return load_env_creator(gym.spec(env_id).entry_point)
 
 
-def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: int = 1250, noise: float = 0.2,
+def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: int = 2000, noise: float = 0.2,
         preset: str = "cpu-small", seed: int = 0, device: str = "auto", progress: bool = False,
         detour_fraction: float = 0.5, trace_every: int = 0, **overrides) -> dict:
     """The benchmark (see the module docstring); ``overrides``: preset fields."""

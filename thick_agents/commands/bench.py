@@ -50,7 +50,7 @@ def register(sub) -> None:
                       help="thick/KeyRoom-Fixed-S5-v0 (default), thick/WaterCrossing-Ring-v0, "
                            "thick/WandOfDeath-Advanced-v0 or thick/EscapeRoom-v0")
     bctx.add_argument("--steps", type=count_arg, default=3000, help="dataset size in env steps (default 3000)")
-    bctx.add_argument("--updates", type=count_arg, default=1250, help="world-model updates (default 1250)")
+    bctx.add_argument("--updates", type=count_arg, default=2000, help="world-model updates (default 2000)")
     bctx.add_argument("--noise", type=fraction_arg, default=0.2, help="random-action probability of the scripted policy")
     bctx.add_argument("--detour-fraction", type=fraction_arg, default=0.5,
                       help="fraction of episodes in which the policy first tries the item's use without it, e.g. "

@@ -23,6 +23,15 @@ world_model:
   # paper's fixed beta: --set sparsity_scale=10 --set gate_grad=exact.
   sparsity_scale: auto
   gate_grad: surrogate
+  # The gate (beyond the paper and the release, whose g^p and g^g are one linear layer each): one
+  # hidden layer of hidden_dim ELU units in each, and half the default dual step on log beta. With
+  # the linear gate WaterCrossing's ring pickup shares the rate budget with the empty PICKUPs and
+  # the river crossing and is dropped below a change rate of ~0.16; this gate keeps 97-99 % of the
+  # key and ring pickups at rates 0.08-0.13 after 2000 updates (README, "A gate with one hidden
+  # layer"). The faster step (0.003) closes it before it has learned where to open (~50 % by
+  # update 1000). The release's gate: --set gate_layers=0 --set sparsity_lr=0.003.
+  gate_layers: 1
+  sparsity_lr: 0.0015
   lr: 3.0e-4                   # faster learning for short CPU runs
 high_level:
   hl_actions: 3                # Table 1 (MH)
