@@ -6,7 +6,7 @@ the update (fewer synchronisations, fused or compiled kernels) must leave these 
 The constants below were recorded from the code before the sync-removal change (git commit
 df0c964, CPU, torch 2.13) with ``python tests/test_update_equivalence.py``. ThickDreamer runs with
 ``long_critic_input="precise"``, the long-horizon critic's input of that code, and the linear
-gate with its dual step (``gate_layers=0``, ``sparsity_lr=0.003``). The defaults ``coarse_prior``
+gate with its dual step (``config.LINEAR_GATE``). The defaults ``coarse_prior``
 and the one-hidden-layer gate came later: changes of the method, not of its speed.
 """
 import math
@@ -16,6 +16,7 @@ import pytest
 import torch
 
 from thick_agents import DreamerV2, ThickDreamer
+from thick_agents.config import LINEAR_GATE
 
 ENV = "thick/Corridor-v0"
 RTOL = 1e-5
@@ -51,7 +52,7 @@ def _optimisers(agent) -> dict:
 def fingerprint(cls, seed: int = 0) -> dict[str, float]:
     """Every metric of one update on ``fixed_batch`` and, per optimiser and parameter group
     (``world_model.encoder``, ``world_model.rssm``, ...), the sum of |grad| it steps with."""
-    pinned = {"long_critic_input": "precise", "gate_layers": 0, "sparsity_lr": 0.003} if cls is ThickDreamer else {}
+    pinned = {"long_critic_input": "precise", **LINEAR_GATE} if cls is ThickDreamer else {}
     agent = cls(ENV, preset="cpu-small", seed=seed, **pinned)
     names = {id(p): n for n, p in agent.policy.named_parameters()}
     out: dict[str, float] = {}

@@ -23,6 +23,7 @@ import gymnasium as gym
 
 import thick_envs
 from thick_agents.atomic import write_json
+from thick_agents.config import LINEAR_GATE
 from thick_agents.viz import contact_sheet, pick_frames, save_png
 
 DEMO_ENV = "thick/Corridor-v0"
@@ -32,7 +33,7 @@ CONTEXTS_STEPS, CONTEXTS_UPDATES = 3000, 1000
 # The contexts model has ~8 of the demo's ten minutes: the release's linear gate and the faster
 # dual step, which place KeyRoom's changes at the key pickup within 1000 updates (README, "make
 # demo"). cpu-small's one-hidden-layer gate needs ~2000 (``thick bench contexts``'s default).
-CONTEXTS_OVERRIDES = {"gate_layers": 0, "sparsity_lr": 0.003}
+CONTEXTS_OVERRIDES = LINEAR_GATE
 
 
 def contexts_demo(out: str | Path = "runs/demo", env_id: str = CONTEXTS_ENV, steps: int = CONTEXTS_STEPS,

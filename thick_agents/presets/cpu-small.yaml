@@ -26,10 +26,11 @@ world_model:
   # The gate (beyond the paper and the release, whose g^p and g^g are one linear layer each): one
   # hidden layer of hidden_dim ELU units in each, and half the default dual step on log beta. With
   # the linear gate WaterCrossing's ring pickup shares the rate budget with the empty PICKUPs and
-  # the river crossing and is dropped below a change rate of ~0.16; this gate keeps 97-99 % of the
-  # key and ring pickups at rates 0.08-0.13 after 2000 updates (README, "A gate with one hidden
-  # layer"). The faster step (0.003) closes it before it has learned where to open (~50 % by
-  # update 1000). The release's gate: --set gate_layers=0 --set sparsity_lr=0.003.
+  # the river crossing and is dropped below a change rate of ~0.16; after 2000 updates this gate
+  # keeps 98-100 % of KeyRoom's key pickups (seeds 0, 1) and 99.4 % of the ring pickups at rate
+  # 0.078 (seed 0; seeds 1 and 2: 76.9 % and 59.3 %) (README, "Context quality"). The faster step
+  # (0.003) closes it before it has learned where to open (~50 % by update 1000). The release's
+  # gate: --set gate_layers=0 --set sparsity_lr=0.003 (thick_agents.config.LINEAR_GATE).
   gate_layers: 1
   sparsity_lr: 0.0015
   lr: 3.0e-4                   # faster learning for short CPU runs
