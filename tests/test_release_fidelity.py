@@ -126,6 +126,34 @@ def test_auto_mode_adapts_beta_logs_it_and_saves_it(tmp_path):
         tiny(sparsity_scale="often")
 
 
+def test_adaptive_beta_can_steer_the_noise_free_rate():
+    """``sparsity_rate_gates: noise_free``: the dual step reads the rate of the gates without their
+    noise on the same trajectory (what ``thick bench contexts`` scores), logged beside the noisy one."""
+    rng = np.random.default_rng(0)
+    batch = random_batch(rng)
+    for noise in (0.0, 2.0):
+        torch.manual_seed(0)
+        wm = ThickWorldModel(tiny(sparsity_scale="auto", sparsity_rate_gates="noise_free", gate_noise=noise,
+                                  sparsity_lr=0.1), action_dim=3)
+        data = wm.to_tensors(batch)
+        _, logged, posts = wm.low_level_loss(data)
+        assert "gate_noise_free" not in posts                         # popped: nothing downstream sees it
+        noisy, clean = float(logged["wm/change_rate"]), float(logged["wm/change_rate_noise_free"])
+        if noise == 0.0:
+            assert clean == noisy                                     # no noise: the same gates
+        else:
+            assert clean != noisy                                     # std 2 noise flips many gates
+        # the dual step reads the noise-free rate of its own update, not the noisy one
+        seen = []
+        wm.sparsity.update = lambda rate: seen.append(float(rate))
+        m = wm.train_step(batch)
+        assert seen == [pytest.approx(m["wm/change_rate_noise_free"])]
+        if noise:
+            assert m["wm/change_rate_noise_free"] != m["wm/change_rate"]
+    default = ThickWorldModel(tiny(sparsity_scale="auto"), action_dim=3)
+    assert "wm/change_rate_noise_free" not in default.low_level_loss(default.to_tensors(batch))[1]
+
+
 # ------------------------------------------------------------------------- the release's C-RSSM
 def test_gate_reads_the_embedding_shared_with_the_gru():
     torch.manual_seed(0)
@@ -140,6 +168,31 @@ def test_gate_reads_the_embedding_shared_with_the_gru():
         _, gate2 = rssm.context_step(x["action"], x["c"], x["z"], noise=False)
         assert (not torch.equal(gate, gate2)) == shared, mode
         assert rssm.gru.input_size == 32 + (4 if shared else 0)   # the GRU reads [e, c_t] when shared
+
+
+def test_gate_reads_h_only_when_asked():
+    """``gate_reads_h`` (beyond the paper): the gate sees h_{t-1}; by default (Eq. 2) it does not."""
+    torch.manual_seed(0)
+    x = dict(action=torch.eye(3)[[0, 1]], c_prev=torch.zeros(2, 4), z_prev=torch.eye(4).expand(2, 4, 4))
+    h0, h1 = torch.zeros(2, 32), torch.randn(2, 32)
+    paper = ThickWorldModel(tiny(), action_dim=3).rssm
+    assert paper.cell.gate.net[0].in_features == 32 + 4
+    assert torch.equal(paper.context_step(**x, noise=False, h_prev=h1)[1],
+                       paper.context_step(**x, noise=False)[1])         # h is not read at all
+    rssm = ThickWorldModel(tiny(gate_reads_h=True), action_dim=3).rssm
+    assert rssm.cell.gate.net[0].in_features == 32 + 32 + 4         # [e, h_{t-1}, c_{t-1}]
+    with torch.no_grad():
+        pre0 = rssm.cell.gate(torch.cat([rssm.gru_in(torch.cat([x["action"], x["z_prev"].flatten(-2)], -1)), h0, x["c_prev"]], -1))
+    _, gate0 = rssm.context_step(**x, noise=False, h_prev=h0)
+    _, gate1 = rssm.context_step(**x, noise=False, h_prev=h1)
+    assert torch.allclose(gate0, torch.tanh(pre0).clamp(min=0))      # Eq. 26 on [e, h, c]
+    assert not torch.equal(gate0, gate1)
+    with pytest.raises(ValueError, match="h_prev"):
+        rssm.context_step(**x, noise=False)
+    # the whole filter runs with it, h_{t-1} taken from the scan's own state
+    posts, _ = rssm.observe(torch.randn(2, 5, rssm.post_net.net[0].in_features - 4 - 32), torch.eye(3)[[0, 1, 2, 0, 1]].expand(2, 5, 3),
+                            torch.tensor([[1, 0, 0, 0, 0]] * 2))
+    assert posts["gate"].shape == (2, 5, 4)
 
 
 def test_coarse_prior_depth_and_skip_of_z_prev():

@@ -154,6 +154,7 @@ class WorldModelConfig(Section):
     gate_noise_always: bool = _f(True, "gate noise in training, imagination and acting (release: "
                                        "ctxt_always_sample); False: only while training")
     gate_layers: int = _f(0, "hidden layers inside g^p and g^g (0: one linear layer)")
+    gate_reads_h: bool = _f(False, "g^p and g^g also read h_{t-1} (beyond the paper's Eq. 2 and the release)")
     gate_input: str = _f("embedding", "cell input: 'embedding' shared with the GRU (release) or 'raw' [a, z]",
                          choices=("embedding", "raw"))
     gate_grad: str = _f("exact", "'exact' ReTanh gradient (paper) or 'surrogate': shut gates get tanh's "
@@ -169,6 +170,9 @@ class WorldModelConfig(Section):
                                   choices=("release", "eq30"))
     target_change_rate: float = _f(0.1, "sparsity_scale auto: fraction of steps with a context change, in (0, 1)")
     sparsity_lr: float = _f(0.003, "sparsity_scale auto: step size on log β per update")
+    sparsity_rate_gates: str = _f("noisy", "sparsity_scale auto: the change rate it steers counts the gates "
+                                           "'noisy' (as trained, imagined, acted) or 'noise_free' (as "
+                                           "thick bench contexts scores them)", choices=("noisy", "noise_free"))
     sparsity_init: float = _f(1.0, "sparsity_scale auto: β+ and β- at the start (β = β+ - β- = 0)", positive=True)
     pred_scale: float = _f(1.0, "β^pred of Eq. 9")
     kl_scale: float = _f(1.0, "β^KL of Eq. 9")

@@ -46,7 +46,8 @@ class ThickWorldModel(nn.Module):
                           hidden_dim=wmc.hidden_dim, gate_noise=wmc.gate_noise, gate_layers=wmc.gate_layers,
                           use_context=wmc.use_context, gate_input=wmc.gate_input,
                           coarse_prior_layers=wmc.coarse_prior_layers, gate_noise_always=wmc.gate_noise_always,
-                          gate_grad=wmc.gate_grad)
+                          gate_grad=wmc.gate_grad, gate_reads_h=wmc.gate_reads_h,
+                          noise_free_changes=wmc.adaptive_sparsity and wmc.sparsity_rate_gates == "noise_free")
         hk = dict(depth=wmc.cnn_depth, image_size=cfg.data.image_size, layers=wmc.head_layers,
                   units=wmc.head_units, predict_discount=wmc.predict_discount)
         self.heads = Heads(self.rssm.feat_dim, **hk)                          # o (Eq. 7)
@@ -134,6 +135,8 @@ class ThickWorldModel(nn.Module):
         logged["wm/pred"], logged["wm/kl"], logged["wm/loss"] = pred, kl, loss
         if cfg.use_context:
             logged["wm/change_rate"] = change_rate(posts["gate"], data["is_first"])
+            if "gate_noise_free" in posts:              # sparsity_rate_gates: noise_free
+                logged["wm/change_rate_noise_free"] = change_rate(posts.pop("gate_noise_free"), data["is_first"])
             logged["wm/gate_mean"] = posts["gate"].mean()
             beta = self.sparsity_scale()   # a tensor (adapted) or the preset's number, logged as float32
             logged["wm/sparsity_scale"] = beta.float() if torch.is_tensor(beta) else float(np.float32(beta))
@@ -170,7 +173,7 @@ class ThickWorldModel(nn.Module):
         logged["wm/grad_norm"] = nn.utils.clip_grad_norm_(self._low_params, self.cfg.optim.grad_clip)
         self.opt_low.step()
         if self.sparsity is not None:                       # sparsity_scale auto: one dual step
-            self.sparsity.update(logged["wm/change_rate"])
+            self.sparsity.update(logged.get("wm/change_rate_noise_free", logged["wm/change_rate"]))
         if self.high_level is not None:
             hl_loss, hl_metrics, _ = self.high_level_loss(data, {k: v.detach() for k, v in posts.items()},
                                                           float_metrics=False)
