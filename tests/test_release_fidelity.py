@@ -170,31 +170,6 @@ def test_gate_reads_the_embedding_shared_with_the_gru():
         assert rssm.gru.input_size == 32 + (4 if shared else 0)   # the GRU reads [e, c_t] when shared
 
 
-def test_gate_reads_h_only_when_asked():
-    """``gate_reads_h`` (beyond the paper): the gate sees h_{t-1}; by default (Eq. 2) it does not."""
-    torch.manual_seed(0)
-    x = dict(action=torch.eye(3)[[0, 1]], c_prev=torch.zeros(2, 4), z_prev=torch.eye(4).expand(2, 4, 4))
-    h0, h1 = torch.zeros(2, 32), torch.randn(2, 32)
-    paper = ThickWorldModel(tiny(), action_dim=3).rssm
-    assert paper.cell.gate.net[0].in_features == 32 + 4
-    assert torch.equal(paper.context_step(**x, noise=False, h_prev=h1)[1],
-                       paper.context_step(**x, noise=False)[1])         # h is not read at all
-    rssm = ThickWorldModel(tiny(gate_reads_h=True), action_dim=3).rssm
-    assert rssm.cell.gate.net[0].in_features == 32 + 32 + 4         # [e, h_{t-1}, c_{t-1}]
-    with torch.no_grad():
-        pre0 = rssm.cell.gate(torch.cat([rssm.gru_in(torch.cat([x["action"], x["z_prev"].flatten(-2)], -1)), h0, x["c_prev"]], -1))
-    _, gate0 = rssm.context_step(**x, noise=False, h_prev=h0)
-    _, gate1 = rssm.context_step(**x, noise=False, h_prev=h1)
-    assert torch.allclose(gate0, torch.tanh(pre0).clamp(min=0))      # Eq. 26 on [e, h, c]
-    assert not torch.equal(gate0, gate1)
-    with pytest.raises(ValueError, match="h_prev"):
-        rssm.context_step(**x, noise=False)
-    # the whole filter runs with it, h_{t-1} taken from the scan's own state
-    posts, _ = rssm.observe(torch.randn(2, 5, rssm.post_net.net[0].in_features - 4 - 32), torch.eye(3)[[0, 1, 2, 0, 1]].expand(2, 5, 3),
-                            torch.tensor([[1, 0, 0, 0, 0]] * 2))
-    assert posts["gate"].shape == (2, 5, 4)
-
-
 def test_coarse_prior_depth_and_skip_of_z_prev():
     deep = ThickWorldModel(tiny(coarse_prior_layers=3), action_dim=3).rssm
     lin = [m for m in deep.coarse_trunk.modules() if isinstance(m, torch.nn.Linear)]

@@ -154,7 +154,6 @@ class WorldModelConfig(Section):
     gate_noise_always: bool = _f(True, "gate noise in training, imagination and acting (release: "
                                        "ctxt_always_sample); False: only while training")
     gate_layers: int = _f(0, "hidden layers inside g^p and g^g (0: one linear layer)")
-    gate_reads_h: bool = _f(False, "g^p and g^g also read h_{t-1} (beyond the paper's Eq. 2 and the release)")
     gate_input: str = _f("embedding", "cell input: 'embedding' shared with the GRU (release) or 'raw' [a, z]",
                          choices=("embedding", "raw"))
     gate_grad: str = _f("exact", "'exact' ReTanh gradient (paper) or 'surrogate': shut gates get tanh's "

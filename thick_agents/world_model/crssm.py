@@ -38,16 +38,14 @@ class CRSSM(nn.Module):
                  stoch_categoricals: int = 32, stoch_classes: int = 32, hidden_dim: int = 256,
                  gate_noise: float = 0.1, gate_layers: int = 0, use_context: bool = True,
                  gate_input: str = "embedding", coarse_prior_layers: int = 3, gate_noise_always: bool = True,
-                 gate_grad: str = "exact", gate_reads_h: bool = False, noise_free_changes: bool = False):
+                 gate_grad: str = "exact", noise_free_changes: bool = False):
         """``gate_input``: what the GateL0RD cell reads besides c_{t-1}: ``"embedding"`` (the
         release: the ``elu(Linear([a_{t-1}, z_{t-1}]))`` embedding that also feeds the GRU, which
         then reads ``[embedding, c_t]``) or ``"raw"`` (the one-hot z_{t-1} and a_{t-1} themselves;
         the GRU then reads ``elu(Linear([a, c, z]))``). ``coarse_prior_layers``: depth of p^c
         (Eq. 5): ``L > 0`` is the release's ``L`` hidden layers on ``[a, c, z_{t-1}]`` to a
         ``deter_dim`` vector, concatenated with z_{t-1}, then one hidden layer to the logits;
-        ``0`` is one hidden layer on ``[a, c, z_{t-1}]``. ``gate_reads_h`` (beyond the paper and the
-        release, whose Eq. 2 reads a, c, z only): g^p and g^g also read h_{t-1}, the GRU's memory of
-        what z_{t-1} no longer shows. ``noise_free_changes``: ``observe`` also returns
+        ``0`` is one hidden layer on ``[a, c, z_{t-1}]``. ``noise_free_changes``: ``observe`` also returns
         ``posts["gate_noise_free"]`` ``(B, T, C)``, the gates Λ_t without their noise on the
         same trajectory (for ``sparsity_rate_gates: noise_free``).
         See :class:`GateL0RDCell` for the rest."""
@@ -61,11 +59,10 @@ class CRSSM(nn.Module):
         self.n_cat, self.n_cls = stoch_categoricals, stoch_classes
         self.Z = stoch_categoricals * stoch_classes
         self.A = action_dim
-        self.gate_reads_h = bool(gate_reads_h and use_context)
         self.noise_free_changes = bool(noise_free_changes and use_context)
         shared = gate_input == "embedding"
         if use_context:
-            cell_in = (hidden_dim if shared else action_dim + self.Z) + (deter_dim if self.gate_reads_h else 0)
+            cell_in = hidden_dim if shared else action_dim + self.Z
             self.cell = GateL0RDCell(cell_in, self.C, gate_noise, gate_layers, hidden_dim,
                                      noise_always=gate_noise_always, gate_grad=gate_grad)
             if coarse_prior_layers > 0:                                   # the release's p^c
@@ -116,28 +113,21 @@ class CRSSM(nn.Module):
 
     # ------------------------------------------------------------------- coarse pathway
     def context_step(self, action: torch.Tensor, c_prev: torch.Tensor, z_prev: torch.Tensor,
-                     noise: bool | None = None, h_prev: torch.Tensor | None = None):
+                     noise: bool | None = None):
         """c_t = g(a_{t-1}, c_{t-1}, z_{t-1}) (Eq. 2). ``action (B, A)``, ``c_prev (B, C)``,
-        ``z_prev (B, n_cat, n_cls)`` (and ``h_prev (B, H)`` with ``gate_reads_h``) ->
-        ``(c (B, C), gate (B, C))``. Works for any leading dims."""
-        c, gate, _ = self._context(action, c_prev, z_prev.flatten(-2), noise, h_prev, gru_input=False)
+        ``z_prev (B, n_cat, n_cls)`` -> ``(c (B, C), gate (B, C))``. Works for any leading dims."""
+        c, gate, _ = self._context(action, c_prev, z_prev.flatten(-2), noise, gru_input=False)
         return c, gate
 
-    def _context(self, action, c_prev, z_prev_flat, noise, h_prev=None, gru_input: bool = True):
+    def _context(self, action, c_prev, z_prev_flat, noise, gru_input: bool = True):
         """Eq. 2 -> ``(c_t, Λ_t, GRU input)``: the GRU input is ``[e, c_t]`` with the shared
         embedding ``e`` (``gate_input="embedding"``), else ``elu(Linear([a, c_t, z]))``; None
-        with ``gru_input=False`` (no GRU step follows: nothing of it is computed). With
-        ``gate_reads_h`` the cell reads ``[e (or a, z), h_{t-1}, c_{t-1}]``."""
-        memory = []
-        if self.gate_reads_h:
-            if h_prev is None:
-                raise ValueError("gate_reads_h: the context step needs h_{t-1} (h_prev)")
-            memory = [h_prev]
+        with ``gru_input=False`` (no GRU step follows: nothing of it is computed)."""
         if self.gate_input == "embedding":
             e = self.gru_in(torch.cat([action, z_prev_flat], -1))
-            c, gate = self.cell.forward_xc(torch.cat([e, *memory, c_prev], -1), c_prev, noise)
+            c, gate = self.cell.forward_xc(torch.cat([e, c_prev], -1), c_prev, noise)
             return c, gate, (torch.cat([e, c], -1) if gru_input else None)
-        c, gate = self.cell.forward_xc(torch.cat([action, z_prev_flat, *memory, c_prev], -1), c_prev, noise)
+        c, gate = self.cell.forward_xc(torch.cat([action, z_prev_flat, c_prev], -1), c_prev, noise)
         return c, gate, (self.gru_in(torch.cat([action, c, z_prev_flat], -1)) if gru_input else None)
 
     def coarse_prior(self, action: torch.Tensor, c: torch.Tensor, z_prev: torch.Tensor) -> torch.Tensor:
@@ -170,7 +160,7 @@ class CRSSM(nn.Module):
     def _recurrence(self, state: State, action: torch.Tensor, z_prev_flat: torch.Tensor, noise: bool | None):
         """The recurrent part of a step: ``(c_t, Λ_t, h_t)`` (Eqs. 2-3; Λ_t None for the flat RSSM)."""
         if self.use_context:
-            c, gate, x = self._context(action, state["c"], z_prev_flat, noise, state["h"])  # Eq. 2
+            c, gate, x = self._context(action, state["c"], z_prev_flat, noise)         # Eq. 2
         else:
             c, gate = state["c"], None
             x = self.gru_in(torch.cat([action, z_prev_flat], -1))
@@ -225,7 +215,7 @@ class CRSSM(nn.Module):
         # The priors p^h (Eq. 6) and p^c (Eq. 5) feed nothing inside the scan, only the KL terms, so
         # they are computed afterwards for all steps in one batched call each: the same logits as a
         # per-step prior step, in ~15 kernels instead of ~15 per step.
-        posts, z_prev, prevs = [], [], []
+        posts, z_prev, c_prev = [], [], []
         # per-step views by unbind: its backward is one stack, where a slice per step would
         # scatter each step's gradient into a zero tensor of the whole sequence
         embeds, step_actions, step_keep = embed.unbind(1), actions.unbind(1), keep.unbind(1)
@@ -233,7 +223,7 @@ class CRSSM(nn.Module):
             prev = self._reset(state, step_keep[t])
             z_prev.append(prev["z"])
             if self.noise_free_changes:
-                prevs.append(prev)
+                c_prev.append(prev["c"])
             c, gate, h = self._recurrence(prev, step_actions[t], prev["z"].flatten(-2), noise)    # Eqs. 2-3
             if sample:   # the random numbers of the prior's sample, which observe does not return:
                 skip_onehot_sample(prev["z"])  # the posteriors draw what a full prior step leaves them
@@ -249,20 +239,19 @@ class CRSSM(nn.Module):
             priors["coarse_logits"] = posts["coarse_logits"] = self._coarse_logits(actions, posts["c"], z_prev)  # Eq. 5
             priors["gate"] = posts["gate"]
             if self.noise_free_changes:
-                posts["gate_noise_free"] = self._gate_noise_free(actions, z_prev, _stack(prevs))
+                posts["gate_noise_free"] = self._gate_noise_free(actions, z_prev, torch.stack(c_prev, 1))
         return posts, priors
 
     @torch.no_grad()
-    def _gate_noise_free(self, actions, z_prev_flat, prevs: State) -> torch.Tensor:
-        """The gates Λ_t without gate noise (Eq. 26) on the filtered trajectory's c_{t-1}, h_{t-1},
+    def _gate_noise_free(self, actions, z_prev_flat, c_prev) -> torch.Tensor:
+        """The gates Λ_t without gate noise (Eq. 26) on the filtered trajectory's c_{t-1},
         z_{t-1} and a_{t-1} (all ``(B, T, ...)``): ``(B, T, C)``, no gradient. One batched call of
         g^g after the scan."""
-        memory = [prevs["h"]] if self.gate_reads_h else []
         if self.gate_input == "embedding":
             x = [self.gru_in(torch.cat([actions, z_prev_flat], -1))]
         else:
             x = [actions, z_prev_flat]
-        return retanh(self.cell.gate(torch.cat([*x, *memory, prevs["c"]], -1)))
+        return retanh(self.cell.gate(torch.cat([*x, c_prev], -1)))
 
     def imagine(self, actions: torch.Tensor, state: State, sample: bool = True,
                 noise: bool | None = None, coarse: bool = True) -> State:

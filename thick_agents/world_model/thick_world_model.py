@@ -46,7 +46,7 @@ class ThickWorldModel(nn.Module):
                           hidden_dim=wmc.hidden_dim, gate_noise=wmc.gate_noise, gate_layers=wmc.gate_layers,
                           use_context=wmc.use_context, gate_input=wmc.gate_input,
                           coarse_prior_layers=wmc.coarse_prior_layers, gate_noise_always=wmc.gate_noise_always,
-                          gate_grad=wmc.gate_grad, gate_reads_h=wmc.gate_reads_h,
+                          gate_grad=wmc.gate_grad,
                           noise_free_changes=wmc.adaptive_sparsity and wmc.sparsity_rate_gates == "noise_free")
         hk = dict(depth=wmc.cnn_depth, image_size=cfg.data.image_size, layers=wmc.head_layers,
                   units=wmc.head_units, predict_discount=wmc.predict_discount)
