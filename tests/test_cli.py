@@ -23,6 +23,23 @@ def test_bench_env_rejects_an_unknown_id(capsys):
     assert "unknown env id" in capsys.readouterr().err
 
 
+def test_bench_floor_passes_set_overrides_to_every_agent(monkeypatch, capsys):
+    from thick_agents.benchmarks import floor_bench
+
+    seen = {}
+
+    def fake_run(presets, algos, device, updates, env_id, overrides=None):
+        seen.update(presets=presets, algos=algos, updates=updates, overrides=overrides)
+        return {"peak_gflops": 100.0, "results": []}
+
+    monkeypatch.setattr(floor_bench, "run", fake_run)
+    assert main(["bench", "floor", "--updates", "2", "--set", "gate_layers=0", "--set", "sparsity_lr=0.003",
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == {"peak_gflops": 100.0, "results": []}
+    assert seen == {"presets": ["cpu-small"], "algos": ["dreamer", "thick-dreamer"], "updates": 2,
+                    "overrides": {"gate_layers": 0, "sparsity_lr": 0.003}}
+
+
 def test_demo_trains_evaluates_and_writes_its_outputs(tmp_path, capsys):
     """A short demo (260 steps: prefill + 30 updates); the figures of a full one are in the README."""
     ids = ["thick/PinPadThree-v0", "thick/PinPadFour-v0"]

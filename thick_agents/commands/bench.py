@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import json
 
-from thick_agents.commands.common import add_device, add_preset, add_run_options, count_arg, emit, fraction_arg
+from thick_agents.commands.common import (add_device, add_overrides, add_preset, add_run_options, count_arg, emit,
+                                          fraction_arg)
 from thick_agents.config import parse_overrides
 from thick_agents.data.datasets import EXPLORERS
 
@@ -38,6 +39,7 @@ def register(sub) -> None:
     bfl.add_argument("--env", default="thick/KeyRoom-Fixed-S5-v0", metavar="ID")
     bfl.add_argument("--updates", type=count_arg, default=5, help="timed updates per agent (default 5)")
     add_device(bfl)
+    add_overrides(bfl, "override a preset field of every agent (repeatable), e.g. gate_layers=0")
     bfl.add_argument("--json", action="store_true", help="print one JSON object")
     bctx = bench_sub.add_parser(
         "contexts", help="context changes at the task-relevant events t* (item pickups; EscapeRoom: in front of "
@@ -130,7 +132,7 @@ def bench_floor(args) -> int:
     from thick_agents.benchmarks.floor_bench import run
 
     result = run(args.presets or ["cpu-small"], args.algos or ["dreamer", "thick-dreamer"], args.device, args.updates,
-                 args.env)
+                 args.env, overrides=parse_overrides(args.overrides))
     return emit(args, result, "results", lambda r: f"{r['preset']:10s} {r['algo']:14s} {r['gflop']:8.1f} GFLOP  "
                                                     f"{r['s_per_update']:.3f} s/update  x{r['x_floor']:.2f} the floor "
                                                     f"(peak {result['peak_gflops']:.0f} GFLOP/s)")
