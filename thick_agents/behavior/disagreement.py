@@ -30,7 +30,6 @@ import math
 import torch
 from torch import nn
 
-from thick_agents.nn.activations import elu
 from thick_agents.nn.optim import adam
 
 
@@ -57,7 +56,7 @@ class EnsembleMLP(nn.Module):
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             h = torch.baddbmm(b, h, w)
             if i < last:
-                h = elu(h)
+                h = nn.functional.elu(h)
         return h.reshape(K, *lead, h.shape[-1])
 
 
