@@ -21,7 +21,7 @@ from torch import nn
 
 from thick_agents.nn.distributions import onehot_st, skip_onehot_sample
 from thick_agents.nn.mlp import MLP
-from thick_agents.world_model.gatel0rd import GateL0RDCell, retanh
+from thick_agents.world_model.gatel0rd import GateL0RDCell
 
 State = dict[str, torch.Tensor]
 
@@ -123,12 +123,22 @@ class CRSSM(nn.Module):
         """Eq. 2 -> ``(c_t, Λ_t, GRU input)``: the GRU input is ``[e, c_t]`` with the shared
         embedding ``e`` (``gate_input="embedding"``), else ``elu(Linear([a, c_t, z]))``; None
         with ``gru_input=False`` (no GRU step follows: nothing of it is computed)."""
+        xc, e = self._cell_input(action, z_prev_flat, c_prev)
+        c, gate = self.cell.forward_xc(xc, c_prev, noise)
+        if not gru_input:
+            return c, gate, None
+        if e is not None:
+            return c, gate, torch.cat([e, c], -1)
+        return c, gate, self.gru_in(torch.cat([action, c, z_prev_flat], -1))
+
+    def _cell_input(self, action, z_prev_flat, c_prev):
+        """What the GateL0RD cell reads, ``(xc, e)``: ``xc = [e, c_{t-1}]`` with the shared embedding
+        ``e = elu(Linear([a_{t-1}, z_{t-1}]))`` (``gate_input="embedding"``), else
+        ``xc = [a_{t-1}, z_{t-1}, c_{t-1}]`` and ``e = None``."""
         if self.gate_input == "embedding":
             e = self.gru_in(torch.cat([action, z_prev_flat], -1))
-            c, gate = self.cell.forward_xc(torch.cat([e, c_prev], -1), c_prev, noise)
-            return c, gate, (torch.cat([e, c], -1) if gru_input else None)
-        c, gate = self.cell.forward_xc(torch.cat([action, z_prev_flat, c_prev], -1), c_prev, noise)
-        return c, gate, (self.gru_in(torch.cat([action, c, z_prev_flat], -1)) if gru_input else None)
+            return torch.cat([e, c_prev], -1), e
+        return torch.cat([action, z_prev_flat, c_prev], -1), None
 
     def coarse_prior(self, action: torch.Tensor, c: torch.Tensor, z_prev: torch.Tensor) -> torch.Tensor:
         """p^c(ẑ_t | a_{t-1}, c_t, z_{t-1}) logits ``(..., n_cat, n_cls)`` (Eq. 5)."""
@@ -247,11 +257,7 @@ class CRSSM(nn.Module):
         """The gates Λ_t without gate noise (Eq. 26) on the filtered trajectory's c_{t-1},
         z_{t-1} and a_{t-1} (all ``(B, T, ...)``): ``(B, T, C)``, no gradient. One batched call of
         g^g after the scan."""
-        if self.gate_input == "embedding":
-            x = [self.gru_in(torch.cat([actions, z_prev_flat], -1))]
-        else:
-            x = [actions, z_prev_flat]
-        return retanh(self.cell.gate(torch.cat([*x, c_prev], -1)))
+        return self.cell.gates(self._cell_input(actions, z_prev_flat, c_prev)[0], noise=False)
 
     def imagine(self, actions: torch.Tensor, state: State, sample: bool = True,
                 noise: bool | None = None, coarse: bool = True) -> State:

@@ -68,12 +68,16 @@ class GateL0RDCell(nn.Module):
     def forward_xc(self, xc: torch.Tensor, c_prev: torch.Tensor, noise: bool | None = None):
         """``forward`` with the cell input already concatenated: ``xc = [x, c_prev]``."""
         c_hat = torch.tanh(self.proposal(xc))                               # Eq. 25
+        lam = self.gates(xc, noise)                                         # Eq. 26
+        c = torch.lerp(c_prev, c_hat, lam)       # Eq. 27: lam * c_hat + (1 - lam) * c_prev
+        return c, lam
+
+    def gates(self, xc: torch.Tensor, noise: bool | None = None) -> torch.Tensor:
+        """Λ = ReTanh(g^g(xc) + noise) (Eq. 26) for the concatenated cell input ``xc``."""
         pre = self.gate(xc)
         if self.noisy(noise):
             pre = pre + self.gate_noise * torch.randn_like(pre)
-        lam = self.activation(pre)                                          # Eq. 26
-        c = torch.lerp(c_prev, c_hat, lam)       # Eq. 27: lam * c_hat + (1 - lam) * c_prev
-        return c, lam
+        return self.activation(pre)
 
 
 def context_changed(gate: torch.Tensor) -> torch.Tensor:
