@@ -188,6 +188,10 @@ def test_floor_bench_shape_and_arithmetic():
         assert {"preset", "algo", "gflop", "s_per_update", "x_floor"} <= set(r) and r["preset"] == "cpu-small"
         assert r["gflop"] > 0 and r["s_per_update"] > 0
         assert math.isclose(r["x_floor"], r["s_per_update"] / (r["gflop"] / res["peak_gflops"]), rel_tol=1e-2)
+        # x_floor split into the kernels' own loss and the time outside them
+        assert r["kernel_s"] > 0 and {"addmm", "convolution", "convolution_backward"} <= set(r["kernel_by_op"])
+        assert math.isclose(r["kernel_x_floor"] * r["x_kernels"], r["x_floor"], rel_tol=2e-2)
+        assert math.isclose(sum(r["kernel_by_op"].values()), r["kernel_s"], rel_tol=1e-2)
     assert rows["thick-dreamer"]["gflop"] > rows["dreamer"]["gflop"]
     assert set(res["thick_over_flat_flops"]) == {"cpu-small"}
 

@@ -10,6 +10,14 @@ agents alternating in one process so that machine noise hits all of them); and
 
 i.e. how many times the time a perfect fp32 matmul machine would need. Agents are built and
 their replay filled as ``update_bench`` does (a prefill of one step, then ``learn(seq_len + 1)``).
+
+``x_floor`` is then split in two (``kernel_floor``): ``kernel_s``, the update's own matmuls and
+convolutions replayed alone at their shapes, and
+
+    x_floor = kernel_x_floor * x_kernels,   kernel_x_floor = kernel_s / floor_s,   x_kernels = s_per_update / kernel_s
+
+``kernel_x_floor`` is what the kernels lose at these shapes against the square-mm peak (only
+other shapes, i.e. another model, can win it back); ``x_kernels`` is the time outside them.
 """
 from __future__ import annotations
 
@@ -18,6 +26,7 @@ import time
 
 import torch
 
+from thick_agents.benchmarks.kernel_floor import record_kernels, time_kernels
 from thick_agents.benchmarks.update_bench import ready_agents
 
 PEAK_SIZES = (1024, 2048, 3072)
@@ -100,6 +109,7 @@ def run(presets=("cpu-small",), algos=("dreamer", "thick-dreamer"), device="auto
         flops = {algo: update_flops(agent) for algo, agent in agents.items()}
         for agent in agents.values():                                     # warm-up
             _timed_update(agent, dev)
+        kernels = {algo: time_kernels(*record_kernels(agent.train), device=dev) for algo, agent in agents.items()}
         times = {algo: [] for algo in algos}
         for _ in range(updates):
             for algo, agent in agents.items():
@@ -107,9 +117,12 @@ def run(presets=("cpu-small",), algos=("dreamer", "thick-dreamer"), device="auto
         for algo, agent in agents.items():
             # x_floor from the reported (rounded) figures, so that they agree with each other
             gflop, s = _sig(flops[algo] / 1e9), _sig(statistics.median(times[algo]))
-            floor_s = gflop / peak
+            floor_s, kernel_s = gflop / peak, _sig(kernels[algo]["kernel_s"])
             rows.append({"preset": preset, "algo": algo, "gflop": gflop, "s_per_update": s,
                          "x_floor": _sig(s / floor_s, 3) if floor_s > 0 else None, "floor_s": _sig(floor_s),
+                         "kernel_s": kernel_s, "kernel_x_floor": _sig(kernel_s / floor_s, 3) if floor_s > 0 else None,
+                         "x_kernels": _sig(s / kernel_s, 3) if kernel_s > 0 else None,
+                         "kernel_by_op": {op: _sig(v) for op, v in kernels[algo]["by_op"].items()},
                          "device": str(dev), "threads": torch.get_num_threads(), "env": env_id,
                          "updates": updates})
             agent.env.close()

@@ -32,7 +32,7 @@ def register(sub) -> None:
     bup.add_argument("--learn-steps", type=count_arg, default=50, help="env steps of learn() timed end to end")
     add_device(bup)
     bup.add_argument("--json", action="store_true", help="print one JSON object")
-    bfl = bench_sub.add_parser("floor", help="FLOPs per full update, the machine's matmul peak, s/update and x_floor")
+    bfl = bench_sub.add_parser("floor", help="FLOPs per full update, the machine's matmul peak, s/update and x_floor (split: kernels / the rest)")
     bfl.add_argument("--preset", action="append", dest="presets", metavar="P", help="preset (repeatable; default cpu-small)")
     bfl.add_argument("--algo", action="append", dest="algos", metavar="A",
                      help="dreamer / thick-dreamer (repeatable; default both)")
@@ -135,7 +135,9 @@ def bench_floor(args) -> int:
                  args.env, overrides=parse_overrides(args.overrides))
     return emit(args, result, "results", lambda r: f"{r['preset']:10s} {r['algo']:14s} {r['gflop']:8.1f} GFLOP  "
                                                     f"{r['s_per_update']:.3f} s/update  x{r['x_floor']:.2f} the floor "
-                                                    f"(peak {result['peak_gflops']:.0f} GFLOP/s)")
+                                                    f"(peak {result['peak_gflops']:.0f} GFLOP/s) = kernels "
+                                                    f"x{r['kernel_x_floor']:.2f} the floor at their shapes "
+                                                    f"x {r['x_kernels']:.2f} for the rest")
 
 
 def bench_contexts(args) -> int:
