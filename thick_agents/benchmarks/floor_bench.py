@@ -27,6 +27,7 @@ import time
 import torch
 
 from thick_agents.benchmarks.kernel_floor import record_kernels, time_kernels
+from thick_agents.benchmarks.timing import sync
 from thick_agents.benchmarks.update_bench import ready_agents
 
 PEAK_SIZES = (1024, 2048, 3072)
@@ -36,11 +37,6 @@ PEAK_REPEATS = 5
 def _sig(x: float, digits: int = 4) -> float:
     """``x`` rounded to ``digits`` significant digits."""
     return float(f"{x:.{digits}g}")
-
-
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
 
 
 def matmul_peak_gflops(device: torch.device | str = "cpu", sizes=PEAK_SIZES, repeats: int = PEAK_REPEATS) -> float:
@@ -56,11 +52,11 @@ def matmul_peak_gflops(device: torch.device | str = "cpu", sizes=PEAK_SIZES, rep
             b = torch.randn(n, n, generator=gen).to(device)
             out = torch.empty(n, n, device=device)
             torch.mm(a, b, out=out)                                  # warm-up
-            _sync(device)
+            sync(device)
             for _ in range(repeats):
                 start = time.perf_counter()
                 torch.mm(a, b, out=out)
-                _sync(device)
+                sync(device)
                 best = max(best, 2.0 * n ** 3 / (time.perf_counter() - start) / 1e9)
             del a, b, out
     finally:
@@ -84,10 +80,10 @@ def update_flops(agent) -> int:
 
 
 def _timed_update(agent, device: torch.device) -> float:
-    _sync(device)
+    sync(device)
     start = time.perf_counter()
     agent.train()
-    _sync(device)
+    sync(device)
     return time.perf_counter() - start
 
 

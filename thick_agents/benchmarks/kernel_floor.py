@@ -28,6 +28,8 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import flop_registry
 
+from thick_agents.benchmarks.timing import sync
+
 
 def _meta(x):
     """A hashable description of one argument: tensors by layout, containers element-wise."""
@@ -78,11 +80,6 @@ def record_kernels(fn) -> tuple[Counter, dict]:
     return recorder.calls, recorder.funcs
 
 
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
 def time_kernels(calls: Counter, funcs: dict, device: torch.device | str = "cpu", repeats: int = 3) -> dict:
     """Replay every recorded signature alone; returns ``{"kernel_s", "signatures", "calls",
     "by_op": {op: seconds}}`` (seconds = median time of one call x its number of calls)."""
@@ -98,12 +95,12 @@ def time_kernels(calls: Counter, funcs: dict, device: torch.device | str = "cpu"
             kwargs = dict(_build(kwargs_meta, gen, device))
             func = funcs[key]
             func(*args, **kwargs)                                           # warm-up
-            _sync(device)
+            sync(device)
             times = []
             for _ in range(repeats):
                 start = time.perf_counter()
                 func(*args, **kwargs)
-                _sync(device)
+                sync(device)
                 times.append(time.perf_counter() - start)
             seconds = statistics.median(times) * n
             total += seconds

@@ -15,6 +15,7 @@ import torch
 from thick_agents.config import load_preset
 from stable_baselines3.common.utils import get_device
 
+from thick_agents.benchmarks.timing import sync
 from thick_agents.train_world_model import synthetic_batch
 
 ACTION_DIM = 6  # MiniHack's EscapeRoom action count; the cost hardly depends on it
@@ -25,8 +26,7 @@ def _time_updates(model, batch, n: int) -> list[float]:
     for _ in range(n):
         start = time.perf_counter()
         model.train_step(batch)
-        if model.device.type == "cuda":
-            torch.cuda.synchronize()
+        sync(model.device)
         times.append(time.perf_counter() - start)
     return times
 
