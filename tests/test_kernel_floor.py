@@ -15,16 +15,16 @@ def _step(x, w, b):
 
 def test_records_only_flop_kernels_by_signature_forward_and_backward():
     x, w, b = torch.randn(5, 3), torch.randn(3, 3, requires_grad=True), torch.randn(3)
-    calls, funcs = record_kernels(lambda: _step(x, w, b).sum().backward())
+    calls = record_kernels(lambda: _step(x, w, b).sum().backward())
     ops = {}
     for key, n in calls.items():
-        ops[key[0]] = ops.get(key[0], 0) + n
+        ops[str(key[0])] = ops.get(str(key[0]), 0) + n
     # forward: addmm + mm; backward: one mm each for the second product's two gradients
     # (its input's and w's) and for addmm's weight gradient (x and b need none)
     assert ops == {"aten.addmm.default": 1, "aten.mm.default": 4}
-    assert all(str(funcs[k].overloadpacket) in ("aten.addmm", "aten.mm") for k in calls)
+    assert all(str(k[0].overloadpacket) in ("aten.addmm", "aten.mm") for k in calls)
     # the same shapes twice are one signature called twice
-    calls2, _ = record_kernels(lambda: [_step(x, w.detach(), b) for _ in range(2)])
+    calls2 = record_kernels(lambda: [_step(x, w.detach(), b) for _ in range(2)])
     assert sorted(calls2.values()) == [2, 2] and len(calls2) == 2
 
 
@@ -41,10 +41,10 @@ def test_rebuilt_arguments_keep_shape_and_strides():
 
 def test_kernel_seconds_are_median_call_time_times_calls(monkeypatch):
     x, w, b = torch.randn(5, 3), torch.randn(3, 3), torch.randn(3)
-    calls, funcs = record_kernels(lambda: [_step(x, w, b) for _ in range(3)])
+    calls = record_kernels(lambda: [_step(x, w, b) for _ in range(3)])
     clock = itertools.count()                           # every perf_counter() call is one second on
     monkeypatch.setattr(kernel_floor.time, "perf_counter", lambda: float(next(clock)))
-    res = time_kernels(calls, funcs, repeats=3)
+    res = time_kernels(calls, repeats=3)
     assert res["calls"] == 6 and res["signatures"] == 2
     assert res["kernel_s"] == 6.0                        # 1 s per call x 6 calls
     assert res["by_op"] == {"addmm": 3.0, "mm": 3.0}

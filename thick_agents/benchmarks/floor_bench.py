@@ -105,7 +105,7 @@ def run(presets=("cpu-small",), algos=("dreamer", "thick-dreamer"), device="auto
         flops = {algo: update_flops(agent) for algo, agent in agents.items()}
         for agent in agents.values():                                     # warm-up
             _timed_update(agent, dev)
-        kernels = {algo: time_kernels(*record_kernels(agent.train), device=dev) for algo, agent in agents.items()}
+        kernels = {algo: time_kernels(record_kernels(agent.train), device=dev) for algo, agent in agents.items()}
         times = {algo: [] for algo in algos}
         for _ in range(updates):
             for algo, agent in agents.items():

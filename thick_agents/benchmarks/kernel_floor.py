@@ -60,27 +60,24 @@ class _Recorder(TorchDispatchMode):
     def __init__(self):
         super().__init__()
         self.calls: Counter = Counter()
-        self.funcs: dict = {}
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         kwargs = kwargs or {}
         if func.overloadpacket in flop_registry:
-            key = (str(func), _meta(tuple(args)), _meta(tuple(sorted(kwargs.items()))))
-            self.calls[key] += 1
-            self.funcs[key] = func
+            self.calls[(func, _meta(tuple(args)), _meta(tuple(sorted(kwargs.items()))))] += 1
         return func(*args, **kwargs)
 
 
-def record_kernels(fn) -> tuple[Counter, dict]:
-    """Run ``fn()`` once and return ``(calls, funcs)``: how often each FLOP-carrying signature
-    ran, and its op."""
+def record_kernels(fn) -> Counter:
+    """Run ``fn()`` once and return how often each FLOP-carrying signature ran: a ``Counter``
+    keyed by ``(op, args description, kwargs description)``."""
     recorder = _Recorder()
     with recorder:
         fn()
-    return recorder.calls, recorder.funcs
+    return recorder.calls
 
 
-def time_kernels(calls: Counter, funcs: dict, device: torch.device | str = "cpu", repeats: int = 3) -> dict:
+def time_kernels(calls: Counter, device: torch.device | str = "cpu", repeats: int = 3) -> dict:
     """Replay every recorded signature alone; returns ``{"kernel_s", "signatures", "calls",
     "by_op": {op: seconds}}`` (seconds = median time of one call x its number of calls)."""
     if repeats < 1:
@@ -90,10 +87,9 @@ def time_kernels(calls: Counter, funcs: dict, device: torch.device | str = "cpu"
     total, by_op = 0.0, Counter()
     with torch.no_grad():
         for key, n in calls.items():
-            _, args_meta, kwargs_meta = key
+            func, args_meta, kwargs_meta = key
             args = _build(args_meta, gen, device)
             kwargs = dict(_build(kwargs_meta, gen, device))
-            func = funcs[key]
             func(*args, **kwargs)                                           # warm-up
             sync(device)
             times = []
