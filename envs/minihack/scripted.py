@@ -81,6 +81,7 @@ from collections import deque
 from collections.abc import Callable, Iterable
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 N, E, S, W = 0, 1, 2, 3  # the first four actions of every thick/ MiniHack task
@@ -528,8 +529,32 @@ def make_scripted_policy(env_id: str, noise: float = 0.0, seed: int | None = Non
     return cls(noise=noise, seed=seed, **options)
 
 
+class DetourMix(gym.Wrapper):
+    """Resets a scripted ``policy`` at every env reset and switches its detour (the bool
+    option named by its ``DETOUR``) on with probability ``detour_fraction``, drawn from a
+    generator of its own seeded with ``seed`` (``detours``: one draw per episode, False for a
+    task without a detour). Data that try the item's use without the item show that the
+    pickup matters (the contexts benchmark's and the scripted datasets' mix)."""
+
+    def __init__(self, env: gym.Env, policy: ScriptedPolicy, detour_fraction: float = 0.0, seed: int = 0):
+        super().__init__(env)
+        if not 0.0 <= detour_fraction <= 1.0:
+            raise ValueError(f"detour_fraction must be in [0, 1], got {detour_fraction}")
+        self.policy, self.detour_fraction = policy, float(detour_fraction)
+        self.rng = np.random.default_rng([seed, 1])
+        self.detours: list[bool] = []
+
+    def reset(self, **kwargs):
+        detour = bool(self.rng.random() < self.detour_fraction)
+        if self.policy.DETOUR:
+            setattr(self.policy, self.policy.DETOUR, detour)
+        self.policy.reset()
+        self.detours.append(detour and bool(self.policy.DETOUR))
+        return self.env.reset(**kwargs)
+
+
 __all__ = [
-    "ESCAPE_ROOM_SOLUTION", "MOVES", "N", "E", "S", "W", "SUPPORTED_IDS", "EscapeRoomPolicy", "KeyRoomPolicy",
+    "DetourMix", "ESCAPE_ROOM_SOLUTION", "MOVES", "N", "E", "S", "W", "SUPPORTED_IDS", "EscapeRoomPolicy", "KeyRoomPolicy",
     "ScriptedPolicy", "WandOfDeathPolicy", "WaterCrossingPolicy", "explore", "make_scripted_policy",
     "push_cells", "step_towards", "walkable",
 ]

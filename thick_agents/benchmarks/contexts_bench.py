@@ -62,6 +62,7 @@ import numpy as np
 import torch
 
 from thick_agents.config import load_preset
+from thick_envs.minihack.scripted import DetourMix
 from stable_baselines3.common.utils import get_device
 
 
@@ -127,35 +128,25 @@ def task_events(env_id: str) -> dict[str, EventKind]:
     return TASK_EVENTS[env_id]
 
 
-class RecordEvents(gym.Wrapper):
+class RecordEvents(DetourMix):
     """Marks, per episode and step, which of ``kinds`` happened (``events[episode][kind]``:
     a list of bools, step 0 = the reset, always False) and whether the episode was solved
     (``solved``, ``info["success"]``). At reset it resets the policy and switches the
-    policy's detour (its ``DETOUR`` option) on with probability ``detour_fraction``,
-    drawn from its own generator seeded with ``seed`` (``detours``: the draws)."""
+    policy's detour on with probability ``detour_fraction`` (:class:`DetourMix`)."""
 
     def __init__(self, env: gym.Env, policy, kinds: dict[str, EventKind], detour_fraction: float = 0.0,
                  seed: int = 0):
-        super().__init__(env)
-        if not 0.0 <= detour_fraction <= 1.0:
-            raise ValueError(f"detour_fraction must be in [0, 1], got {detour_fraction}")
-        self.policy, self.kinds, self.detour_fraction = policy, kinds, float(detour_fraction)
-        self.rng = np.random.default_rng([seed, 1])
+        super().__init__(env, policy, detour_fraction, seed)
+        self.kinds = kinds
         self.events: list[dict[str, list[bool]]] = []
         self.solved: list[bool] = []
-        self.detours: list[bool] = []
         self._state: dict[str, bool] = {}
 
     def reset(self, **kwargs):
-        detour = bool(self.rng.random() < self.detour_fraction)
-        if self.policy.DETOUR:
-            setattr(self.policy, self.policy.DETOUR, detour)
-        self.policy.reset()
-        self.detours.append(detour and bool(self.policy.DETOUR))
         self.events.append({k: [False] for k in self.kinds})
         self.solved.append(False)
         self._state = {k: False for k in self.kinds}
-        return self.env.reset(**kwargs)
+        return super().reset(**kwargs)
 
     def step(self, action):
         out = self.env.step(action)

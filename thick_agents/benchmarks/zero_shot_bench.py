@@ -23,23 +23,34 @@ from thick_agents.registry import algo_names
 ALGOS = tuple(reversed(algo_names("planner")))  # flat first: ("planet", "thick-planet")
 
 
-def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int = 5000, updates: int = 500,
-          episodes: int = 5, preset: str = "cpu-small", seed: int = 0, out: str = "runs/zero_shot",
+SCRIPTED_STEPS = 3000      # the contexts benchmark's dataset: contexts form at its pickups (Table 2)
+SCRIPTED_NOISE = 0.2
+SCRIPTED_DETOUR_FRACTION = 0.5
+
+
+def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int | None = None, updates: int = 2000,
+          episodes: int = 20, preset: str = "cpu-small", seed: int = 0, out: str = "runs/zero_shot",
           planner: dict | None = None, overrides: dict | None = None, device: str = "auto",
           progress: bool = True, explorer: str = "sticky-random") -> dict:
+    """``steps``: dataset env steps per task; None = 5000, or 3000 with the ``scripted`` explorer
+    (the contexts benchmark's mix: noise 0.2, the detour in half the episodes)."""
     from thick_agents.config import load_preset
     from thick_agents.data.datasets import collect_dataset
     from thick_agents.evaluate import evaluate_agent
     from thick_agents.train import load_agent, train_offline
 
     image_size = load_preset(preset, **(overrides or {})).image_size
+    scripted = explorer == "scripted"
+    if steps is None:
+        steps = SCRIPTED_STEPS if scripted else 5000
+    mix = {"noise": SCRIPTED_NOISE, "detour_fraction": SCRIPTED_DETOUR_FRACTION} if scripted else {}
     rows, ratio, datasets = [], {}, {}
     for env_id in env_ids:
         folder = Path(out) / env_id.replace("/", "_")
         data = folder / "dataset"
         if not (data / "dataset.json").exists():
             collect_dataset(env_id, steps, data, explorer, image_size=image_size, seed=seed, progress=progress,
-                            preset=preset, overrides=overrides, device=device)
+                            preset=preset, overrides=overrides, device=device, **mix)
         datasets[env_id] = dataset_summary(data)
         by_algo = {}
         for algo in ALGOS:

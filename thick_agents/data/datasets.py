@@ -71,9 +71,11 @@ def make_explorer(name: str, env_id: str, seed: int = 0, repeat_prob: float = 0.
 def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "sticky-random", image_size: int = 64,
                     seed: int = 0, repeat_prob: float = 0.8, noise: float = 0.2, progress: bool = True,
                     format: str = "npz", preset: str = "cpu-small", overrides: dict | None = None,
-                    device: str = "auto") -> dict:
+                    device: str = "auto", detour_fraction: float = 0.0) -> dict:
     """Collect ``steps`` env steps of ``env_id`` with an exploring policy into the folder ``out``,
-    as ``format`` (``npz`` or ``minari``, module docstring). ``plan2explore`` learns while it
+    as ``format`` (``npz`` or ``minari``, module docstring). ``detour_fraction`` (``scripted``
+    only): the share of episodes in which the scripted policy first tries the item's use without
+    the item (``thick_envs.minihack.scripted.DetourMix``). ``plan2explore`` learns while it
     collects (``learned_explorer.py``; ``preset``, ``overrides`` and ``device`` are its agent's)."""
     if explorer == "plan2explore":
         from thick_agents.data.learned_explorer import collect_plan2explore
@@ -97,6 +99,12 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
     check_env_id(env_id)
     policy = make_explorer(explorer, env_id, seed, repeat_prob, noise)
     env = gym.make(env_id, image_size=image_size)
+    if explorer == "scripted":
+        from thick_envs.minihack.scripted import DetourMix
+
+        env = DetourMix(env, policy, detour_fraction, seed)
+    elif detour_fraction:
+        raise ValueError(f"detour_fraction applies to the scripted explorer only, not {explorer!r}")
     replay = SequenceReplay(capacity=10 ** 12, seed=seed)
     minari_out, stepped = None, env
     try:
@@ -138,6 +146,7 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
     meta = {"env_id": env_id, "explorer": explorer, "image_size": image_size, "seed": seed,
             "repeat_prob": repeat_prob if explorer == "sticky-random" else None,
             "noise": noise if explorer == "scripted" else None,
+            "detour_fraction": detour_fraction if explorer == "scripted" else None,
             "episodes": replay.num_episodes, "frames": replay.num_steps,
             "steps": replay.num_steps - replay.num_episodes,     # env transitions (a frame per reset too)
             "new_episodes": len(new), "mean_return": float(np.mean(returns)) if returns else None,
