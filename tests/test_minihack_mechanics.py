@@ -88,7 +88,7 @@ def episode(env, policy, seed):
 # ------------------------------------------------------------------ EscapeRoom
 def test_escape_room_solution_reaches_exit(escape):
     _, info = escape.reset(seed=0)
-    assert info == {"success": False, "is_success": False, "death": False, "item_picked_up": False}
+    assert info == {"success": False, "is_success": False, "death": False, "item_picked_up": False, "noop": False}
     out = run(escape, ESCAPE_SOLUTION)
     assert len(out) == len(ESCAPE_SOLUTION)
     obs, r, terminated, truncated, info = out[-1]
@@ -390,13 +390,16 @@ def test_river_walls_give_penalty_and_moves_do_not():
     env = make("thick/River-v0")
     u = env.unwrapped
     env.reset(seed=0)
-    ys, rewards = [], []
+    ys, rewards, noops = [], [], []
     for _ in range(9):  # ends against the top edge of the map (7 rows)
-        rewards.append(env.step(N)[1])
+        _, r, _, _, info = env.step(N)
+        rewards.append(r)
+        noops.append(info["noop"])
         ys.append(u.privileged_state()["agent"][1])
     for i in range(1, 9):
         moved = ys[i] != ys[i - 1]
         assert rewards[i] == pytest.approx(0.0 if moved else -0.01)
+        assert noops[i] == (not moved)                        # info["noop"] marks the penalised steps
     assert ys[-1] == ys[-2]
     env.close()
 

@@ -120,12 +120,14 @@ def test_bench_zero_shot_json_contract_and_reuse(tmp_path, capsys):
     assert main(args) == 0
     r = json.loads(capsys.readouterr().out)
     assert [(row["env"], row["algo"]) for row in r["results"]] == [(ENV, "planet"), (ENV, "thick-planet")]
-    assert {"mean_return", "stderr", "success_rate", "s_per_action"} <= set(r["results"][0])
+    assert {"mean_return", "stderr", "success_rate", "s_per_action", "noop_fraction"} <= set(r["results"][0])
+    assert r["results"][0]["noop_fraction"] is None           # the corridor has no step penalty to count
     assert r["results"][1]["high_level_plans_per_episode"] >= 1
     assert r["setup"]["planner"]["cem_candidates"] == 20 and r["setup"]["explorer"] == "sticky-random"
     assert set(r["ratio"]) == {ENV}
     data = r["datasets"][ENV]                                 # what the planners learnt from
     assert data["steps"] >= 60 and data["episodes"] >= 1 and 0 <= data["rewarded_steps"] <= data["steps"]
+    assert data["explorer"] == "sticky-random" and data["detour_fraction"] is None
     model = tmp_path / ENV.replace("/", "_") / "planet" / "model.zip"
     stamp = model.stat().st_mtime_ns
     assert main(args) == 0                                    # datasets and agents are reused

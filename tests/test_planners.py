@@ -4,11 +4,14 @@
   them one by one;
 - THICK PlaNet on the switch world (the model of ``test_world_model_learning``, trained once per
   session): it sets a subgoal at the first step, the subgoal is a switch cell (the state before
-  a context change), the agent walks there, and it replans right after the context changes --
-  not before, and not while the inhibition I is running. The presses are the test's: once on
-  its subgoal the agent has no reason to press (reward 0, and with the release's similarity an
-  imagined press scores no higher than standing still). An earlier version left the presses
-  to the agent. With the cosine of log-probabilities (``subgoal_similarity: log_probs``) this
+  a context change), the agent walks there, and under the paper's rule (``subgoal_completion:
+  none``) it replans right after the context changes -- not before, and not while the
+  inhibition I is running. There the presses are the test's: with Eq. 23 alone, once on its
+  subgoal the agent has no reason to press (reward 0, and with the release's similarity an
+  imagined press scores no higher than standing still), which the test measures as the
+  baseline. With ``subgoal_completion: gate`` (the default) the agent presses by itself: the
+  high level's â_{τ-1} is PRESS, and the model predicts that it changes the context on the
+  switch; it then plans a new subgoal at the next step. With the cosine of log-probabilities (``subgoal_similarity: log_probs``) this
   model scores staying and pressing in place above walking to the subgoal (Eq. 23 over 6
   steps, κ = 0.5, from cell 1: all-PRESS 2.86, all-LEFT 2.69), and the agent never left cell 1;
 - PlaNet trained offline on a sticky-random dataset of the corridor beats a random policy;
@@ -81,9 +84,46 @@ def test_imagined_returns_with_continuation_stop_counting_after_a_predicted_term
 def thick_planet(switch_world_model):
     agent = ThickPlaNet(sw.SwitchWorldEnv(sw.N_CELLS), preset="cpu-small", seed=0, **sw.SMALL)
     agent.world_model.load_state_dict(switch_world_model.state_dict())
-    agent.set_planner(**FAST_PLANNER)
+    agent.set_planner(**FAST_PLANNER, subgoal_completion="none")
     agent.policy.record_subgoals = True
     return agent
+
+
+def _own_episode(agent, steps: int):
+    """The agent's own actions from cell 1: ``[(pos, flip, replanned)]`` per step."""
+    policy = agent.policy
+    policy.record_subgoals = True                             # set_planner rebuilds the planner and its log
+    policy.subgoal_log.clear()
+    env = sw.SwitchWorldEnv(sw.N_CELLS, max_steps=60, start=1)
+    obs, _ = env.reset(seed=0)
+    action, state = agent.predict(obs[None], None, np.ones(1, bool), deterministic=True)
+    out = []
+    for _ in range(steps):
+        obs, _, _, _, info = env.step(int(action[0]))
+        n = len(policy.subgoal_log)
+        action, state = agent.predict(obs[None], state, np.zeros(1, bool), deterministic=True)
+        out.append((info["pos"], bool(info["flip"]), len(policy.subgoal_log) > n))
+    return out
+
+
+def test_thick_planet_passes_its_subgoal_by_taking_the_predicted_action(thick_planet):
+    """With ``subgoal_completion: gate`` the agent walks to the switch and presses it itself
+    within 6 steps (a flip), then plans a new subgoal at the very next step; under the paper's
+    rule (Eq. 23 alone) the same agent, from the same start, never presses in those steps."""
+    agent = thick_planet
+    try:
+        agent.set_planner(subgoal_completion="gate")
+        gate = _own_episode(agent, 6)
+        agent.set_planner(subgoal_completion="none")
+        paper = _own_episode(agent, 6)
+    finally:
+        agent.set_planner(subgoal_completion="none")
+        agent.policy.record_subgoals = True
+    flips = [i for i, (_, flip, _) in enumerate(gate) if flip]
+    assert flips, f"the agent never pressed its switch: (pos, flip, replanned) = {gate}"
+    assert gate[flips[0]][0] in (0, sw.N_CELLS - 1), f"a press off a switch: {gate}"
+    assert gate[flips[0]][2], f"no new subgoal right after the completing press: {gate}"
+    assert not any(flip for _, flip, _ in paper), f"the paper's rule pressed too (no baseline): {paper}"
 
 
 def _subgoal_cell(agent, event) -> int:

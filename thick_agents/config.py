@@ -285,6 +285,14 @@ class PlannerConfig(Section):
     subgoal_similarity: str = _f("probs", "Eq. 24's sim: 'probs' per-categorical cosine of probabilities, "
                                           "averaged (release); 'log_probs' cosine of flattened log-softmax",
                                  choices=("probs", "log_probs"))
+    subgoal_completion: str = _f("gate", "how a reached subgoal is passed (discrete actions; beyond the paper, whose "
+                                         "Eq. 23 only rewards closeness and whose release has no discrete "
+                                         "planner): 'gate' takes the high level's â_{τ-1} when the model predicts "
+                                         "it changes the context, then plans a new subgoal; 'none' is Eq. 23 alone",
+                                 choices=("gate", "none"))
+    noop_tabu: bool = _f(True, "discrete actions, beyond the paper: an action that left the frame unchanged is "
+                               "not chosen again until the frame changes (the deterministic filter would pose "
+                               "the same planning problem for ever); false: the paper's planners")
     mcts_simulations: int = _count(100, "MCTS simulations per high-level plan")
     mcts_discount: float = _f(0.997, "MCTS discount per high-level step", unit=True)
 

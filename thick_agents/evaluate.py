@@ -71,6 +71,7 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
     out = Path(out) if out else None
     returns, successes, lengths, pngs, replans = [], [], [], [], []
     action_time, actions_taken = 0.0, 0
+    noops, noop_reported = 0, False
     writer = None
     if tensorboard:
         from torch.utils.tensorboard import SummaryWriter
@@ -97,6 +98,9 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
                 start = np.zeros(1, bool)
                 ret, t = ret + float(reward), t + 1
                 success = success or bool(info.get("success", False))
+                if "noop" in info:                      # MiniHack: the step did not advance the game clock
+                    noop_reported = True
+                    noops += bool(info["noop"])
                 if terminated or truncated or (max_steps and t >= max_steps):
                     break
             returns.append(ret)
@@ -121,7 +125,8 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
     result = {"env": env_id, "algo": type(agent).__name__, "episodes": episodes, "returns": returns,
               "mean_return": float(r.mean()), "stderr": stderr(r),
               "success_rate": float(np.mean(successes)), "mean_length": float(np.mean(lengths)),
-              "s_per_action": action_time / max(actions_taken, 1), "subgoal_pngs": pngs}
+              "s_per_action": action_time / max(actions_taken, 1), "subgoal_pngs": pngs,
+              "noop_fraction": noops / max(actions_taken, 1) if noop_reported else None}
     if planner_thick:
         result["high_level_plans_per_episode"] = float(np.mean(replans))
     if out:

@@ -104,7 +104,8 @@ class MiniHackTaskEnv(gym.Env):
     Info: ``success`` (bool, True only on the step the exit is reached),
     ``death`` (bool) and ``item_picked_up`` (bool, True exactly on the steps where a
     task item — ring, wand, key; not the starting kit — entered the inventory, derived
-    from the inventory before/after the step; an exchange step counts as a pickup).
+    from the inventory before/after the step; an exchange step counts as a pickup) and
+    ``noop`` (bool, the step did not advance the game clock: the one that drew the penalty).
     ``reset()`` returns the same keys, all False.
     After termination by death the NetHack game is over: call ``reset()`` (``step``
     raises RuntimeError); the last frame before death is returned as observation.
@@ -305,7 +306,8 @@ class MiniHackTaskEnv(gym.Env):
         ys, xs = np.nonzero(chars != ord(" "))
         self._origin = (int(xs.min()), int(ys.min())) if (len(xs) and self.ORIGIN_FROM_BBOX) else (0, 0)
         self._on_reset()
-        return self._observe(), {"success": False, "is_success": False, "death": False, "item_picked_up": False}
+        return self._observe(), {"success": False, "is_success": False, "death": False, "item_picked_up": False,
+                                 "noop": False}
 
     def _on_reset(self) -> None:
         """Hook for subclasses (per-episode state)."""
@@ -341,10 +343,12 @@ class MiniHackTaskEnv(gym.Env):
         picked = (not dead) and bool(self._task_letters() - items0)
         success = (not dead) and self._on_stairs()
         reward = 1.0 if success else 0.0
-        if not dead and self._time() == t0:
+        noop = not dead and self._time() == t0
+        if noop:
             reward += -0.01  # NetHackStaircase/MiniHack default constant penalty
         obs = self._observe()
-        info = {"success": bool(success), "is_success": bool(success), "death": bool(dead), "item_picked_up": picked}
+        info = {"success": bool(success), "is_success": bool(success), "death": bool(dead), "item_picked_up": picked,
+                "noop": bool(noop)}
         return obs, reward, bool(dead or success), False, info
 
     def render(self):

@@ -33,7 +33,7 @@ class KeyRoomFixedS5Env(MiniHackTaskEnv):
 
     ## Episode End
     Terminated: exit reached or agent dead. Truncated: TimeLimit at 200 steps.
-    Info: ``success``, ``death``, ``item_picked_up``. ``is_success`` mirrors ``success``.
+    Info: ``success``, ``death``, ``item_picked_up``, ``noop`` (the step drew the penalty). ``is_success`` mirrors ``success``.
 
     ## Arguments
     ``image_size`` (S, default 64), ``render_mode`` (``"rgb_array"`` or None), ``character``
@@ -82,7 +82,7 @@ class RiverEnv(MiniHackTaskEnv):
     ## Episode End
     Terminated: exit reached or agent dead. Truncated: TimeLimit at 400 steps (MiniHack's
     own River limit is 350; ours never cuts first).
-    Info: ``success``, ``death``, ``item_picked_up``. ``is_success`` mirrors ``success``.
+    Info: ``success``, ``death``, ``item_picked_up``, ``noop`` (the step drew the penalty). ``is_success`` mirrors ``success``.
 
     ## Arguments
     ``image_size`` (S, default 64), ``render_mode`` (``"rgb_array"`` or None), ``character``

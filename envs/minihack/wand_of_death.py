@@ -41,7 +41,7 @@ class WandOfDeathAdvancedEnv(MiniHackTaskEnv):
 
     ## Episode End
     Terminated: exit reached or agent dead. Truncated: TimeLimit at 400 steps.
-    Info: ``success``, ``death``, ``item_picked_up``. ``is_success`` mirrors ``success``.
+    Info: ``success``, ``death``, ``item_picked_up``, ``noop`` (the step drew the penalty). ``is_success`` mirrors ``success``.
 
     ## Arguments
     ``image_size`` (S, default 64), ``render_mode`` (``"rgb_array"`` or None), ``character``

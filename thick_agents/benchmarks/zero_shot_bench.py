@@ -9,8 +9,8 @@ under ``out/<task>/`` and reused when the command is run again (delete a folder 
 ``planner`` settings (e.g. fewer CEM candidates than Table 1's 1000) apply to both agents.
 
 Output: ``{"results": [{"env", "algo", "mean_return", "stderr", "success_rate", "s_per_action",
-"high_level_plans_per_episode"}, ...], "ratio": {env: thick / flat mean return}, "datasets": {env:
-{"episodes", "steps", "mean_return", "rewarded_steps"}}, "setup": {...}}``: what the planners
+"noop_fraction", "high_level_plans_per_episode"}, ...], "ratio": {env: thick / flat mean return}, "datasets": {env:
+{"episodes", "steps", "mean_return", "rewarded_steps", "explorer", "noise", "detour_fraction"}}, "setup": {...}}``: what the planners
 learnt from (a dataset without a rewarded step cannot teach a reward head anything).
 """
 from __future__ import annotations
@@ -35,7 +35,7 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int | None
     """``steps``: dataset env steps per task; None = 5000, or 3000 with the ``scripted`` explorer
     (the contexts benchmark's mix: noise 0.2, the detour in half the episodes)."""
     from thick_agents.config import load_preset
-    from thick_agents.data.datasets import collect_dataset
+    from thick_agents.data.datasets import collect_dataset, read_metadata
     from thick_agents.evaluate import evaluate_agent
     from thick_agents.train import load_agent, train_offline
 
@@ -51,7 +51,8 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int | None
         if not (data / "dataset.json").exists():
             collect_dataset(env_id, steps, data, explorer, image_size=image_size, seed=seed, progress=progress,
                             preset=preset, overrides=overrides, device=device, **mix)
-        datasets[env_id] = dataset_summary(data)
+        meta = read_metadata(data)
+        datasets[env_id] = {**dataset_summary(data), **{k: meta.get(k) for k in ("explorer", "noise", "detour_fraction")}}
         by_algo = {}
         for algo in ALGOS:
             logdir = folder / algo
@@ -64,7 +65,7 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int | None
                 agent.set_planner(**planner)
             r = evaluate_agent(agent, env_id, episodes, seed + 10_000, logdir / "eval", progress=progress)
             row = {"env": env_id, "algo": algo, **{k: r[k] for k in ("mean_return", "stderr", "success_rate",
-                                                                      "s_per_action")}}
+                                                                      "s_per_action", "noop_fraction")}}
             if algo == "thick-planet":
                 row["high_level_plans_per_episode"] = r["high_level_plans_per_episode"]
             rows.append(row)

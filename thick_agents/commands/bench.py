@@ -73,9 +73,12 @@ def register(sub) -> None:
     bzs = bench_sub.add_parser("zero-shot", help="PlaNet vs THICK PlaNet zero-shot from one offline dataset")
     bzs.add_argument("--env", action="append", dest="env_ids", metavar="ID",
                      help="task (repeatable; default thick/Door-v0 and thick/Pusher-Sparse-v0)")
-    bzs.add_argument("--steps", type=count_arg, default=5000, help="dataset env steps per task (default 5000)")
-    bzs.add_argument("--updates", type=count_arg, default=500, help="offline world-model updates per agent (default 500)")
-    bzs.add_argument("--episodes", type=count_arg, default=5, help="zero-shot evaluation episodes (default 5)")
+    bzs.add_argument("--steps", type=count_arg, default=None,
+                     help="dataset env steps per task (default 5000; 3000 with --explorer scripted: the contexts "
+                          "benchmark's mix, noise 0.2 and the detour in half the episodes)")
+    bzs.add_argument("--updates", type=count_arg, default=2000,
+                     help="offline world-model updates per agent (default 2000)")
+    bzs.add_argument("--episodes", type=count_arg, default=20, help="zero-shot evaluation episodes (default 20)")
     add_preset(bzs)
     bzs.add_argument("--out", default="runs/zero_shot", metavar="DIR", help="datasets, agents, evals (reused)")
     bzs.add_argument("--explorer", default="sticky-random", choices=EXPLORERS,

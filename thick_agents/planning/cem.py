@@ -32,13 +32,23 @@ def shift_plan(plan: torch.Tensor, fill: float | torch.Tensor = 0.0) -> torch.Te
     return out
 
 
+def _mask_first(probs: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``probs (B, H, A)`` with the first step's disallowed actions (``mask (B, A)`` False) at 0."""
+    probs = probs.clone()
+    first = probs[:, 0] * mask
+    first = torch.where(first.sum(-1, keepdim=True) > 0, first, mask.to(first.dtype))
+    probs[:, 0] = first / first.sum(-1, keepdim=True).clamp_min(1e-12)
+    return probs
+
+
 @torch.no_grad()
 def cem_plan(evaluate: Callable[[torch.Tensor], torch.Tensor], action_dim: int, horizon: int = 12,
              candidates: int = 1000, top_k: int = 100, iterations: int = 10, discrete: int | None = None,
              low: float = -1.0, high: float = 1.0, init_mean: torch.Tensor | None = None,
              init_std: float | torch.Tensor = 1.0, generator: torch.Generator | None = None,
              device: torch.device | str | None = None, batch: int | None = None, select: str = "mean",
-             prob_floor: float = 0.01, min_std: float = 0.0) -> tuple[torch.Tensor, dict]:
+             prob_floor: float = 0.01, min_std: float = 0.0,
+             allowed: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
     """Plan an action sequence with CEM.
 
     Args:
@@ -59,6 +69,9 @@ def cem_plan(evaluate: Callable[[torch.Tensor], torch.Tensor], action_dim: int, 
             evaluated over all iterations.
         prob_floor: ε of the discrete refit (see module doc).
         min_std: lower bound of the refit Gaussian std (0 = PlaNet).
+        allowed: discrete only, ``(A,)`` (``(B, A)`` with ``batch``) bool: the actions the first
+            step may take (None: all); the others get probability 0 at every iteration. A row
+            without an allowed action allows all.
     Returns:
         ``plan (H, A)`` (``(B, H, A)`` with ``batch``) and ``info`` with ``mean`` (final
         mean / probabilities), ``std`` (continuous only), ``best_actions``,
@@ -88,6 +101,13 @@ def cem_plan(evaluate: Callable[[torch.Tensor], torch.Tensor], action_dim: int, 
     else:
         mean = mean.clamp_min(0) / mean.clamp_min(0).sum(-1, keepdim=True).clamp_min(1e-12)
         std = None
+    first_mask = None
+    if allowed is not None:
+        if discrete is None:
+            raise ValueError("allowed applies to discrete actions only")
+        first_mask = torch.as_tensor(allowed, device=device).bool().reshape(B, A)
+        first_mask = first_mask | ~first_mask.any(-1, keepdim=True)             # nothing allowed: all are
+        mean = _mask_first(mean, first_mask)
 
     best_ret = torch.full((B,), -float("inf"), device=device)
     best_act = torch.zeros(shape, device=device)
@@ -114,6 +134,8 @@ def cem_plan(evaluate: Callable[[torch.Tensor], torch.Tensor], action_dim: int, 
             std = elite.std(1, unbiased=False).clamp_min(min_std)
         else:
             mean = (1 - prob_floor) * elite.mean(1) + prob_floor / A                  # top-k frequencies + floor
+            if first_mask is not None:
+                mean = _mask_first(mean, first_mask)
 
     if select == "best":
         plan = best_act

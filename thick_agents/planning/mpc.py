@@ -10,6 +10,25 @@ CEM over low-level action sequences, every candidate imagined in ONE batched pri
                 subgoal comes from MCTS and is replanned only when the context changes
                 (c_t ≠ c_{t-1}), at most once every I = 3 steps (Alg. 3 lines 6-8, Suppl. D.5).
 
+Passing a subgoal (``completion="gate"``, beyond the paper). The subgoal ẑ_{τ-1} is the state
+*before* the context change, and Eq. 23 rewards only being close to it: on a grid an agent that
+stands on the key is as close as it gets, and the action that causes the change (the PICKUP) earns
+nothing more. The high level also predicts that action, â_{τ-1} (Alg. 1 line 5). With ``"gate"``
+the planner takes â_{τ-1} whenever the world model predicts that it changes the context from
+the current state, i.e. the noise-free gate of c_{t+1} = g(â_{τ-1}, c_t, z_t) opens (Eq. 2: the
+very step the deterministic filter takes next); and it plans a new subgoal at the next step,
+whatever the subgoal's age (a completed subgoal is never kept). ``"none"`` is the paper's rule
+(Eq. 23 alone). The authors' release plans only with continuous actions (its discrete planner
+raises NotImplementedError), so the discrete design is this toolkit's; the rule applies to
+discrete actions only (for continuous ones ``"gate"`` acts as ``"none"``).
+
+Repeated no-ops (``noop_tabu`` of the planner section, discrete actions, beyond the paper; the
+policy keeps the memory): the filter is deterministic, so an action that leaves the frame as it
+was poses the same planning problem again, and the planner would choose the same useless action
+for ever (a move into a wall, a PICKUP with nothing underfoot). The policy passes ``allowed``:
+every action already tried from the current frame without changing it is ruled out until the
+frame changes (all again once none is left).
+
 Both plan for a batch of B envs at once (CEM's ``batch``); the MCTS runs per env that
 needs a new subgoal. Neither holds per-episode state: ``SubgoalMPC.act`` takes and returns
 the subgoal state explicitly (``SubgoalState``), so the SB3 policy can carry it in its
@@ -28,7 +47,9 @@ from thick_agents.planning.objectives import goal_similarity, subgoal_return
 from thick_agents.world_model.abstract import abstract_step_all
 from thick_agents.world_model.gatel0rd import context_changed
 
-__all__ = ["FlatMPC", "SubgoalMPC", "SubgoalState", "imagined_returns"]
+__all__ = ["COMPLETIONS", "FlatMPC", "SubgoalMPC", "SubgoalState", "imagined_returns"]
+
+COMPLETIONS = ("gate", "none")  # how THICK PlaNet passes a reached subgoal (see the module docstring)
 
 
 @torch.no_grad()
@@ -81,7 +102,8 @@ class FlatMPC:
     continuation: bool = False
     similarity: str = "probs"
 
-    def _cem(self, post: dict, goal_logits: torch.Tensor | None, kappa: float, deterministic: bool):
+    def _cem(self, post: dict, goal_logits: torch.Tensor | None, kappa: float, deterministic: bool,
+             allowed: torch.Tensor | None = None):
         wm = self.wm
         B = post["h"].shape[0]
         discrete = wm.action_dim if wm.discrete else None
@@ -91,12 +113,14 @@ class FlatMPC:
                                     similarity=self.similarity)
 
         plan, info = cem_plan(evaluate, wm.action_dim, self.horizon, self.candidates, self.top_k, self.iterations,
-                              discrete=discrete, generator=self.generator, device=post["h"].device, batch=B)
+                              discrete=discrete, generator=self.generator, device=post["h"].device, batch=B,
+                              allowed=allowed if discrete else None)
         return plan[:, 0], info                                              # execute the first action
 
-    def act(self, post: dict, deterministic: bool = True) -> torch.Tensor:
-        """Model actions ``(B, A)`` for posterior states ``post`` (``(B, ...)``)."""
-        return self._cem(post, None, 0.0, deterministic)[0]
+    def act(self, post: dict, deterministic: bool = True, allowed: torch.Tensor | None = None) -> torch.Tensor:
+        """Model actions ``(B, A)`` for posterior states ``post`` (``(B, ...)``); ``allowed (B, A)``
+        bool: the actions the first step may take (discrete; None: all)."""
+        return self._cem(post, None, 0.0, deterministic, allowed)[0]
 
 
 @dataclass
@@ -106,10 +130,13 @@ class SubgoalState:
     goal_logits: np.ndarray     # (B, n_cat, n_cls) l^goal of the current subgoal
     age: np.ndarray             # (B,) steps since the subgoal was set (t - t^plan)
     has_goal: np.ndarray        # (B,) bool
+    goal_action: np.ndarray | None = None  # (B, A) â_{τ-1}, the action predicted to complete the subgoal
+    passed: np.ndarray | None = None       # (B,) bool: â_{τ-1} was taken at the last step
 
     @classmethod
-    def empty(cls, B: int, n_cat: int, n_cls: int) -> "SubgoalState":
-        return cls(np.zeros((B, n_cat, n_cls), np.float32), np.zeros(B, np.int64), np.zeros(B, bool))
+    def empty(cls, B: int, n_cat: int, n_cls: int, action_dim: int = 0) -> "SubgoalState":
+        return cls(np.zeros((B, n_cat, n_cls), np.float32), np.zeros(B, np.int64), np.zeros(B, bool),
+                   np.zeros((B, action_dim), np.float32), np.zeros(B, bool))
 
 
 @dataclass
@@ -122,6 +149,11 @@ class SubgoalMPC(FlatMPC):
     inhibit: int = 3
     max_depth: int | None = None
     rng: np.random.Generator | None = None
+    completion: str = "gate"
+
+    def __post_init__(self):
+        if self.completion not in COMPLETIONS:
+            raise ValueError(f"completion must be one of {COMPLETIONS}, got {self.completion!r}")
 
     def plan_subgoal(self, c: torch.Tensor, z: torch.Tensor, noise: bool = True) -> tuple[int, torch.Tensor, dict]:
         """MCTS from one abstract state ``c (C,)``, ``z (n_cat, n_cls)``. Returns the best first
@@ -138,28 +170,57 @@ class SubgoalMPC(FlatMPC):
                                  generator=self.rng)
         aux = info["root_expansion"].aux
         info["subgoal_z"] = aux["z_before"][0, best]
+        info["subgoal_action"] = aux["a_before"][0, best]                 # â_{τ-1}
         return best, aux["z_before_logits"][0, best], info
 
+    def completes(self, post: dict, goal_action: torch.Tensor) -> torch.Tensor:
+        """``(B,)`` bool: the world model predicts that ``goal_action (B, A)`` taken now changes the
+        context (the noise-free gate of Eq. 2 from c_t, z_t opens)."""
+        _, gate = self.wm.rssm.context_step(goal_action, post["c"], post["z"], noise=False)
+        return context_changed(gate)
+
     def act(self, post: dict, state: SubgoalState, starts: np.ndarray | None = None,
-            deterministic: bool = True) -> tuple[torch.Tensor, SubgoalState, list[dict]]:
+            deterministic: bool = True, allowed: np.ndarray | None = None) -> tuple[torch.Tensor, SubgoalState, list[dict]]:
         """One MPC step for B envs. ``starts (B,)``: episode starts (a new episode always plans a
-        subgoal, as t^plan = -I in Alg. 3). Returns model actions ``(B, A)``, the new subgoal
+        subgoal, as t^plan = -I in Alg. 3); ``allowed (B, A)`` bool: the actions this step may take
+        (discrete; None: all). Returns model actions ``(B, A)``, the new subgoal
         state and, per env that replanned, ``{"env", "action", "subgoal_z", "c", ...}`` events."""
         B = post["h"].shape[0]
+        dev = post["h"].device
         starts = np.zeros(B, bool) if starts is None else np.asarray(starts, bool).reshape(B)
         changed = context_changed(post["gate"]).cpu().numpy() if "gate" in post else np.zeros(B, bool)
         age = np.where(starts, 0, state.age)
         has_goal = state.has_goal & ~starts
-        replan = ~has_goal | (changed & (age >= self.inhibit))                 # Alg. 3 line 6
+        A = self.wm.action_dim
+        goal_action = state.goal_action if state.goal_action is not None and state.goal_action.shape == (B, A) \
+            else np.zeros((B, A), np.float32)
+        goal_action = goal_action.copy()
+        passed = np.zeros(B, bool) if state.passed is None else state.passed & ~starts
+        replan = ~has_goal | (changed & (age >= self.inhibit)) | passed        # Alg. 3 line 6 (+ a passed subgoal)
         goal_logits = state.goal_logits.copy()
         events = []
         for i in np.flatnonzero(replan):                                        # Alg. 3 line 7
             a_hl, logits, info = self.plan_subgoal(post["c"][i], post["z"][i], noise=not deterministic)
             goal_logits[i] = logits.cpu().numpy()
+            goal_action[i] = info["subgoal_action"].float().cpu().numpy()
             age[i] = 0                                                          # Alg. 3 line 8
-            events.append({"env": int(i), "action": a_hl, "subgoal_z": info["subgoal_z"], "c": post["c"][i],
-                           "visit_counts": info["visit_counts"], "q_values": info["q_values"]})
+            events.append({"env": int(i), "step_age": int(state.age[i]), "action": a_hl,
+                           "subgoal_z": info["subgoal_z"], "subgoal_action": info["subgoal_action"],
+                           "c": post["c"][i], "visit_counts": info["visit_counts"], "q_values": info["q_values"],
+                           "prior": info["prior"]})
         has_goal = has_goal | replan
-        goal = torch.as_tensor(goal_logits, device=post["h"].device)
-        action, _ = self._cem(post, goal, self.kappa, deterministic)           # Alg. 3 line 9, Eq. 23
-        return action, SubgoalState(goal_logits, age + 1, has_goal), events
+        goal = torch.as_tensor(goal_logits, device=dev)
+        take = np.zeros(B, bool)
+        if self.completion == "gate" and self.wm.discrete:                      # pass the subgoal: take â_{τ-1}
+            take = self.completes(post, torch.as_tensor(goal_action, device=dev)).cpu().numpy() & has_goal
+            if allowed is not None:                                             # â_{τ-1} itself may be ruled out
+                take &= (np.asarray(allowed, bool) & (goal_action > 0.5)).any(-1)
+        if take.all():
+            action = torch.as_tensor(goal_action, device=dev)
+        else:
+            mask = None if allowed is None else torch.as_tensor(np.asarray(allowed, bool), device=dev)
+            action, _ = self._cem(post, goal, self.kappa, deterministic, mask)  # Alg. 3 line 9, Eq. 23
+            if take.any():
+                action = torch.where(torch.as_tensor(take, device=dev)[:, None],
+                                     torch.as_tensor(goal_action, device=dev), action)
+        return action, SubgoalState(goal_logits, age + 1, has_goal, goal_action, take), events

@@ -28,7 +28,8 @@ class AgentState(NamedTuple):
 
 
 class PlannerState(NamedTuple):
-    """THICK PlaNet's state: the filter state plus the per-env subgoal memory (``SubgoalState``)."""
+    """The planners' state: the filter state, the per-env subgoal memory (``SubgoalState``; THICK
+    PlaNet, empty arrays for PlaNet) and the no-op memory (``frame``, ``tabu``)."""
 
     h: np.ndarray
     c: np.ndarray
@@ -37,10 +38,21 @@ class PlannerState(NamedTuple):
     goal_logits: np.ndarray  # (n, n_cat, n_cls) l^goal of the current subgoal
     goal_age: np.ndarray     # (n,) steps since the subgoal was set
     has_goal: np.ndarray     # (n,) bool
+    goal_action: np.ndarray  # (n, A) â_{τ-1}, the action predicted to complete the subgoal
+    goal_passed: np.ndarray  # (n,) bool: â_{τ-1} was taken at the last step (a new subgoal is due)
+    frame: np.ndarray        # (n, S, S, 3) uint8: the frame the last action was chosen on
+    tabu: np.ndarray         # (n, A) bool: actions tried from that frame that left it unchanged
 
     @classmethod
-    def build(cls, latent: AgentState, subgoal: SubgoalState) -> "PlannerState":
-        return cls(*AgentState.of(latent), subgoal.goal_logits, subgoal.age, subgoal.has_goal)
+    def build(cls, latent: AgentState, subgoal: SubgoalState, frame: np.ndarray | None = None,
+              tabu: np.ndarray | None = None) -> "PlannerState":
+        latent = AgentState.of(latent)
+        n, A = latent.action.shape
+        goal_action = subgoal.goal_action if subgoal.goal_action is not None else np.zeros((n, 0), np.float32)
+        passed = subgoal.passed if subgoal.passed is not None else np.zeros(n, bool)
+        frame = np.zeros((n, 0, 0, 3), np.uint8) if frame is None else frame
+        tabu = np.zeros((n, A), bool) if tabu is None else tabu
+        return cls(*latent, subgoal.goal_logits, subgoal.age, subgoal.has_goal, goal_action, passed, frame, tabu)
 
     @property
     def latent(self) -> AgentState:
@@ -49,7 +61,8 @@ class PlannerState(NamedTuple):
     @property
     def subgoal(self) -> SubgoalState:
         return SubgoalState(np.asarray(self.goal_logits, np.float32), np.asarray(self.goal_age, np.int64),
-                            np.asarray(self.has_goal, bool))
+                            np.asarray(self.has_goal, bool), np.asarray(self.goal_action, np.float32),
+                            np.asarray(self.goal_passed, bool))
 
     @classmethod
     def of(cls, state) -> "PlannerState | None":
