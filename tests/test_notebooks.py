@@ -11,7 +11,6 @@ inside the notebooks (asserts on shapes, save/load round trips, JSON keys) hold.
 """
 from __future__ import annotations
 
-import os
 import resource
 import sys
 import time

@@ -16,7 +16,6 @@ import torch
 from thick_agents import PlaNet
 from thick_agents.cli import main
 from thick_agents.compare import evaluate_model
-from thick_agents.data.datasets import collect_dataset
 from test_learning import SMALL
 
 ENV = "thick/Corridor-v0"

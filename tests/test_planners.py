@@ -19,9 +19,8 @@ import pytest
 import torch
 
 import switch_world as sw
-from thick_agents import PlaNet, ThickPlaNet
+from thick_agents import ThickPlaNet
 from thick_agents.planning.mpc import imagined_returns
-from toy_envs import TwoGoalCorridor
 
 # a cheaper planner than Table 1's (1000 candidates, 10 iterations, 100 simulations): same method
 FAST_PLANNER = dict(cem_horizon=6, cem_candidates=200, cem_top_k=20, cem_iterations=4, mcts_simulations=30)

@@ -214,7 +214,10 @@ def _eq22_of(table, seq, gamma=0.997):
     rg, dt, rc, gc = [], [], [], []
     for k, a in enumerate(seq):
         r, d, c, g = table.get(tuple(seq[:k]), ([0.0] * 3, [1.0] * 3, None, None))
-        rg.append(r[a]); dt.append(d[a]); rc.append(0.0 if c is None else c[a]); gc.append(1.0 if g is None else g[a])
+        rg.append(r[a])
+        dt.append(d[a])
+        rc.append(0.0 if c is None else c[a])
+        gc.append(1.0 if g is None else g[a])
     return abstract_return(rg, dt, rc, gc, gamma=gamma)
 
 

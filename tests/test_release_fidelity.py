@@ -15,7 +15,7 @@ from thick_agents.config import LEGACY_DEFAULTS, ThickConfig, config_from_saved,
 from thick_agents.nn.optim import adam
 from thick_agents.world_model import ThickWorldModel
 from thick_agents.world_model.gatel0rd import (AdaptiveSparsity, GateL0RDCell, change_rate, retanh,
-                                               retanh_surrogate, sparsity_loss, sparsity_weight)
+                                               retanh_surrogate, sparsity_weight)
 
 
 # ------------------------------------------------------------------------- sparsity convention

@@ -292,8 +292,10 @@ def test_save_load_round_trip_and_corrupt_files(tmp_path):
         assert torch.equal(p1[k], p2[k]), k
     assert torch.equal(img1, img2) and torch.equal(q1["coarse_logits"], q2["coarse_logits"])
     # training continues identically (optimiser state restored)
-    torch.manual_seed(1); m1 = wm.train_step(batch)
-    torch.manual_seed(1); m2 = wm2.train_step(batch)
+    torch.manual_seed(1)
+    m1 = wm.train_step(batch)
+    torch.manual_seed(1)
+    m2 = wm2.train_step(batch)
     assert m1["wm/loss"] == pytest.approx(m2["wm/loss"], rel=1e-6)
 
     garbage = tmp_path / "garbage.pt"

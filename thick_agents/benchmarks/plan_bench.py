@@ -30,7 +30,7 @@ def bench(algos: list[str] | None = None, preset: str = "cpu-small", env_id: str
     unknown = [a for a in algos if a not in PLANNERS]
     if unknown:
         raise ValueError(f"unknown --algo {unknown}; choose from {list(PLANNERS)}")
-    agents, envs_, obs, state, start, times, plans = {}, {}, {}, {}, {}, {}, {}
+    agents, envs_, obs, state, start, times = {}, {}, {}, {}, {}, {}
     for algo in algos:
         path = (models or {}).get(algo)
         agent = (load_agent(path, device=device) if path else

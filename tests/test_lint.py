@@ -1,0 +1,31 @@
+"""Lint as a test: ``ruff check`` over the library, the environments and the tests.
+
+The rule set lives in pyproject.toml ([tool.ruff]); a finding fails this test with ruff's own
+report (file, line, rule), so ``ruff check thick_agents envs tests`` reproduces it.
+"""
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _ruff() -> list[str]:
+    exe = Path(sys.executable).with_name("ruff")
+    if exe.exists():
+        return [str(exe)]
+    if shutil.which("ruff"):
+        return [shutil.which("ruff")]
+    pytest.importorskip("ruff", reason="ruff is in the test extra: pip install -e '.[test]'")
+    return [sys.executable, "-m", "ruff"]
+
+
+def test_ruff_check_passes():
+    proc = subprocess.run([*_ruff(), "check", "--no-cache", "thick_agents", "envs", "tests"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, f"ruff check found problems:\n{proc.stdout}{proc.stderr}"
