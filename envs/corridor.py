@@ -1,7 +1,7 @@
 """Two-goal corridor: a small pixel task that world-model agents learn in minutes on a CPU.
 
 Not a task of the paper. It is here for the demo, the learning tests and the CPU learning
-comparison (README), where the paper's tasks need far more experience than 2 cores allow.
+comparison (docs/results/compare.md), where the paper's tasks need far more experience than 2 cores allow.
 
 A 1-D corridor of ``length`` cells drawn across the image. The agent (white) starts in the
 middle; the goal (green) is at the left or the right end, drawn at random each episode.

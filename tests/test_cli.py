@@ -41,7 +41,7 @@ def test_bench_floor_passes_set_overrides_to_every_agent(monkeypatch, capsys):
 
 
 def test_demo_trains_evaluates_and_writes_its_outputs(tmp_path, capsys):
-    """A short demo (260 steps: prefill + 30 updates); the figures of a full one are in the README."""
+    """A short demo (260 steps: prefill + 30 updates); the figures of a full one are in docs/results/demo.md."""
     ids = ["thick/PinPadThree-v0", "thick/PinPadFour-v0"]
     assert main(["demo", "--out", str(tmp_path), "--steps", "260", "--eval-episodes", "4", "--max-steps", "40",
                  "--contexts-steps", "200", "--contexts-updates", "3"] + sum([["--env", i] for i in ids], [])) == 0

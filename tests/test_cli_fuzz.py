@@ -1,5 +1,5 @@
 """Fuzz of the ``thick`` command: every subcommand with bad input exits 2 with one line on
-stderr and no traceback (issue 14).
+stderr and no traceback.
 
 The cases are generated from the parser itself, so a new subcommand or flag is fuzzed
 without a change here: for each subcommand, (a) no arguments where some are required,

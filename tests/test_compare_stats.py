@@ -1,4 +1,4 @@
-"""rliable statistics in ``thick compare`` (issue #12, item 2): IQM with stratified-bootstrap 95 %
+"""rliable statistics in ``thick compare``: IQM with stratified-bootstrap 95 %
 CIs and the probability of improvement, checked against hand-computed numbers; the figure and the
 printed table from a fixed results dict; compare without rliable."""
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""kill -9 at random instants and in the middle of saves, then --resume (issue 14).
+"""kill -9 at random instants and in the middle of saves, then --resume: the run ends at exactly
+the requested steps with nothing lost.
 
 The driver (tests/crash_driver.py) forks real ``thick train`` runs and kills them with
 SIGKILL (or a double Ctrl-C); see its docstring for what each trial checks."""

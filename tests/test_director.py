@@ -1,4 +1,4 @@
-"""Director (issue #10 item 3): worker reward, manager timing in predict, save/load, and the
+"""Director: worker reward, manager timing in predict, save/load, and the
 worker reaching a shown goal (slow; ``thick_agents.benchmarks.director_goal_bench`` covers it)."""
 from __future__ import annotations
 

@@ -22,7 +22,7 @@ from nbclient import NotebookClient
 
 NOTEBOOK_DIR = Path(__file__).parent.parent / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
-# issue #12 item 4: the four notebooks that teach the method
+# the four notebooks that teach the method
 EXPECTED = ("comparison", "inside-the-world-model", "planning", "quickstart")
 TINY = {"THICK_NOTEBOOK_STEPS": "60", "THICK_NOTEBOOK_UPDATES": "2", "THICK_NOTEBOOK_SEEDS": "2", "OMP_NUM_THREADS": "1"}
 # what each notebook must print (besides at least one picture): its own end-of-notebook check

@@ -92,7 +92,7 @@ def test_offline_errors_say_what_is_wrong(tmp_path, dataset, capsys):
     assert main(["train", "--algo", "planet", "--env", ENV, "--dataset", str(wrong), "--updates", "1",
                  "--logdir", str(tmp_path / "b"), "--quiet"]) == 2
     assert "image_size" in capsys.readouterr().err
-    # an online agent with --dataset starts its replay with it (issue 10 item 2): checked before any step
+    # an online agent with --dataset starts its replay with it: checked before any step
     assert main(["train", "--algo", "dreamer", "--env", "thick/PinPadThree-v0", "--dataset", str(dataset),
                  "--steps", "10", "--logdir", str(tmp_path / "c"), "--quiet"]) == 2
     assert "collected on thick/Corridor-v0" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""Packaging: the toolkit's import names clash with nothing a user has (issue 11)."""
+"""Packaging: the toolkit's import names clash with nothing a user has."""
 from __future__ import annotations
 
 import subprocess

@@ -1,4 +1,4 @@
-"""Plan2Explore (issue #10 item 1) and replays initialised from a dataset (item 2).
+"""Plan2Explore and replays initialised from a dataset.
 
 Hand-computed intrinsic rewards and ensemble loss on fixed small ensembles, a save/load round
 trip, exploration against uniform random on a chain whose random walk drifts back to the start,

@@ -1,4 +1,4 @@
-"""Sweeps on Ray Tune (issue #12 item 1): ``thick compare --backend ray`` / ``thick sweep``.
+"""Sweeps on Ray Tune: ``thick compare --backend ray`` / ``thick sweep``.
 
 One local Ray instance (2 CPUs) serves the module. Budgets are tiny: the corridor, 150 env steps,
 a world model that updates every 20 steps after 100 of prefill (2-3 updates), 2-4 evaluation

@@ -1,4 +1,4 @@
-"""What the preset fields that follow the authors' release change (issue: contexts that form):
+"""What the preset fields that follow the authors' release change (they make contexts form at CPU budgets):
 the sparsity convention, the cell input shared with the GRU, the deeper coarse prior, decoupled
 weight decay, tanh reward squashing, gate noise in imagination and acting, and the surrogate
 gate gradient and adaptive β (``sparsity_scale: auto``, beyond the paper)."""

@@ -1,4 +1,4 @@
-"""Nothing lost, nothing mixed, one clear line for bad input (issue 14).
+"""Nothing lost, nothing mixed, one clear line for bad input.
 
 Crash safety under real kill -9 lives in test_crash_safety.py; the CLI fuzz in
 test_cli_fuzz.py. Here: the pieces, each with the behaviour a user sees."""

@@ -1,4 +1,4 @@
-"""rl-zoo3 baselines (issue #12, item 5): the shipped hyper-parameter file covers the MiniHack and
+"""rl-zoo3 baselines: the shipped hyper-parameter file covers the MiniHack and
 Pin Pad tasks in a form thick compare can evaluate, and ``thick compare --algo zoo:ppo`` trains
 through ``python -m rl_zoo3.train`` (tiny budget, the corridor) or reads a zoo log folder, the row
 sitting beside the others and evaluated the same way."""

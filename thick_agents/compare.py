@@ -25,7 +25,7 @@ trained by rl-zoo3 from ``thick_agents/zoo/ppo.yml``, or read from a zoo log fol
 default 64x64 images, NatureCNN's minimum is 36x36), ``random`` (uniform actions, no training).
 
 ``CPU_RECIPE`` (``thick_agents.config``): the overrides of ``cpu-small`` that make the world-model agents learn within
-a few hundred steps on 2 cores (``make demo`` and the README comparison use them): update every
+a few hundred steps on 2 cores (``make demo`` and the corridor comparison in docs/results/compare.md use them): update every
 2 env steps, learning rates 1e-3, a shorter replay window (the corridor episodes are <= 20
 steps) and a faster slow critic. They are a CPU-budget recipe, not the paper's Table 1.
 
@@ -45,7 +45,7 @@ import numpy as np
 
 from thick_agents import stats
 from thick_agents.atomic import save_figure, write_json
-from thick_agents.config import CPU_RECIPE  # noqa: F401  (compare.CPU_RECIPE, as before)
+from thick_agents.config import CPU_RECIPE  # noqa: F401  (re-exported: compare.CPU_RECIPE is public)
 from thick_agents.registry import algo_names
 from thick_agents.zoo import ZOO_ALGOS
 from thick_agents.evaluate import stderr
@@ -95,7 +95,7 @@ def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overri
     ``zoo:ppo``: ``thick_agents.zoo.model_for(**zoo)`` (``log_dir``, ``logs``, ``conf``) trains it
     through rl-zoo3 or reads a finished zoo run; the model carries that run as ``zoo_run``.
     ``dataset``: a world-model agent's replay starts with it (``load_replay_buffer``, the paper's
-    PinPad protocol); PPO (on-policy) and random cannot use offline data and learn as before."""
+    PinPad protocol); PPO (on-policy) and random cannot use offline data and ignore it."""
     if algo == "random":
         return None, None
     if algo in ZOO_ALGOS:

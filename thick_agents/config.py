@@ -485,8 +485,8 @@ def field_docs() -> dict[str, dict[str, str]]:
 CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_target_update=20, actor_ent=0.1,
                   prefill=200, seq_len=16)
 
-# cpu-small's context gate as it was until 2026-12-16: the release's linear g^p and g^g and the
-# faster dual step (presets/cpu-small.yaml says why the default changed). The demo's contexts
+# The release's linear context gate (g^p and g^g one linear layer) with the faster dual step that
+# suits it; cpu-small's default gate has a hidden layer instead (presets/cpu-small.yaml says why). The demo's contexts
 # model and the tests recorded with this gate use it.
 LINEAR_GATE = dict(gate_layers=0, sparsity_lr=0.003)
 

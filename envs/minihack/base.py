@@ -406,7 +406,7 @@ class MiniHackTaskEnv(gym.Env):
         self._settle()
         new = [(l, s) for l, s in self._task_items() if l not in before]
         if not new:
-            # Could not take it: put a ring we took off back on (state as before).
+            # Could not take it: put a ring we took off back on (the state before the PICKUP).
             for letter, desc in old:
                 if "hand)" in desc:
                     self._put_on(letter)

@@ -18,7 +18,7 @@ is evaluated on the coarse prediction (c_τ, ẑ^c_τ) of a temporal abstract st
 (``coarse_prior``, the release's ``ctxt_out = get_coarse_pred(state)``) it is also trained on
 coarse predictions: [c_t, ẑ^c_t] with ẑ^c_t a sample of the coarse prior p^c(a_{t-1}, c_t, z_{t-1})
 (Eq. 5) of every imagined state. ``precise`` trains it on [c_t, z_t] with the precise z_t instead,
-an input it never sees when evaluated (this toolkit's earlier behaviour).
+an input it never sees when evaluated (what models saved before the field existed were trained with).
 """
 from __future__ import annotations
 

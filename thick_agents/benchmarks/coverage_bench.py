@@ -1,7 +1,7 @@
 """Exploration coverage: Plan2Explore against ``sticky-random`` (and i.i.d. ``uniform-random``
 actions, Plan2Explore's prefill) at the same env-step budget.
 
-The README's table. Each explorer steps the task for ``steps`` env steps (Plan2Explore learning
+The table of docs/results/plan2explore.md. Each explorer steps the task for ``steps`` env steps (Plan2Explore learning
 online from a fresh agent, ``cpu-small`` + ``overrides``; sticky-random with p = 0.8) and the
 counts come from each step's reward and ``info``:
 

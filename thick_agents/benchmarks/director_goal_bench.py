@@ -1,4 +1,4 @@
-"""Director's worker reaches a shown goal (issue #10 item 3): success of the goal-conditioned
+"""Director's worker reaches a shown goal: success of the goal-conditioned
 worker vs uniformly random actions, one JSON object.
 
 The task (``ShownGoalCorridor``, not a registered env): a 1-D corridor of 7 cells drawn as a

@@ -19,7 +19,7 @@ world_model:
   # Contexts at CPU budgets (beyond the paper): beta^sparse is set online so that ~10 % of the
   # steps change the context (target_change_rate, default 0.1), and shut gates can reopen. A fixed
   # beta (10, Table 1's MiniHack value, in the release's convention) shuts every gate within ~250
-  # updates on KeyRoom's scripted data and they never reopen (README, "Context quality"). For the
+  # updates on KeyRoom's scripted data and they never reopen (docs/results/contexts.md). For the
   # paper's fixed beta: --set sparsity_scale=10 --set gate_grad=exact.
   sparsity_scale: auto
   gate_grad: surrogate
@@ -28,7 +28,7 @@ world_model:
   # the linear gate WaterCrossing's ring pickup shares the rate budget with the empty PICKUPs and
   # the river crossing and is dropped below a change rate of ~0.16; after 2000 updates this gate
   # keeps 98-100 % of KeyRoom's key pickups (seeds 0, 1) and 99.4 % of the ring pickups at rate
-  # 0.078 (seed 0; seeds 1 and 2: 76.9 % and 59.3 %) (README, "Context quality"). The faster step
+  # 0.078 (seed 0; seeds 1 and 2: 76.9 % and 59.3 %) (docs/results/contexts.md). The faster step
   # (0.003) closes it before it has learned where to open (~50 % by update 1000). The release's
   # gate: --set gate_layers=0 --set sparsity_lr=0.003 (thick_agents.config.LINEAR_GATE).
   gate_layers: 1
