@@ -486,8 +486,8 @@ CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_targe
                   prefill=200, seq_len=16)
 
 # The release's linear context gate (g^p and g^g one linear layer) with the faster dual step that
-# suits it; cpu-small's default gate has a hidden layer instead (presets/cpu-small.yaml says why). The demo's contexts
-# model and the tests recorded with this gate use it.
+# suits it; cpu-small's default gate has a hidden layer instead (presets/cpu-small.yaml says why).
+# The demo's contexts model and the tests recorded with this gate use it.
 LINEAR_GATE = dict(gate_layers=0, sparsity_lr=0.003)
 
 
