@@ -21,8 +21,7 @@ def _ruff() -> list[str]:
         return [str(exe)]
     if shutil.which("ruff"):
         return [shutil.which("ruff")]
-    pytest.importorskip("ruff", reason="ruff is in the test extra: pip install -e '.[test]'")
-    return [sys.executable, "-m", "ruff"]
+    pytest.fail("ruff not found: it is in the lint extra, part of [test] (pip install -e '.[test]')")
 
 
 def test_ruff_check_passes():
