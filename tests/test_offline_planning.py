@@ -16,7 +16,6 @@ import torch
 from thick_agents import PlaNet
 from thick_agents.cli import main
 from thick_agents.compare import evaluate_model
-from thick_agents.data.datasets import collect_dataset
 from test_learning import SMALL
 
 ENV = "thick/Corridor-v0"
@@ -93,7 +92,7 @@ def test_offline_errors_say_what_is_wrong(tmp_path, dataset, capsys):
     assert main(["train", "--algo", "planet", "--env", ENV, "--dataset", str(wrong), "--updates", "1",
                  "--logdir", str(tmp_path / "b"), "--quiet"]) == 2
     assert "image_size" in capsys.readouterr().err
-    # an online agent with --dataset starts its replay with it (issue 10 item 2): checked before any step
+    # an online agent with --dataset starts its replay with it: checked before any step
     assert main(["train", "--algo", "dreamer", "--env", "thick/PinPadThree-v0", "--dataset", str(dataset),
                  "--steps", "10", "--logdir", str(tmp_path / "c"), "--quiet"]) == 2
     assert "collected on thick/Corridor-v0" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""What the preset fields that follow the authors' release change (issue: contexts that form):
+"""What the preset fields that follow the authors' release change (they make contexts form at CPU budgets):
 the sparsity convention, the cell input shared with the GRU, the deeper coarse prior, decoupled
 weight decay, tanh reward squashing, gate noise in imagination and acting, and the surrogate
 gate gradient and adaptive β (``sparsity_scale: auto``, beyond the paper)."""
@@ -15,7 +15,7 @@ from thick_agents.config import LEGACY_DEFAULTS, ThickConfig, config_from_saved,
 from thick_agents.nn.optim import adam
 from thick_agents.world_model import ThickWorldModel
 from thick_agents.world_model.gatel0rd import (AdaptiveSparsity, GateL0RDCell, change_rate, retanh,
-                                               retanh_surrogate, sparsity_loss, sparsity_weight)
+                                               retanh_surrogate, sparsity_weight)
 
 
 # ------------------------------------------------------------------------- sparsity convention
