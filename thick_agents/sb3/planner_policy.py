@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from thick_agents.planning.mpc import FlatMPC, SubgoalMPC, SubgoalState
-from thick_agents.sb3.states import AgentState, PlannerState
+from thick_agents.sb3.states import PlannerState
 from thick_agents.sb3.policy import ThickPolicy
 
 
