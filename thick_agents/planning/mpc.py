@@ -16,7 +16,9 @@ stands on the key is as close as it gets, and the action that causes the change 
 nothing more. The high level also predicts that action, â_{τ-1} (Alg. 1 line 5). With ``"gate"``
 the planner takes â_{τ-1} whenever the world model predicts that it changes the context from
 the current state, i.e. the noise-free gate of c_{t+1} = g(â_{τ-1}, c_t, z_t) opens (Eq. 2: the
-very step the deterministic filter takes next); and it plans a new subgoal at the next step,
+very step the deterministic filter takes next), and the change is the action's doing: some
+other action would leave the gate shut (right after a reset every action opens it while the
+context settles, and taking â_{τ-1} there only corrupts the context); and it plans a new subgoal at the next step,
 whatever the subgoal's age (a completed subgoal is never kept). ``"none"`` is the paper's rule
 (Eq. 23 alone). The authors' release plans only with continuous actions (its discrete planner
 raises NotImplementedError), so the discrete design is this toolkit's; the rule applies to
@@ -175,9 +177,17 @@ class SubgoalMPC(FlatMPC):
 
     def completes(self, post: dict, goal_action: torch.Tensor) -> torch.Tensor:
         """``(B,)`` bool: the world model predicts that ``goal_action (B, A)`` taken now changes the
-        context (the noise-free gate of Eq. 2 from c_t, z_t opens)."""
-        _, gate = self.wm.rssm.context_step(goal_action, post["c"], post["z"], noise=False)
-        return context_changed(gate)
+        context *because of* that action: the noise-free gate of Eq. 2 from c_t, z_t opens for it and
+        stays shut for at least one other action (where every action opens it, e.g. while the context
+        settles after a reset, the change is not the action's doing). Discrete actions."""
+        B, A = goal_action.shape
+        every = torch.eye(A, device=goal_action.device).expand(B, A, A)               # (B, A actions, A)
+        c = post["c"].unsqueeze(1).expand(B, A, post["c"].shape[-1])
+        z = post["z"].unsqueeze(1).expand(B, A, *post["z"].shape[1:])
+        _, gate = self.wm.rssm.context_step(every, c, z, noise=False)
+        opens = context_changed(gate)                                                   # (B, A)
+        chosen = (opens & (goal_action > 0.5)).any(-1)
+        return chosen & ~opens.all(-1)
 
     def act(self, post: dict, state: SubgoalState, starts: np.ndarray | None = None,
             deterministic: bool = True, allowed: np.ndarray | None = None) -> tuple[torch.Tensor, SubgoalState, list[dict]]:
