@@ -44,7 +44,7 @@ def test_demo_trains_evaluates_and_writes_its_outputs(tmp_path, capsys):
     """A short demo (260 steps: prefill + 30 updates); the figures of a full one are in docs/results/demo.md."""
     ids = ["thick/PinPadThree-v0", "thick/PinPadFour-v0"]
     assert main(["demo", "--out", str(tmp_path), "--steps", "260", "--eval-episodes", "4", "--max-steps", "40",
-                 "--contexts-steps", "200", "--contexts-updates", "3"] + sum([["--env", i] for i in ids], [])) == 0
+                 "--contexts-steps", "200", "--contexts-updates", "3", "--planning-episodes", "1"] + sum([["--env", i] for i in ids], [])) == 0
     out = capsys.readouterr().out
     summary = json.loads((tmp_path / "demo.json").read_text())
     assert summary["steps"] == 260 and summary["updates"] == 30 and summary["eval_episodes"] == 4
@@ -55,6 +55,13 @@ def test_demo_trains_evaluates_and_writes_its_outputs(tmp_path, capsys):
     ctx = summary["contexts"]                                 # the contexts figure's model, on KeyRoom
     assert ctx["env"] == "thick/KeyRoom-Fixed-S5-v0" and ctx["updates"] == 3 and ctx["table2_event"] == "pickup"
     assert Path(ctx["world_model"]).is_file() and 0 <= ctx["table2_pct"] <= 100 and 0 <= ctx["chance_pct"] <= 100
+    plan = summary["planning"]                                # THICK PlaNet on the contexts model, zero-shot
+    assert plan["env"] == "thick/KeyRoom-Fixed-S5-v0" and plan["episodes"] == 1
+    assert plan["thick_planet"]["high_level_plans_per_episode"] >= 1          # a subgoal at the first step
+    assert 0 < plan["thick_planet"]["noop_fraction"] < 1 or plan["thick_planet"]["success_rate"] == 1
+    strip = cv2.imread(summary["planning_png"])
+    assert strip is not None and strip.shape[1] >= 2 * 96     # frame | decoded subgoal
+    assert Path(summary["planning_png"]).name in out
     figure = cv2.imread(summary["contexts_png"])
     assert figure is not None and figure.shape[1] >= 5 * 48   # one 48 px column per step of the episode
     curve = cv2.imread(summary["learning_curve"])

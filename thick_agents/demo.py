@@ -9,7 +9,10 @@
    and draws its contexts, context changes, the key pickup and the door opening and the
    high level's predictions on a solved episode (``contexts.png``, as ``thick viz contexts``;
    that model is ``world_model_contexts.pt``, the agent's own world model ``world_model.pt``);
-4. plays one random episode of every registered task (``contact_sheet.png``, ``step_rates.json``;
+4. plays KeyRoom zero-shot with THICK PlaNet on that contexts model (MCTS subgoals + CEM,
+   ``thick bench zero-shot``'s cheap planner) against uniform random actions, and draws one
+   episode's subgoal strip: frame | decoded subgoal | the action taken (``planning.png``);
+5. plays one random episode of every registered task (``contact_sheet.png``, ``step_rates.json``;
    skip with ``--no-tasks``).
 
 Ctrl-C during training keeps the agent (``model.zip``) and its replay, as ``thick train`` does.
@@ -64,6 +67,55 @@ def contexts_demo(out: str | Path = "runs/demo", env_id: str = CONTEXTS_ENV, ste
     return {"env": env_id, "updates": updates, "dataset_steps": len(data.replay), "episode": pick,
             "contexts_png": str(png), "world_model": str(wm_path),
             **{k: score[k] for k in ("table2_event", "table2_pct", "chance_pct", "change_rate")}}
+
+
+PLANNING_EPISODES, PLANNING_MAX_STEPS = 3, 60   # ~1 minute of the demo (≈ 0.3 s per planned action)
+
+
+def planning_demo(out: str | Path, world_model_path: str | Path, env_id: str = CONTEXTS_ENV,
+                  episodes: int = PLANNING_EPISODES, max_steps: int = PLANNING_MAX_STEPS, seed: int = 0,
+                  progress: bool = True) -> dict:
+    """THICK PlaNet with the contexts model's world model on ``episodes`` episodes of ``env_id``
+    (at most ``max_steps`` steps each) and a uniformly random policy on the same episodes;
+    ``planning.png`` is the first episode's subgoal strip. Returns both success rates and returns,
+    THICK PlaNet's no-op fraction and plans per episode. (PlaNet needs a flat world model, which the
+    demo does not train: ``thick bench zero-shot`` compares the two.)"""
+    import shutil
+
+    from thick_agents.algorithms.planet import ThickPlaNet
+    from thick_agents.benchmarks.zero_shot_bench import BENCH_PLANNER
+    from thick_agents.evaluate import evaluate_agent
+    from thick_agents.world_model import ThickWorldModel
+
+    out = Path(out)
+    wm = ThickWorldModel.load(world_model_path)
+    agent = ThickPlaNet(env_id, preset="cpu-small", seed=seed, **CONTEXTS_OVERRIDES)
+    agent.world_model.load_state_dict(wm.state_dict())
+    agent.set_planner(**BENCH_PLANNER)
+    first = 10_000 + seed
+    planned = evaluate_agent(agent, env_id, episodes, first, out / "planning", max_steps=max_steps, progress=progress)
+    rand = evaluate_agent(_RandomAgent(agent.action_space.n, seed), env_id, episodes, first, None, max_steps=max_steps)
+    png = out / "planning.png"
+    if planned["subgoal_pngs"]:
+        shutil.copyfile(planned["subgoal_pngs"][0], png)
+    keys = ("success_rate", "mean_return")
+    return {"env": env_id, "episodes": episodes, "max_steps": max_steps, "planner": BENCH_PLANNER,
+            "planning_png": str(png) if png.exists() else None,
+            "thick_planet": {**{k: planned[k] for k in keys}, "noop_fraction": planned["noop_fraction"],
+                             "high_level_plans_per_episode": planned["high_level_plans_per_episode"]},
+            "random": {k: rand[k] for k in keys}}
+
+
+class _RandomAgent:
+    """Uniformly random actions with SB3's ``predict`` (for ``evaluate_agent``)."""
+
+    def __init__(self, n_actions: int, seed: int = 0):
+        import numpy as np
+
+        self.n, self.rng, self.env_id = int(n_actions), np.random.default_rng(seed), None
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.rng.integers(self.n, size=len(obs)), None
 
 
 def play_random_episode(env_id: str, seed: int = 0, max_steps: int | None = None) -> dict:
@@ -123,7 +175,7 @@ def play_tasks(out: str | Path = "runs/demo", env_ids=None, seed: int = 0, frame
 def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int = 0, env_id: str = DEMO_ENV,
              eval_episodes: int = 50, tasks: bool = True, env_ids=None, max_steps: int | None = None,
              progress_bar: bool = True, contexts_steps: int = CONTEXTS_STEPS,
-             contexts_updates: int = CONTEXTS_UPDATES) -> dict:
+             contexts_updates: int = CONTEXTS_UPDATES, planning_episodes: int = PLANNING_EPISODES) -> dict:
     """The main job (see the module docstring). Returns the paths and the evaluation figures."""
     from rich.console import Console
     from rich.table import Table
@@ -149,12 +201,17 @@ def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int =
     console.print(f"[bold]Contexts[/bold]: a THICK world model on {CONTEXTS_ENV}'s scripted data "
                   f"({contexts_steps} env steps, {contexts_updates} updates)")
     contexts = contexts_demo(out, steps=contexts_steps, updates=contexts_updates, seed=seed, progress=progress_bar)
+    console.print(f"[bold]Planning[/bold]: THICK PlaNet on {CONTEXTS_ENV} with that world model, zero-shot "
+                  f"({planning_episodes} episodes of at most {PLANNING_MAX_STEPS} steps)")
+    planning = planning_demo(out, contexts["world_model"], episodes=planning_episodes, seed=seed,
+                             progress=progress_bar)
     result = {"env": env_id, "steps": run["steps"], "updates": run["updates"], "train_s": round(train_s, 1),
               "interrupted": run["interrupted"], "eval_episodes": eval_episodes,
               "thick_dreamer": {k: trained[k] for k in ("mean_return", "success_rate")},
               "random": {k: random[k] for k in ("mean_return", "success_rate")},
               "model": run["model"], "learning_curve": run["learning_curve"], "contexts_png": contexts["contexts_png"],
               "contexts": {k: v for k, v in contexts.items() if k != "contexts_png"},
+              "planning_png": planning["planning_png"], "planning": planning,
               "world_model": str(wm_path), "tensorboard": str(out)}
     if tasks:
         result["tasks"] = {k: v for k, v in play_tasks(out, env_ids, seed, max_steps=max_steps,
@@ -168,8 +225,15 @@ def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int =
     for name, r in (("THICK Dreamer (deterministic)", trained), ("uniform random", random)):
         table.add_row(name, f"{r['success_rate']:.2f}", f"{r['mean_return']:.2f}")
     console.print(table)
+    plan_table = Table(title=f"{CONTEXTS_ENV} zero-shot: {planning['episodes']} episodes of at most "
+                             f"{planning['max_steps']} steps")
+    for col in ("policy", "success rate", "mean return"):
+        plan_table.add_column(col)
+    for name, key in (("THICK PlaNet (contexts model)", "thick_planet"), ("uniform random", "random")):
+        plan_table.add_row(name, f"{planning[key]['success_rate']:.2f}", f"{planning[key]['mean_return']:.2f}")
+    console.print(plan_table)
     console.print(f"outputs in {out}/:\n  agent checkpoint  {run['model']}\n  learning curve    {run['learning_curve']}"
                   f"\n  contexts figure   {contexts['contexts_png']} (Table-2 score {contexts['table2_pct']:.0f} % of "
-                  f"key pickups, chance {contexts['chance_pct']:.0f} %)\n  world model       {wm_path}\n  summary           {out / 'demo.json'}"
+                  f"key pickups, chance {contexts['chance_pct']:.0f} %)\n  planning strip    {planning['planning_png']}\n  world model       {wm_path}\n  summary           {out / 'demo.json'}"
                   f"\n  TensorBoard       tensorboard --logdir {out}", soft_wrap=True)  # paths stay copyable
     return result

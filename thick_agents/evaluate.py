@@ -30,12 +30,27 @@ def decode_subgoal(wm, c: torch.Tensor, z: torch.Tensor) -> np.ndarray:
     return decode_coarse(wm, c.reshape(1, -1), z.reshape(1, *z.shape[-2:]))[0]
 
 
-def subgoal_strip(frames: list[np.ndarray], subgoals: list[np.ndarray], steps: list[int], actions: list[int]) -> np.ndarray:
-    """One labelled row per high-level plan: the frame when planning, then its decoded subgoal."""
+def subgoal_strip(frames: list[np.ndarray], subgoals: list[np.ndarray], steps: list[int], actions: list,
+                  taken: list[str] | None = None) -> np.ndarray:
+    """One labelled row per high-level plan: the frame when planning, then its decoded subgoal;
+    the label names the step, the high-level action Â (``actions``) and, with ``taken``, the
+    low-level action executed at that step."""
     from thick_agents.viz import contact_sheet
 
-    return contact_sheet([(f"t={t}: frame | subgoal (A={a})", [f, g])
-                          for f, g, t, a in zip(frames, subgoals, steps, actions)], tile=96)
+    taken = taken or [None] * len(frames)
+    return contact_sheet([(f"t={t}: frame | subgoal (A={a})" + (f", took {k}" if k else ""), [f, g])
+                          for f, g, t, a, k in zip(frames, subgoals, steps, actions, taken)], tile=96)
+
+
+def action_name(env, action) -> str:
+    """A readable name of an env action: the task's own name (MiniHack's ``ACTIONS``), else the index
+    or the rounded vector."""
+    names = getattr(env.unwrapped, "ACTIONS", None)
+    a = np.asarray(action)
+    if a.ndim == 0 or a.size == 1:
+        i = int(a.reshape(-1)[0])
+        return names[i] if names is not None and 0 <= i < len(names) else str(i)
+    return "[" + ", ".join(f"{x:.1f}" for x in a.reshape(-1)) + "]"
 
 
 def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: int = 0, out: str | Path | None = None,
@@ -81,7 +96,7 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
         for ep in tqdm(range(episodes), desc=f"eval {env_id}", disable=not progress):
             obs, info = env.reset(seed=seed + ep)
             state, start, ret, t, success = None, np.ones(1, bool), 0.0, 0, False
-            frames_at, goals, goal_steps, goal_actions = [], [], [], []
+            frames_at, goals, goal_steps, goal_actions, taken = [], [], [], [], []
             while True:
                 n_before = len(policy.subgoal_log) if planner_thick else 0
                 tic = time.perf_counter()
@@ -94,6 +109,7 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
                         goals.append(decode_subgoal(agent.world_model, event["c"], event["subgoal_z"]))
                         goal_steps.append(t)
                         goal_actions.append(int(event["action"]))
+                        taken.append(action_name(env, action[0]))
                 obs, reward, terminated, truncated, info = env.step(action[0])
                 start = np.zeros(1, bool)
                 ret, t = ret + float(reward), t + 1
@@ -108,7 +124,7 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
             lengths.append(t)
             replans.append(len(goals))
             if planner_thick and goals and (out or writer):
-                strip = subgoal_strip(frames_at, goals, goal_steps, goal_actions)
+                strip = subgoal_strip(frames_at, goals, goal_steps, goal_actions, taken)
                 if out:
                     from thick_agents.viz import save_png
 

@@ -1,4 +1,5 @@
-"""``thick demo``: the main job (THICK Dreamer on the corridor, the contexts figure, the task sheet)."""
+"""``thick demo``: the main job (THICK Dreamer on the corridor, the contexts figure, THICK PlaNet
+zero-shot on KeyRoom, the task sheet)."""
 from __future__ import annotations
 
 from thick_agents.commands.common import add_seed, count_arg
@@ -16,6 +17,8 @@ def register(sub) -> None:
                       help="KeyRoom scripted env steps for the contexts figure (default 3000)")
     demo.add_argument("--contexts-updates", type=count_arg, default=None,
                       help="world-model updates for the contexts figure (default 1000)")
+    demo.add_argument("--planning-episodes", type=count_arg, default=None,
+                      help="zero-shot KeyRoom episodes of THICK PlaNet on the contexts model (default 3)")
     demo.add_argument("--no-tasks", action="store_true", help="skip the random-episode contact sheet of every task")
     demo.add_argument("--env", action="append", dest="env_ids", metavar="ID",
                       help="contact sheet: only this task (repeatable)")
@@ -25,10 +28,11 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from thick_agents.demo import CONTEXTS_STEPS, CONTEXTS_UPDATES, DEMO_ENV, DEMO_STEPS, run_demo
+    from thick_agents.demo import CONTEXTS_STEPS, CONTEXTS_UPDATES, DEMO_ENV, DEMO_STEPS, PLANNING_EPISODES, run_demo
 
     r = run_demo(out=args.out, steps=args.steps or DEMO_STEPS, seed=args.seed, env_id=args.train_env or DEMO_ENV,
                  eval_episodes=args.eval_episodes, tasks=not args.no_tasks, env_ids=args.env_ids,
                  max_steps=args.max_steps, contexts_steps=args.contexts_steps or CONTEXTS_STEPS,
-                 contexts_updates=args.contexts_updates or CONTEXTS_UPDATES)
+                 contexts_updates=args.contexts_updates or CONTEXTS_UPDATES,
+                 planning_episodes=args.planning_episodes or PLANNING_EPISODES)
     return 130 if r["interrupted"] else 0
