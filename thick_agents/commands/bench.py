@@ -95,6 +95,17 @@ def register(sub) -> None:
     bdg = bench_sub.add_parser("director-goal", help="Director's worker reaching a shown goal vs a random walk")
     bdg.add_argument("--updates", type=count_arg, default=300, help="Director updates on random data (default 300)")
     add_run_options(bdg)
+    bpd = bench_sub.add_parser("plan-diagnosis", help="why a trained PlaNet / THICK PlaNet acts as it does on a "
+                                                      "MiniHack task: reward head per true reward, traced episodes")
+    bpd.add_argument("--model", required=True, metavar="ZIP", help="a trained planner (model.zip)")
+    bpd.add_argument("--dataset", default=None, metavar="DIR", help="the dataset it learnt from (reward-head check)")
+    bpd.add_argument("--env", default=None, metavar="ID", help="task (default: the agent's own)")
+    bpd.add_argument("--episodes", type=count_arg, default=2, help="traced episodes (default 2)")
+    bpd.add_argument("--planner", action="append", dest="planner", metavar="KEY=VALUE",
+                     help="planner setting, e.g. cem_candidates=200 (default: the zero-shot bench's cheap planner)")
+    add_device(bpd)
+    bpd.add_argument("--json", action="store_true", help="print one JSON object (the traces included)")
+    bpd.set_defaults(run=bench_plan_diagnosis)
     benv.set_defaults(run=bench_env)
     bwm.set_defaults(run=bench_world_model)
     bup.set_defaults(run=bench_update)
@@ -207,6 +218,26 @@ def bench_coverage(args) -> int:
     return emit(args, result, "rows", lambda r: f"{r['task']:24s} {r['explorer']:13s} "
                                                  + "  ".join(f"{k} {v}" for k, v in r.items()
                                                              if k not in ("task", "explorer")))
+
+
+def bench_plan_diagnosis(args) -> int:
+    from thick_agents.benchmarks.planning_diagnosis import run
+    from thick_agents.benchmarks.zero_shot_bench import BENCH_PLANNER
+
+    result = run(args.model, args.dataset, args.env, args.episodes, device=args.device,
+                 planner={**BENCH_PLANNER, **parse_overrides(args.planner)})
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    for name, group in result.get("reward_head", {}).items():
+        print(f"reward head, true {name:8s}: n={group['count']:5d}  predicted {group['pred_mean']} ± {group['pred_std']}")
+    for ep in result["episodes"]:
+        print(f"episode seed {ep['seed']}: success {ep['success']}, {ep['steps']} steps, return {ep['episode_return']}, "
+              f"no-op fraction {ep['noop_fraction']}, plans {ep['plans']}, actions {ep['action_counts']}")
+        st = ep["start"]
+        print(f"  start: scripted solution imagined {st['scripted_solution']['imagined_return']} "
+              f"vs CEM's best {st['cem_best']['imagined_return']} ({' '.join(st['cem_best']['actions'])})")
+    return 0
 
 
 def bench_director_goal(args) -> int:
