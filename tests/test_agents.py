@@ -89,7 +89,8 @@ def test_save_load_gives_identical_deterministic_actions(trained, tmp_path):
         b, state_b = loaded.predict(obs, state_b, deterministic=True)
         np.testing.assert_array_equal(a, b)
         np.testing.assert_allclose(state_a[0], state_b[0], atol=1e-6)
-    # the loaded agent keeps training (optimiser states restored)
+    # the loaded agent keeps training (that it trains on exactly as the uninterrupted agent,
+    # optimiser states included, is test_resume_equivalence.py's)
     loaded.learn(20, reset_num_timesteps=False)
     assert loaded.num_timesteps == agent.num_timesteps + 20
 

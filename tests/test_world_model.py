@@ -291,12 +291,20 @@ def test_save_load_round_trip_and_corrupt_files(tmp_path):
     for k in p1:
         assert torch.equal(p1[k], p2[k]), k
     assert torch.equal(img1, img2) and torch.equal(q1["coarse_logits"], q2["coarse_logits"])
-    # training continues identically (optimiser state restored)
-    torch.manual_seed(1)
-    m1 = wm.train_step(batch)
-    torch.manual_seed(1)
-    m2 = wm2.train_step(batch)
+    # training continues identically (optimiser state restored): the loss is computed before the
+    # optimiser steps, so compare what the steps leave, weights and Adam's moments, after two of them
+    for _ in range(2):
+        torch.manual_seed(1)
+        m1 = wm.train_step(batch)
+        torch.manual_seed(1)
+        m2 = wm2.train_step(batch)
     assert m1["wm/loss"] == pytest.approx(m2["wm/loss"], rel=1e-6)
+    for (k, a), b in zip(wm.state_dict().items(), wm2.state_dict().values()):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=0, msg=k)
+    for opt, opt2 in ((wm.opt_low, wm2.opt_low), (wm.opt_high, wm2.opt_high)):
+        for i, per_param in opt.state_dict()["state"].items():
+            for key, value in per_param.items():
+                torch.testing.assert_close(value, opt2.state_dict()["state"][i][key], atol=1e-6, rtol=0)
 
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"\x00not a checkpoint" * 50)
