@@ -1,4 +1,6 @@
 """The public contract of every registered ``thick/`` task (DESIGN.md, "Environments")."""
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -59,14 +61,46 @@ def test_spaces_and_episode_length(env_id):
         env.close()
 
 
+# Warnings of the checkers that are known and accepted, as (message regex, category, reason).
+# None at present: every registered task passes both checkers without a single warning.
+KNOWN_CHECKER_WARNINGS: list[tuple[str, type[Warning], str]] = []
+
+
+def strict_check(env) -> None:
+    """Gymnasium's and SB3's checkers with every warning an error, except KNOWN_CHECKER_WARNINGS."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for message, category, _reason in KNOWN_CHECKER_WARNINGS:
+            warnings.filterwarnings("ignore", message=message, category=category)
+        gym_check_env(env, skip_render_check=True)
+        sb3_check_env(env, warn=True)
+
+
 @pytest.mark.parametrize("env_id", ALL_IDS)
 def test_gymnasium_and_sb3_checkers_pass(env_id):
     env = gym.make(env_id)
     try:
-        gym_check_env(env.unwrapped, skip_render_check=True)
-        sb3_check_env(env.unwrapped, warn=True)
+        strict_check(env.unwrapped)
     finally:
         env.close()
+
+
+def test_the_strict_checkers_fail_on_what_they_only_warn_about():
+    """SB3's checker only warns on a float image observation; strict_check turns that into a failure."""
+
+    class FloatImages(gym.Env):
+        observation_space = spaces.Box(0, 255, (32, 32, 3), np.float32)
+        action_space = spaces.Discrete(2)
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return np.zeros((32, 32, 3), np.float32), {}
+
+        def step(self, action):
+            return np.zeros((32, 32, 3), np.float32), 0.0, False, False, {}
+
+    with pytest.raises(UserWarning, match="image"):
+        strict_check(FloatImages())
 
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
