@@ -52,11 +52,30 @@ def test_learn_honours_callbacks_and_trains(trained):
     assert (agent.world_model.high_level is not None) == isinstance(agent, ThickDreamer)
 
 
+def _hand_rolled_returns(model, n_episodes: int, seed: int) -> list[float]:
+    """evaluate_policy's loop written out: deterministic actions, the latent carried, reset per episode."""
+    env = TwoGoalCorridor()
+    env.reset(seed=seed)                          # seeds the goals of the episodes that follow
+    returns = []
+    for _ in range(n_episodes):
+        obs, _ = env.reset()
+        state, start, total, done = None, np.array([True]), 0.0, False
+        while not done:
+            action, state = model.predict(obs[None], state=state, episode_start=start, deterministic=True)
+            obs, reward, terminated, truncated, _ = env.step(int(action[0]))
+            total, start, done = total + reward, np.array([False]), terminated or truncated
+        returns.append(total)
+    return returns
+
+
 def test_evaluate_policy_with_agent_and_policy(trained):
     agent, _ = trained
+    want = _hand_rolled_returns(agent, 6, seed=5)
     for model in (agent, agent.policy):
-        mean, std = evaluate_policy(model, Monitor(TwoGoalCorridor()), n_eval_episodes=3)
-        assert 0.0 <= mean <= 1.0
+        env = Monitor(TwoGoalCorridor())
+        env.reset(seed=5)
+        returns, _ = evaluate_policy(model, env, n_eval_episodes=6, return_episode_rewards=True)
+        assert returns == pytest.approx(want), type(model).__name__
 
 
 def test_predict_carries_the_latent_state_batched_over_envs(trained):
@@ -140,11 +159,12 @@ def test_registered_task_with_two_envs():
     assert actions.shape == (2,) and state[0].shape[0] == 2
 
 
-def test_continuous_actions_on_a_box_task():
+def test_a_box_policy_maps_actions_into_the_box_and_back():
+    """The policy's action mapping on a Box space; every agent learning on a Box task is
+    test_continuous_agents.py's."""
     import gymnasium as gym
 
     agent = DreamerV2(gym.make("thick/PinPadThree-v0", image_size=32), preset="cpu-small", seed=0, **TINY)
-    assert agent.policy.discrete
     # map a continuous task: the actor outputs lie in the Box and are stored as such
     from gymnasium import spaces
 

@@ -48,13 +48,27 @@ def test_demo_trains_evaluates_and_writes_its_outputs(tmp_path, capsys):
     out = capsys.readouterr().out
     summary = json.loads((tmp_path / "demo.json").read_text())
     assert summary["steps"] == 260 and summary["updates"] == 30 and summary["eval_episodes"] == 4
-    assert 0 <= summary["thick_dreamer"]["success_rate"] <= 1 and 0 <= summary["random"]["success_rate"] <= 1
+    # the figures are what evaluating the saved agent and the random baseline gives (thick eval's loop)
+    from thick_agents import ThickDreamer
+    from thick_agents.compare import evaluate_model
+
+    agent = ThickDreamer.load(summary["model"], device="cpu")
+    for name, model, size in (("thick_dreamer", agent, agent.cfg.data.image_size), ("random", None, None)):
+        want = evaluate_model(model, summary["env"], 4, size, seed=0)
+        assert summary[name] == {k: want[k] for k in ("mean_return", "success_rate")}, name
     for key in ("model", "learning_curve", "contexts_png", "world_model"):
         assert Path(summary[key]).is_file(), key
         assert Path(summary[key]).name in out                 # the demo says where its outputs are
     ctx = summary["contexts"]                                 # the contexts figure's model, on KeyRoom
     assert ctx["env"] == "thick/KeyRoom-Fixed-S5-v0" and ctx["updates"] == 3 and ctx["table2_event"] == "pickup"
-    assert Path(ctx["world_model"]).is_file() and 0 <= ctx["table2_pct"] <= 100 and 0 <= ctx["chance_pct"] <= 100
+    # the Table-2 score is the saved contexts model's, rescored on the same scripted data
+    from thick_agents.benchmarks.contexts_bench import collect_scripted, score_model
+    from thick_agents.world_model import ThickWorldModel
+
+    wm = ThickWorldModel.load(ctx["world_model"])
+    data = collect_scripted(ctx["env"], 200, noise=0.2, seed=0, image_size=wm.cfg.data.image_size)
+    rescored = score_model(wm, data, ctx["env"])[1]
+    assert (ctx["table2_pct"], ctx["chance_pct"]) == (rescored["table2_pct"], rescored["chance_pct"])
     figure = cv2.imread(summary["contexts_png"])
     assert figure is not None and figure.shape[1] >= 5 * 48   # one 48 px column per step of the episode
     curve = cv2.imread(summary["learning_curve"])

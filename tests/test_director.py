@@ -129,8 +129,12 @@ def test_learn_save_load_and_evaluate_policy(tmp_path):
     a1, s1 = agent.predict(obs, state=state, episode_start=np.array([False]), deterministic=True)
     a2, s2 = loaded.predict(obs, state=state, episode_start=np.array([False]), deterministic=True)
     assert a1 == a2 and np.allclose(s1.h, s2.h)
-    mean, std = evaluate_policy(loaded, Monitor(env), n_eval_episodes=3)
-    assert 0.0 <= mean <= 1.0 and std >= 0.0
+    returns = {}
+    for name, model in (("agent", agent), ("loaded", loaded)):
+        monitored = Monitor(gym.make("thick/Corridor-v0", image_size=32))
+        monitored.reset(seed=4)                  # the same goals for both
+        returns[name], _ = evaluate_policy(model, monitored, n_eval_episodes=6, return_episode_rewards=True)
+    assert returns["loaded"] == returns["agent"] and len(returns["agent"]) == 6   # the loaded agent acts as the saved one
     agent.save_replay_buffer(tmp_path / "replay")
     fresh = tiny_director(gym.make("thick/Corridor-v0", image_size=32))
     fresh.load_replay_buffer(tmp_path / "replay", attach=False)
@@ -165,7 +169,8 @@ def test_thick_bench_director_goal_reports_every_pair_against_the_exact_random_w
     pairs = [(s, g) for s in range(7) for g in range(7) if abs(s - g) >= 3]
     assert (result["pairs"], result["budget"], result["updates"]) == (len(pairs), 8, 1) == (20, 8, 1)
     assert result["random_success"] == pytest.approx(np.mean([random_walk_success(s, g) for s, g in pairs]))
-    assert 0.0 <= result["worker_success"] <= 1.0 and len(result["failed_pairs"]) == round(20 * (1 - result["worker_success"]))
+    assert result["worker_success"] == pytest.approx(1 - len(result["failed_pairs"]) / 20)
+    assert all(tuple(p) in pairs for p in result["failed_pairs"])
 
 
 class ContinuousShownGoalCorridor(ShownGoalCorridor):

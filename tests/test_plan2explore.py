@@ -353,4 +353,20 @@ def test_thick_bench_coverage_runs_both_explorers_for_the_same_steps(capsys):
     assert [r["explorer"] for r in result["rows"]] == ["sticky-random", "uniform-random", "plan2explore"]
     assert {r["task"] for r in result["rows"]} == {"thick/PinPadThree-v0"}
     for row in result["rows"]:
-        assert row["steps"] == 40 and 0 <= row["pad_presses"] <= 40 and "puck_moved_steps" not in row
+        assert row["steps"] == 40 and "puck_moved_steps" not in row
+    # the random explorers' presses, counted here from the same explorer and seed: each step on which
+    # the env's pad sequence grows by one (it restarts empty with each episode)
+    from thick_agents.data.datasets import StickyRandomPolicy
+
+    for row, repeat in zip(result["rows"][:2], (0.8, 0.0)):
+        env = gym.make("thick/PinPadThree-v0", image_size=32)
+        policy, presses, before = StickyRandomPolicy(repeat, 1), 0, 0
+        env.action_space.seed(1)
+        obs, _ = env.reset(seed=1)
+        for _ in range(40):
+            obs, _, terminated, truncated, info = env.step(policy(obs, env))
+            presses += len(info["sequence"]) == before + 1
+            before = 0 if terminated or truncated else len(info["sequence"])
+            if terminated or truncated:
+                obs, _ = env.reset()
+        assert row["pad_presses"] == presses, (row, presses)

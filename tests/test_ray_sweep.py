@@ -11,6 +11,7 @@ trials are not rerun; the sweep file is validated with clear errors.
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -89,7 +90,9 @@ def test_a_killed_trial_resumes_from_its_checkpoint_and_finished_ones_are_not_re
     assert thick["metrics"]["step"] == 150
     steps = [r["step"] for r in _reports(Path(thick["path"]))]   # what the driver recorded (it may miss the
     assert steps[-1] == 150 and steps == sorted(set(steps))      # report the worker sent just before it died)
-    assert 0.0 <= thick["metrics"]["wm/change_rate"] <= 1.0                  # THICK reports its change rate
+    # THICK reports its change rate (a mean over its updates); random, which has no context, reports NaN
+    assert 0.0 <= thick["metrics"]["wm/change_rate"] <= 1.0                  # a fraction (NaN fails this)
+    assert math.isnan(by_algo["random"]["metrics"]["wm/change_rate"])
     assert {"eval/mean_return", "eval/success_rate", "time/wall_s"} <= set(thick["metrics"])
     assert len(_reports(Path(by_algo["random"]["path"]))) == 1               # ran once, not again after the kill
     # the same call again restores the finished experiment: nothing reruns, the same rows come back
