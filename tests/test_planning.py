@@ -290,7 +290,7 @@ def test_mcts_noise_seed_and_tensor_states():
 
 def test_mcts_drives_the_thick_world_model():
     """Smoke test of the adapter: MCTS over a (tiny, untrained) THICK world model's Alg. 1."""
-    wm_mod = pytest.importorskip("thick_agents.world_model")
+    import thick_agents.world_model as wm_mod   # the toolkit's own module: an import error fails, not skips
     from thick_agents.config import load_preset
     torch.manual_seed(0)
     cfg = load_preset("cpu-small", context_dim=4, deter_dim=32, stoch_categoricals=4, stoch_classes=4, hidden_dim=32,
