@@ -6,16 +6,25 @@ The driver imports the toolkit once and never runs a torch op itself, then forks
 per run (fork is safe before any torch thread pool exists, and it saves the ~4 s start-up
 of a fresh interpreter per run). Each trial:
 
-1. a child starts a run; the driver kills it with SIGKILL, either at a random instant
-   (``random``), or the moment a write is in flight: a ``.*.tmp-*`` file is seen
-   (``in-save``), or sends SIGINT twice, 0.1 s apart, the second landing in the final
+1. a child starts a run; once ``run.json`` records its first checkpoint (before it, a kill
+   only makes the resume start again from step 0), the driver kills it with SIGKILL, either
+   at a random instant (``random``), or the moment a write is in flight: a ``.*.tmp-*`` file
+   is seen (``in-save``), or sends SIGINT twice, 0.1 s apart, the second landing in the final
    save (``double-sigint``);
 2. the driver reads, from disk, the checkpoint that ``run.json`` names and the replay that
    belongs to it (transitions, and a hash of each episode file);
 3. a second child resumes the run to the end; the driver checks that it exited 0, that
    the run holds exactly the requested steps, that the replay holds exactly one transition
    per env step, and that every episode recorded up to the checkpoint is still there,
-   unchanged (the unfinished ones as the first steps of a finished episode).
+   unchanged (the unfinished ones as the first steps of a finished episode);
+4. the models: a child reads the checkpoint's zip before the resume and the final model after
+   it; in both, every optimiser's Adam step count must equal the zip's update count (each
+   optimiser steps once per update), the checkpoint's that run.json records and, at the end,
+   the EXPECTED_UPDATES of an uninterrupted run. A resume that lost Adam's state (or the
+   update count) ends with fewer Adam steps than updates.
+
+A trial that ends before any checkpoint (killed before run.json, or before the first
+checkpoint) proves nothing about resuming: its ``ok`` is None, not True (False if it fails).
 """
 from __future__ import annotations
 
@@ -37,6 +46,9 @@ TINY = dict(batch_size=4, seq_len=8, prefill=12, train_every=6, cnn_depth=4, det
             critic_units=16, critic_layers=1, lh_critic_units=16, lh_critic_layers=1, imag_horizon=3,
             image_size=32)
 STEPS, CHECKPOINT_EVERY, ENV = 40, 6, "thick/Corridor-v0"
+# updates of an uninterrupted run: every train_every env steps from step prefill on (12 .. 17 is
+# the first 6); a resumed one makes as many (its checkpoints fall every train_every steps)
+EXPECTED_UPDATES = (STEPS - TINY["prefill"] + 1) // TINY["train_every"]
 
 
 def _train(logdir: Path, resume: bool) -> None:
@@ -75,6 +87,45 @@ def _temporaries(logdir: Path) -> list[Path]:
     return found
 
 
+def _model_summary(zip_path: Path, out: Path) -> None:
+    """(In a child: torch runs only there.) An agent zip's update count and, per optimiser, the
+    set of Adam step counts of its parameters."""
+    import io
+    import zipfile
+
+    import torch
+
+    with zipfile.ZipFile(zip_path) as archive:
+        data = json.loads(archive.read("data"))
+        steps = {}
+        for name in archive.namelist():
+            if name.endswith(".pth"):
+                state = torch.load(io.BytesIO(archive.read(name)), weights_only=True)
+                if isinstance(state, dict) and "param_groups" in state:
+                    steps[name[:-4]] = sorted({int(s["step"]) for s in state["state"].values()})
+    out.write_text(json.dumps({"updates": data["_n_updates"], "steps": steps}))
+
+
+def _read_model(zip_path: Path, out: Path) -> dict:
+    pid = os.fork()
+    if pid == 0:
+        code = 1
+        try:
+            _model_summary(zip_path, out)
+            code = 0
+        finally:
+            os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    return json.loads(out.read_text()) if status == 0 and out.exists() else {"error": status}
+
+
+def _adam_steps_match(model: dict, updates: int) -> bool:
+    """Every optimiser of the zip took exactly ``updates`` steps (no state at all before the first)."""
+    want = [updates] if updates else []
+    return model.get("updates") == updates and len(model.get("steps", {})) >= 5 and \
+        all(v == want for v in model["steps"].values())
+
+
 def _replay_at_checkpoint(logdir: Path) -> dict:
     """What run.json's checkpoint says the replay held: transitions and episode hashes."""
     manifest = json.loads((logdir / "run.json").read_text())
@@ -96,18 +147,38 @@ def _replay_at_checkpoint(logdir: Path) -> dict:
     return {"step": ck["step"], "transitions": transitions, "episodes": episodes, "ongoing": ongoing}
 
 
+def _has_checkpoint(logdir: Path) -> bool:
+    try:
+        return bool(json.loads((logdir / "run.json").read_text()).get("checkpoint"))
+    except (OSError, ValueError):
+        return False
+
+
+def _wait_for_checkpoint(pid: int, logdir: Path, timeout: float = 60.0) -> None:
+    """Until run.json records a checkpoint (or the child ends, or ``timeout``): a kill before it
+    tests nothing about resuming (see the module docstring)."""
+    deadline = time.perf_counter() + timeout
+    while not _has_checkpoint(logdir) and time.perf_counter() < deadline:
+        if os.waitpid(pid, os.WNOHANG) != (0, 0):
+            raise ChildProcessError(f"the run in {logdir} ended before its first checkpoint")
+        time.sleep(0.002)
+
+
 def _kill(pid: int, mode: str, logdir: Path, rng: random.Random) -> dict:
     start = time.perf_counter()
     hit_write = False
+    try:
+        _wait_for_checkpoint(pid, logdir)
+    except ChildProcessError:
+        return {"mode": mode, "hit_write": False, "finished_first": True}
     if mode == "random":
-        time.sleep(rng.uniform(0.8, 2.6))
+        time.sleep(rng.uniform(0.0, 1.5))
         hit_write = bool(_temporaries(logdir))
         os.kill(pid, signal.SIGKILL)
     elif mode == "in-save":
         skip, seen, deadline = rng.randint(0, 3), 0, time.perf_counter() + 30
         while time.perf_counter() < deadline:
-            mid_run = (logdir / "checkpoints").is_dir() and any((logdir / "checkpoints").iterdir())
-            if mid_run and _temporaries(logdir):  # a write after the first checkpoint
+            if _temporaries(logdir):  # a write after the first checkpoint
                 seen += 1
                 if seen > skip:
                     hit_write = True
@@ -119,7 +190,7 @@ def _kill(pid: int, mode: str, logdir: Path, rng: random.Random) -> dict:
             time.sleep(0.0005)
         os.kill(pid, signal.SIGKILL)
     else:  # double-sigint
-        time.sleep(rng.uniform(1.2, 2.4))
+        time.sleep(rng.uniform(0.2, 1.2))
         os.kill(pid, signal.SIGINT)
         time.sleep(0.1)
         hit_write = bool(_temporaries(logdir))
@@ -135,9 +206,14 @@ def trial(k: int, out: Path, mode: str, seed: int) -> dict:
     rng = random.Random(seed * 1000 + k)
     result = _kill(_fork(logdir, resume=False), mode, logdir, rng)
     if not (logdir / "run.json").exists():  # killed before the run had started writing
-        result.update(ok=True, note="killed before run.json")
+        result.update(ok=None, note="killed before run.json")
         return result
     before = _replay_at_checkpoint(logdir)
+    ck = json.loads((logdir / "run.json").read_text())["checkpoint"]
+    ck_model_ok = None
+    if ck:
+        ck_model = _read_model(logdir / ck["model"], out / f"trial{k:02d}-checkpoint-model.json")
+        ck_model_ok = _adam_steps_match(ck_model, ck["updates"])
     _, status = os.waitpid(_fork(logdir, resume=True), 0)
     after = json.loads((logdir / "run.json").read_text())["checkpoint"] or {}
     replay = logdir / "replay"
@@ -155,11 +231,19 @@ def trial(k: int, out: Path, mode: str, seed: int) -> dict:
             rewards.append(data["reward"].copy())
     ongoing_kept = all(any(len(r) == len(o) and np.array_equal(r, o) for r in rewards) for o in before["ongoing"]
                        if len(o) > 1)
+    final_model = _read_model(logdir / "model.zip", out / f"trial{k:02d}-final-model.json") if status == 0 else {}
     result.update(checkpoint_step=before["step"], transitions_at_checkpoint=before["transitions"],
                   resume_status=status, final_step=after.get("step"), final_transitions=transitions,
-                  episodes_kept=kept, ongoing_kept=ongoing_kept, stale_temporaries=len(_temporaries(logdir)))
-    result["ok"] = bool(status == 0 and after.get("step") == STEPS and transitions == STEPS and kept and ongoing_kept
-                        and before["transitions"] == before["step"])
+                  episodes_kept=kept, ongoing_kept=ongoing_kept, stale_temporaries=len(_temporaries(logdir)),
+                  checkpoint_model_ok=ck_model_ok, final_updates=final_model.get("updates"),
+                  final_adam_steps=final_model.get("steps"))
+    ok = bool(status == 0 and after.get("step") == STEPS and transitions == STEPS and kept and ongoing_kept
+              and before["transitions"] == before["step"] and ck_model_ok is not False
+              and _adam_steps_match(final_model, EXPECTED_UPDATES))
+    # without a checkpoint the run only started again from step 0: not a pass of resuming
+    result["ok"] = ok if (not ok or ck) else None
+    if ck is None:
+        result["note"] = "no checkpoint before the kill"
     return result
 
 
@@ -178,7 +262,8 @@ def main() -> None:
     modes = ["random", "in-save", "in-save", "random", "double-sigint"]
     out = Path(args.out)
     results = [trial(k, out, modes[k % len(modes)], args.seed) for k in range(args.trials)]
-    print(json.dumps({"trials": results, "ok": all(r["ok"] for r in results),
+    print(json.dumps({"trials": results, "ok": all(r["ok"] is not False for r in results),
+                      "passed": sum(r["ok"] is True for r in results),
                       "hit_write": sum(r["hit_write"] for r in results)}))
 
 

@@ -1,5 +1,5 @@
 """kill -9 at random instants and in the middle of saves, then --resume: the run ends at exactly
-the requested steps with nothing lost.
+the requested steps with nothing lost, and its model kept its optimiser state.
 
 The driver (tests/crash_driver.py) forks real ``thick train`` runs and kills them with
 SIGKILL (or a double Ctrl-C); see its docstring for what each trial checks."""
@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 TRIALS = 20
+MIN_PASSED = 16  # of 20: the driver kills only after the first checkpoint, so nearly every trial counts
 
 
 def test_runs_killed_anywhere_resume_with_nothing_lost_and_the_exact_step_count(tmp_path):
@@ -23,8 +24,14 @@ def test_runs_killed_anywhere_resume_with_nothing_lost_and_the_exact_step_count(
     report = json.loads(proc.stdout.strip().splitlines()[-1])
     trials = report["trials"]
     assert len(trials) == TRIALS
-    failed = [t for t in trials if not t["ok"]]
+    failed = [t for t in trials if t["ok"] is False]
     assert not failed, json.dumps(failed, indent=1)
+    # a pass resumed from a checkpoint and checked the models: trials killed before the first
+    # checkpoint (ok None) do not count
+    assert sum(t["ok"] is True for t in trials) >= MIN_PASSED, json.dumps(trials, indent=1)
+    # and enough of them resumed after an update (from step 18 on), where a lost Adam state shows
+    # as fewer Adam steps than updates in the final model
+    assert sum(t["ok"] is True and t["checkpoint_step"] >= 18 for t in trials) >= 4
     # the kills really landed in writes, and between checkpoints in mid-run (the in-save kills
     # wait for a write, so these hold however slow the machine is)
     assert sum(t["hit_write"] for t in trials) >= 4
