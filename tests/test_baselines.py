@@ -3,15 +3,16 @@
 - Director's manager: on abstract trajectories whose reward follows one skill class, its policy
   moves to that class; with a reward that ignores the skill (the control) it does not.
 - Director's worker: shown a goal, it reaches the goal's cell more often than the exact random walk
-  does, on a budget that fits the default run (``director_goal_bench.run`` at fewer updates than
-  the slow test's 300).
-- Plan2Explore: against the same agent with ``expl_intr_scale=0`` and against a policy that always
-  takes one direction, on a chain that a fixed direction covers only half of.
+  and than a fixed direction do, on a budget that fits the default run (``director_goal_bench.run``
+  at 200 updates; the slow test in test_director runs 300).
+- Plan2Explore: against the same agent with ``expl_intr_scale=0``, uniform random and a policy that
+  always takes one direction (slow; see its docstring for what the fixed direction shows).
 
 Each margin is stated with the values it was measured at (seeds as in the test, CPU, one thread).
 """
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -57,6 +58,29 @@ def test_director_manager_learns_the_skill_its_reward_follows(seed):
     assert after >= before + 0.3, (before, after)
     before_c, after_c = _manager_preference(follow=False, seed=seed)
     assert abs(after_c - before_c) < 0.05, (before_c, after_c)
+
+
+# -------------------------------------------------------------------------- Director's worker
+def _fixed_direction_success(pairs) -> float:
+    """The better of always-left and always-right over the (start, target) pairs: a fixed direction
+    reaches exactly the targets on its side (every pair is within the budget of 8 steps)."""
+    return max(np.mean([g < s for s, g in pairs]), np.mean([g > s for s, g in pairs]))
+
+
+def test_director_worker_reaches_shown_goals_on_the_default_runs_budget():
+    """200 updates (~35 s on one core; the slow test in test_director runs 300). Measured worker
+    success over the 20 pairs: 0.8 (seed 0, the seed here), 1.0 (seed 1); the exact random walk
+    0.223, a fixed direction 0.5. At 20-150 updates the worker scores 0.3-0.5, no better than a
+    fixed direction: the budget is the smallest measured one that clears it. Asked: 0.2 over the
+    fixed direction and 0.4 over the random walk."""
+    from thick_agents.benchmarks.director_goal_bench import LENGTH, MIN_DISTANCE, run
+
+    pairs = [(s, g) for s in range(LENGTH) for g in range(LENGTH) if abs(s - g) >= MIN_DISTANCE]
+    fixed = _fixed_direction_success(pairs)
+    assert fixed == 0.5
+    result = run(updates=200, seed=0)
+    assert result["worker_success"] >= fixed + 0.2, result
+    assert result["worker_success"] >= result["random_success"] + 0.4, result
 
 
 # ------------------------------------------------------------------------------ Plan2Explore
