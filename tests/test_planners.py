@@ -89,7 +89,9 @@ def thick_planet(switch_world_model):
 
 
 def _own_episode(agent, steps: int):
-    """The agent's own actions from cell 1: ``[(pos, flip, replanned)]`` per step."""
+    """The agent's own actions from cell 1: ``[(pos, flip, replanned)]`` per step (CEM's sampling
+    seeded, so both rules see the same draws)."""
+    torch.manual_seed(0)
     policy = agent.policy
     policy.record_subgoals = True                             # set_planner rebuilds the planner and its log
     policy.subgoal_log.clear()
@@ -108,15 +110,17 @@ def _own_episode(agent, steps: int):
 def test_thick_planet_passes_its_subgoal_by_taking_the_predicted_action(thick_planet):
     """With ``subgoal_completion: gate`` the agent walks to the switch and presses it itself
     within 6 steps (a flip), then plans a new subgoal at the very next step; under the paper's
-    rule (Eq. 23 alone) the same agent, from the same start, never presses in those steps."""
+    rule (Eq. 23 alone) the same agent, from the same start, never presses in those steps. The
+    no-op memory is off in both: with it a move into the wall is ruled out at the switch, and
+    pressing becomes one of the two actions left, whichever rule passes the subgoal."""
     agent = thick_planet
     try:
-        agent.set_planner(subgoal_completion="gate")
+        agent.set_planner(subgoal_completion="gate", noop_tabu=False)
         gate = _own_episode(agent, 6)
         agent.set_planner(subgoal_completion="none")
         paper = _own_episode(agent, 6)
     finally:
-        agent.set_planner(subgoal_completion="none")
+        agent.set_planner(subgoal_completion="none", noop_tabu=True)
         agent.policy.record_subgoals = True
     flips = [i for i, (_, flip, _) in enumerate(gate) if flip]
     assert flips, f"the agent never pressed its switch: (pos, flip, replanned) = {gate}"

@@ -40,7 +40,7 @@ AGENT_FORMAT = "thick-agent"
 AGENT_VERSION = 1
 # JSON-safe attributes restored on load (everything else is rebuilt from config + params).
 _RESTORED = ("num_timesteps", "_n_updates", "_episode_num", "seed", "preset", "env_id", "_total_timesteps",
-             "_dataset_steps")
+             "_dataset_steps", "_steps_since_train")
 
 
 class WorldModelAgent(BaseAlgorithm):
@@ -122,7 +122,7 @@ class WorldModelAgent(BaseAlgorithm):
         cfg = self.cfg
         self.replay = SequenceReplay(**cfg.data.replay_kwargs(), seed=self.seed)
         self._latent = None
-        self._steps_since_train = 0
+        self._steps_since_train = getattr(self, "_steps_since_train", 0)   # restored by load(), else 0
         self._train_metrics: dict[str, list[float]] = {}
 
     # ---- acting ---------------------------------------------------------------------------
@@ -159,8 +159,11 @@ class WorldModelAgent(BaseAlgorithm):
                                   "is_first": False, "is_terminal": terminal}, worker=i, last=bool(dones[i]))
         self._start_episodes(new_obs, dones)
         self._last_obs, self._last_episode_starts = new_obs, dones
-        # Callbacks run once the step is stored, so a checkpoint at step N holds the
-        # replay up to step N (runs.py); SB3's off-policy loop calls them just before.
+        self._count_for_training(n)
+        # Callbacks run once the step is stored and counted towards the next update, so a
+        # checkpoint at step N holds the replay up to step N and the steps since the last update
+        # (runs.py; the update due at step N runs after it, in _maybe_train, also after a resume).
+        # SB3's off-policy loop calls them just before.
         callback.update_locals(locals())
         return bool(callback.on_step())
 
@@ -181,15 +184,22 @@ class WorldModelAgent(BaseAlgorithm):
             self._train_metrics.setdefault(key, []).append(float(value))
         return metrics
 
-    def _maybe_train(self, n_steps: int) -> None:
+    def _count_for_training(self, n_steps: int) -> None:
+        """Count the env steps just stored towards the next update (once the prefill is done)."""
+        if self.num_timesteps + self._dataset_steps >= self.cfg.loop.prefill and len(self.replay) > 0:
+            self._steps_since_train += n_steps
+
+    def _maybe_train(self, n_steps: int | None = None) -> None:
+        """Run the updates that the counted steps have made due (Alg. 3: one every ``train_every``)."""
         cfg = self.cfg
         if self.num_timesteps + self._dataset_steps < cfg.loop.prefill or len(self.replay) == 0:
             return
-        self._steps_since_train += n_steps
         while self._steps_since_train >= cfg.loop.train_every:
-            self._steps_since_train -= cfg.loop.train_every
             for _ in range(cfg.loop.train_steps):
                 self.train()
+            # counted off only once its updates are done: a run interrupted inside an update
+            # (Ctrl-C, then the save) still owes it, and its resume makes it
+            self._steps_since_train -= cfg.loop.train_every
 
     # ---- logging --------------------------------------------------------------------------
     def dump_logs(self) -> None:
