@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from thick_agents import PlaNet
+from thick_agents import PlaNet, ThickPlaNet
 from thick_agents.cli import main
 from thick_agents.compare import evaluate_model
 from test_learning import SMALL
@@ -101,14 +101,15 @@ def test_offline_errors_say_what_is_wrong(tmp_path, dataset, capsys):
     assert "48 px" in capsys.readouterr().err
 
 
-def test_planet_trained_offline_beats_random_zero_shot(dataset):
+@pytest.mark.parametrize("cls", [PlaNet, ThickPlaNet], ids=["planet", "thick-planet"])
+def test_planner_trained_offline_beats_random_zero_shot(dataset, cls):
     torch.manual_seed(0)
-    agent = PlaNet(ENV, preset="cpu-small", seed=0, **WM_ONLY)
+    agent = cls(ENV, preset="cpu-small", seed=0, **WM_ONLY)
     agent.learn_offline(str(dataset), 200)
-    agent.set_planner(cem_horizon=4, cem_candidates=100, cem_top_k=10, cem_iterations=3)
+    agent.set_planner(cem_horizon=4, cem_candidates=100, cem_top_k=10, cem_iterations=3, mcts_simulations=10)
     planet = evaluate_model(agent, ENV, 20, agent.cfg.image_size)["success_rate"]
     rand = evaluate_model(None, ENV, 20)["success_rate"]
-    assert planet >= rand + 0.3, f"PlaNet {planet:.2f} vs random {rand:.2f}"
+    assert planet >= rand + 0.3, f"{cls.__name__} {planet:.2f} vs random {rand:.2f}"
     assert np.isfinite(planet)
 
 
