@@ -184,15 +184,19 @@ class WorldModelAgent(BaseAlgorithm):
             self._train_metrics.setdefault(key, []).append(float(value))
         return metrics
 
+    def _prefill_done(self) -> bool:
+        return self.num_timesteps + self._dataset_steps >= self.cfg.loop.prefill and len(self.replay) > 0
+
     def _count_for_training(self, n_steps: int) -> None:
         """Count the env steps just stored towards the next update (once the prefill is done)."""
-        if self.num_timesteps + self._dataset_steps >= self.cfg.loop.prefill and len(self.replay) > 0:
+        if self._prefill_done():
             self._steps_since_train += n_steps
 
-    def _maybe_train(self, n_steps: int | None = None) -> None:
-        """Run the updates that the counted steps have made due (Alg. 3: one every ``train_every``)."""
+    def _maybe_train(self) -> None:
+        """Run the updates that the counted steps have made due (Alg. 3: one every ``train_every``),
+        none before the prefill is done."""
         cfg = self.cfg
-        if self.num_timesteps + self._dataset_steps < cfg.loop.prefill or len(self.replay) == 0:
+        if not self._prefill_done():
             return
         while self._steps_since_train >= cfg.loop.train_every:
             for _ in range(cfg.loop.train_steps):
@@ -237,7 +241,7 @@ class WorldModelAgent(BaseAlgorithm):
             if not self._collect_step(callback):
                 break
             self._episode_num += int(np.sum(self._last_episode_starts))
-            self._maybe_train(self.env.num_envs)
+            self._maybe_train()
             if log_interval and self._episode_num - episodes_at_dump >= log_interval:
                 episodes_at_dump = self._episode_num
                 self.dump_logs()

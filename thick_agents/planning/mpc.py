@@ -105,7 +105,7 @@ class FlatMPC:
     similarity: str = "probs"
 
     def _cem(self, post: dict, goal_logits: torch.Tensor | None, kappa: float, deterministic: bool,
-             allowed: torch.Tensor | None = None):
+             allowed: np.ndarray | None = None):
         wm = self.wm
         B = post["h"].shape[0]
         discrete = wm.action_dim if wm.discrete else None
@@ -116,10 +116,10 @@ class FlatMPC:
 
         plan, info = cem_plan(evaluate, wm.action_dim, self.horizon, self.candidates, self.top_k, self.iterations,
                               discrete=discrete, generator=self.generator, device=post["h"].device, batch=B,
-                              allowed=allowed if discrete else None)
+                              allowed=torch.as_tensor(allowed) if discrete and allowed is not None else None)
         return plan[:, 0], info                                              # execute the first action
 
-    def act(self, post: dict, deterministic: bool = True, allowed: torch.Tensor | None = None) -> torch.Tensor:
+    def act(self, post: dict, deterministic: bool = True, allowed: np.ndarray | None = None) -> torch.Tensor:
         """Model actions ``(B, A)`` for posterior states ``post`` (``(B, ...)``); ``allowed (B, A)``
         bool: the actions the first step may take (discrete; None: all)."""
         return self._cem(post, None, 0.0, deterministic, allowed)[0]
@@ -132,8 +132,8 @@ class SubgoalState:
     goal_logits: np.ndarray     # (B, n_cat, n_cls) l^goal of the current subgoal
     age: np.ndarray             # (B,) steps since the subgoal was set (t - t^plan)
     has_goal: np.ndarray        # (B,) bool
-    goal_action: np.ndarray | None = None  # (B, A) â_{τ-1}, the action predicted to complete the subgoal
-    passed: np.ndarray | None = None       # (B,) bool: â_{τ-1} was taken at the last step
+    goal_action: np.ndarray     # (B, A) â_{τ-1}, the action predicted to complete the subgoal
+    passed: np.ndarray          # (B,) bool: â_{τ-1} was taken at the last step
 
     @classmethod
     def empty(cls, B: int, n_cat: int, n_cls: int, action_dim: int = 0) -> "SubgoalState":
@@ -201,11 +201,8 @@ class SubgoalMPC(FlatMPC):
         changed = context_changed(post["gate"]).cpu().numpy() if "gate" in post else np.zeros(B, bool)
         age = np.where(starts, 0, state.age)
         has_goal = state.has_goal & ~starts
-        A = self.wm.action_dim
-        goal_action = state.goal_action if state.goal_action is not None and state.goal_action.shape == (B, A) \
-            else np.zeros((B, A), np.float32)
-        goal_action = goal_action.copy()
-        passed = np.zeros(B, bool) if state.passed is None else state.passed & ~starts
+        goal_action = state.goal_action.copy()
+        passed = state.passed & ~starts
         replan = ~has_goal | (changed & (age >= self.inhibit)) | passed        # Alg. 3 line 6 (+ a passed subgoal)
         goal_logits = state.goal_logits.copy()
         events = []
@@ -228,8 +225,7 @@ class SubgoalMPC(FlatMPC):
         if take.all():
             action = torch.as_tensor(goal_action, device=dev)
         else:
-            mask = None if allowed is None else torch.as_tensor(np.asarray(allowed, bool), device=dev)
-            action, _ = self._cem(post, goal, self.kappa, deterministic, mask)  # Alg. 3 line 9, Eq. 23
+            action, _ = self._cem(post, goal, self.kappa, deterministic, allowed)  # Alg. 3 line 9, Eq. 23
             if take.any():
                 action = torch.where(torch.as_tensor(take, device=dev)[:, None],
                                      torch.as_tensor(goal_action, device=dev), action)

@@ -93,11 +93,10 @@ class PlannerPolicy(ThickPolicy):
             starts = np.zeros(n, bool) if episode_start is None else np.asarray(episode_start, bool).reshape(n)
         tabu = np.zeros((n, self.world_model.action_dim), bool) if frame is None else self._tabu(frame, previous, starts)
         allowed = ~tabu if tabu.any() else None
+        memory = (previous or self.initial_state(n)).subgoal
         if not self.thick:
-            action = self.planner.act(post, deterministic, None if allowed is None else torch.as_tensor(allowed))
-            memory = (previous or self.initial_state(n)).subgoal
+            action = self.planner.act(post, deterministic, allowed)
         else:
-            memory = (previous or self.initial_state(n)).subgoal
             action, memory, events = self.planner.act(post, memory, starts, deterministic, allowed)
             if self.record_subgoals:
                 self.subgoal_log.extend(events)

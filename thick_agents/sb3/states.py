@@ -48,11 +48,10 @@ class PlannerState(NamedTuple):
               tabu: np.ndarray | None = None) -> "PlannerState":
         latent = AgentState.of(latent)
         n, A = latent.action.shape
-        goal_action = subgoal.goal_action if subgoal.goal_action is not None else np.zeros((n, 0), np.float32)
-        passed = subgoal.passed if subgoal.passed is not None else np.zeros(n, bool)
         frame = np.zeros((n, 0, 0, 3), np.uint8) if frame is None else frame
         tabu = np.zeros((n, A), bool) if tabu is None else tabu
-        return cls(*latent, subgoal.goal_logits, subgoal.age, subgoal.has_goal, goal_action, passed, frame, tabu)
+        return cls(*latent, subgoal.goal_logits, subgoal.age, subgoal.has_goal, subgoal.goal_action, subgoal.passed,
+                   frame, tabu)
 
     @property
     def latent(self) -> AgentState:
