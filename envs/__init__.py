@@ -9,6 +9,7 @@ the same value (the key SB3's ``Monitor`` and ``EvalCallback`` read).
 """
 from __future__ import annotations
 
+import gymnasium as gym
 from gymnasium.envs.registration import register, registry
 
 from .common import set_headless_rendering_default
@@ -51,6 +52,17 @@ def _register_all() -> None:
             register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps, kwargs=dict(kwargs))
 
 
+def check_env_id(env_id: str):
+    """The registered spec of ``env_id``, or a ValueError in one line that lists the toolkit's
+    tasks (the whole list is ``ENV_IDS`` + ``EXTRA_IDS``)."""
+    try:
+        return gym.spec(env_id)
+    except gym.error.Error as exc:
+        thick = sorted(k for k in registry if k.startswith("thick/"))
+        raise ValueError(f"unknown env id {env_id!r} ({type(exc).__name__}); the toolkit's tasks are "
+                         f"{', '.join(thick[:6])}, ... ({len(thick)} in all; `thick bench env` lists them)") from None
+
+
 def make_raw_backend(env_id: str, **kwargs):
     """The backend a registered task wraps (raw MiniHack / Meta-World env, or the bare
     PinPad env), for measuring wrapper overhead side by side (``thick bench env``)."""
@@ -64,4 +76,5 @@ def make_raw_backend(env_id: str, **kwargs):
 
 _register_all()
 
-__all__ = ["ENV_IDS", "EXTRA_IDS", "EXTRA_TASKS", "MINIHACK_IDS", "PINPAD_IDS", "SAWYER_IDS", "TASKS", "make_raw_backend"]
+__all__ = ["ENV_IDS", "EXTRA_IDS", "EXTRA_TASKS", "MINIHACK_IDS", "PINPAD_IDS", "SAWYER_IDS", "TASKS", "check_env_id",
+           "make_raw_backend"]

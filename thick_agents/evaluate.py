@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from thick_envs import check_env_id
 
 from thick_agents.atomic import write_json
 
@@ -74,8 +75,6 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
     if planner_thick:
         policy.record_subgoals = True
         policy.subgoal_log.clear()
-    from thick_agents.train import check_env_id
-
     check_env_id(env_id)
     env = gym.make(env_id, **({"image_size": image_size} if image_size else {}))
     expected = getattr(agent, "action_space", None)

@@ -35,6 +35,7 @@ import itertools
 from pathlib import Path
 
 import yaml
+from thick_envs import check_env_id
 
 DEFAULTS = {"algos": None, "seeds": 3, "steps": 800, "episodes": 20, "preset": "cpu-small", "cpu_recipe": True,
             "overrides": {}, "backend": "ray", "address": None, "cpus_per_trial": 1, "checkpoint_every": None,
@@ -73,7 +74,6 @@ def check_sweep(data, where: str = "sweep") -> dict:
     naming the key at fault."""
     from thick_agents.compare import ALGOS, BACKENDS, check_trials, plan_trials
     from thick_agents.config import CPU_RECIPE
-    from thick_agents.train import check_env_id
 
     if not isinstance(data, dict):
         _fail(where, f"a sweep file holds a mapping of {', '.join(KEYS)}; got {type(data).__name__}")

@@ -19,9 +19,9 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+from thick_envs import check_env_id  # noqa: F401  (also re-exported: train.check_env_id was its first home)
 
 from thick_agents.atomic import save_figure
-
 from thick_agents.registry import ALGORITHMS, algo_class, class_by_name  # noqa: F401 (algo_class re-exported)
 
 ALGOS = {name: s.class_name for name, s in ALGORITHMS.items()}  # kept for scripts that read it
@@ -212,20 +212,6 @@ def _check_counts(**counts) -> None:
     for name, value in counts.items():
         if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be an integer of at least 1, got {value!r}")
-
-
-def check_env_id(env_id: str):
-    """The registered spec of ``env_id``, or one clear line for an unknown id."""
-    import gymnasium as gym
-
-    import thick_envs  # noqa: F401
-
-    try:
-        return gym.spec(env_id)
-    except gym.error.Error as exc:
-        thick = sorted(k for k in gym.registry if k.startswith("thick/"))
-        raise ValueError(f"unknown env id {env_id!r} ({type(exc).__name__}); the toolkit's tasks are "
-                         f"{', '.join(thick[:6])}, ... ({len(thick)} in all; `thick bench env` lists them)") from None
 
 
 def train_offline(algo: str, env_id: str, dataset: str, preset: str = "cpu-small", updates: int = 1000, seed: int = 0,

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from stable_baselines3.common.utils import get_device  # 'auto': CUDA when present
+from thick_envs import check_env_id
 
 from thick_agents.atomic import deferred_interrupt, write_json
 from thick_agents.config import ThickConfig, load_preset, parse_overrides  # noqa: F401 (re-exported)
@@ -108,7 +109,6 @@ class WorldModelRun:
 
         import thick_envs  # noqa: F401
         from thick_agents.data.collect import action_dim
-        from thick_agents.train import check_env_id
         from thick_agents.world_model.thick_world_model import ThickWorldModel
 
         torch.manual_seed(self.seed)
