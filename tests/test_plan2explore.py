@@ -299,19 +299,19 @@ def test_thick_train_dataset_initialises_the_run_replay_and_resumes(dataset, tmp
 
 
 def test_collect_with_plan2explore_writes_a_dataset_and_resumes_the_agent(tmp_path):
-    from thick_agents.data.learned_explorer import collect_plan2explore
+    from thick_agents.algorithms.plan2explore import Plan2ExploreExplorer
+    from thick_agents.data.datasets import collect_dataset
     from thick_agents.data.replay import SequenceReplay
 
     out = tmp_path / "p2e"
     over = {k: v for k, v in TINY.items() if k != "image_size"} | {"prefill": 20}
-    r1 = collect_plan2explore("thick/Corridor-v0", 40, out, image_size=32, seed=0, overrides=over, device="cpu",
-                              progress=False)
+    explorer = Plan2ExploreExplorer(overrides=over, device="cpu")
+    r1 = collect_dataset("thick/Corridor-v0", 40, out, explorer, image_size=32, seed=0, progress=False)
     assert r1["explorer"] == "plan2explore" and r1["agent_steps"] == 40 and r1["agent_updates"] > 0
     assert (out / "explorer-agent.zip").is_file()
     first = SequenceReplay().load(out)
     assert sum(len(e["image"]) - 1 for e in first.all_episodes()) == 40   # every transition it saw, once
-    r2 = collect_plan2explore("thick/Corridor-v0", 24, out, image_size=32, seed=0, overrides=over, device="cpu",
-                              progress=False)
+    r2 = collect_dataset("thick/Corridor-v0", 24, out, explorer, image_size=32, seed=0, progress=False)
     assert r2["agent_steps"] == 64 and r2["agent_updates"] > r1["agent_updates"]   # the agent continued
     again = SequenceReplay().load(out)
     assert sum(len(e["image"]) - 1 for e in again.all_episodes()) == 64
@@ -370,3 +370,20 @@ def test_thick_bench_coverage_runs_both_explorers_for_the_same_steps(capsys):
             if terminated or truncated:
                 obs, _ = env.reset()
         assert row["pad_presses"] == presses, (row, presses)
+
+
+def test_collect_dataset_takes_a_policy_object_and_refuses_the_learning_explorer_by_name(tmp_path):
+    """The data layer takes an explorer object: a policy ``(obs, env) -> action`` collects like the
+    named ones (its name recorded); Plan2Explore, which learns, is an object too, not a name there."""
+    from thick_agents.data.datasets import collect_dataset
+    from thick_agents.data.replay import SequenceReplay
+
+    def always_left(obs, env):
+        return 0
+
+    r = collect_dataset("thick/Corridor-v0", 12, tmp_path / "left", always_left, image_size=32, progress=False)
+    assert r["explorer"] == "always_left" == json.loads((tmp_path / "left" / "dataset.json").read_text())["explorer"]
+    episodes = SequenceReplay().load(tmp_path / "left").all_episodes()
+    assert all((e["action"][1:, 0] == 1).all() for e in episodes)     # one-hot action 0 at every step
+    with pytest.raises(ValueError, match="Plan2ExploreExplorer"):
+        collect_dataset("thick/Corridor-v0", 12, tmp_path / "p2e", "plan2explore", image_size=32, progress=False)

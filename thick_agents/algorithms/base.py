@@ -32,6 +32,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from thick_agents.atomic import atomic_path, read_error
 from thick_agents.config import ThickConfig, config_from_saved, load_preset
+from thick_agents.data.datasets import dataset_format, open_dataset, read_metadata
 from thick_agents.data.replay import SequenceReplay
 from thick_agents.sb3.policy import ThickPolicy
 from thick_agents.sb3.spaces import space_from_json, space_to_json
@@ -302,8 +303,6 @@ class WorldModelAgent(BaseAlgorithm):
         episodes where they stopped (the envs restart anyway); ``snapshot`` restricts the folder
         to a checkpoint's state (``runs.py``); ``attach`` writes new episodes into that folder as
         they finish (npz folders only: a Minari dataset is read, never written into)."""
-        from thick_agents.data.datasets import dataset_format, open_dataset
-
         # attach=None: attach a replay folder, never a `thick collect` dataset (it has dataset.json):
         # initialising an agent's replay from a dataset (the paper's PinPad protocol) leaves the
         # dataset as it is; the agent's new episodes go where its replay is attached next (the run's
@@ -330,8 +329,6 @@ class WorldModelAgent(BaseAlgorithm):
     def _check_replay_actions(self, path, replay: SequenceReplay) -> None:
         """A replay folder or dataset must hold this agent's task: its env id (``dataset.json``)
         and its action width."""
-        from thick_agents.data.datasets import read_metadata
-
         env_id = read_metadata(path).get("env_id")
         if env_id and self.env_id and env_id != self.env_id:
             raise ValueError(f"{path} holds episodes of {env_id}, but this agent learns {self.env_id}: "

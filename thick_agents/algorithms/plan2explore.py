@@ -9,14 +9,21 @@ of the stochastic state z_{t+1} from [s_t, a_t], intrinsic scale 1, extrinsic sc
 ``disag_*`` and ``expl_*_scale`` fields of every preset change them.
 
 The actor acts on the exploration objective only (extrinsic scale 0), so ``predict`` and
-``evaluate_policy`` show the explorer; ``--set expl_extr_scale=1`` mixes the task's reward in.
+``evaluate_policy`` show the explorer; ``expl_extr_scale=1`` mixes the task's reward in.
+
+``Plan2ExploreExplorer`` is the explorer that ``collect_dataset`` takes for the paper's offline
+datasets (``thick collect --explorer plan2explore``): a Plan2Explore agent learning while it
+collects, resumable (``data/learned_explorer.py``).
 """
 from __future__ import annotations
 
 import torch
 
+from pathlib import Path
+
 from thick_agents.algorithms.base import WorldModelAgent
 from thick_agents.behavior.disagreement import Disagreement
+from thick_agents.data.learned_explorer import LearningExplorer
 from thick_agents.nn.metrics import to_floats
 
 
@@ -54,3 +61,29 @@ class Plan2Explore(WorldModelAgent):
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         names, other = super()._get_torch_save_params()
         return names + ["disagreement", "disagreement.opt"], other
+
+
+class Plan2ExploreExplorer(LearningExplorer):
+    """The paper's dataset explorer: a ``Plan2Explore`` agent (``preset``, fields by
+    ``overrides``, on ``device``) that learns while ``collect_dataset`` collects, saved every
+    ``checkpoint_every`` env steps and continued by the next collection into the same folder.
+    The model's image size is the dataset's, whatever ``overrides`` say::
+
+        collect_dataset("thick/Door-v0", 5000, "data/door", Plan2ExploreExplorer(device="cpu"), image_size=32)
+    """
+
+    name = "plan2explore"
+
+    def __init__(self, preset: str = "cpu-small", overrides: dict | None = None, device: str = "auto",
+                 checkpoint_every: int = 5000):
+        self.preset, self.overrides, self.device = preset, dict(overrides or {}), device
+        self.checkpoint_every = checkpoint_every
+
+    def new_agent(self, env, env_id: str, seed: int, image_size: int) -> Plan2Explore:
+        agent = Plan2Explore(env, preset=self.preset, seed=seed, device=self.device,
+                             **{**self.overrides, "image_size": image_size})
+        agent.env_id = env_id
+        return agent
+
+    def load_agent(self, path: Path, env) -> Plan2Explore:
+        return Plan2Explore.load(path, env=env, device=self.device)

@@ -24,6 +24,7 @@ import torch
 
 from thick_agents.algorithms.base import WorldModelAgent
 from thick_agents.config import PlannerConfig
+from thick_agents.data.datasets import open_dataset
 from thick_agents.data.replay import SequenceReplay
 from thick_agents.sb3.planner_policy import PlannerPolicy
 
@@ -79,8 +80,6 @@ class PlanningAgent(WorldModelAgent):
             path = Path(dataset)
             if not path.is_dir():
                 raise FileNotFoundError(f"no dataset folder at {path} (make one with `thick collect`)")
-            from thick_agents.data.datasets import open_dataset
-
             cfg = self.cfg
             replay = open_dataset(path, **cfg.data.replay_kwargs(), seed=self.seed)
         if len(replay) == 0:

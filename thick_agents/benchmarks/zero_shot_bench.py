@@ -42,6 +42,7 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int | None
     (the contexts benchmark's mix: noise 0.2, the detour in half the episodes). ``planner``:
     settings over :data:`BENCH_PLANNER`. The agents that are not trained yet are trained side by
     side, one process and one thread each (:func:`train_side_by_side`)."""
+    from thick_agents.algorithms.plan2explore import Plan2ExploreExplorer
     from thick_agents.config import load_preset
     from thick_agents.data.datasets import collect_dataset, read_metadata
     from thick_agents.evaluate import evaluate_agent
@@ -53,14 +54,15 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int | None
         steps = SCRIPTED_STEPS if scripted else 5000
     mix = {"noise": SCRIPTED_NOISE, "detour_fraction": SCRIPTED_DETOUR_FRACTION} if scripted else {}
     planner = {**BENCH_PLANNER, **(planner or {})}
+    dataset_explorer = (Plan2ExploreExplorer(preset, overrides, device) if explorer == "plan2explore" else explorer)
     train_s: dict = {}
     rows, ratio, datasets = [], {}, {}
     for env_id in env_ids:
         folder = Path(out) / env_id.replace("/", "_")
         data = folder / "dataset"
         if not (data / "dataset.json").exists():
-            collect_dataset(env_id, steps, data, explorer, image_size=image_size, seed=seed, progress=progress,
-                            preset=preset, overrides=overrides, device=device, **mix)
+            collect_dataset(env_id, steps, data, dataset_explorer, image_size=image_size, seed=seed,
+                            progress=progress, **mix)
         meta = read_metadata(data)
         datasets[env_id] = {**dataset_summary(data), **{k: meta.get(k) for k in ("explorer", "noise", "detour_fraction")}}
         by_algo = {}

@@ -32,9 +32,13 @@ def run(args) -> int:
     from thick_agents.config import parse_overrides
     from thick_agents.data.datasets import collect_dataset
 
-    r = collect_dataset(args.env, args.steps, args.out, args.explorer, args.image_size, args.seed,
-                        args.repeat_prob, args.noise, format=args.format, preset=args.preset,
-                        overrides=parse_overrides(args.overrides), device=args.device)
+    explorer = args.explorer
+    if explorer == "plan2explore":     # the learning explorer: --preset, --set and --device are its agent's
+        from thick_agents.algorithms.plan2explore import Plan2ExploreExplorer
+
+        explorer = Plan2ExploreExplorer(args.preset, parse_overrides(args.overrides), args.device)
+    r = collect_dataset(args.env, args.steps, args.out, explorer, args.image_size, args.seed,
+                        args.repeat_prob, args.noise, format=args.format)
     if r["format"] == "minari":
         print(f"dataset: Minari {r['dataset_id']} in {r['path']}  ({r['minari_episodes']} episodes, "
               f"{r['minari_steps']} steps, explorer {r['explorer']}, mean return of the new episodes "

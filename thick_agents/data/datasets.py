@@ -1,8 +1,12 @@
 """Offline datasets for zero-shot planning (``thick collect``; paper Sec. 3.3).
 
 The paper trains its MPC models on 1M steps collected by Plan2Explore. This toolkit ships
-it (``plan2explore``: the agent learns while it collects, ``learned_explorer.py``) and
-cheaper exploring policies:
+it (``plan2explore``: the agent learns while it collects) and cheaper exploring policies.
+``collect_dataset``'s ``explorer`` is one of them by name (``POLICIES``), any policy
+``(obs, env) -> action``, or an explorer that learns while it collects (a
+``learned_explorer.LearningExplorer``, such as
+``thick_agents.algorithms.plan2explore.Plan2ExploreExplorer``; ``thick collect --explorer
+plan2explore`` makes that one). The named policies:
 
 - ``sticky-random`` (default): a uniformly random action, repeated with probability
   ``repeat_prob`` at each step (mean run length 1 / (1 - p) = 5 steps at p = 0.8). Persistent
@@ -30,11 +34,18 @@ import json
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from thick_envs import check_env_id
 
 from thick_agents.atomic import write_json
+from thick_agents.data.collect import action_dim, collect, random_policy
+from thick_agents.data.minari_format import (MinariCollection, find_minari_data, minari_metadata,
+                                             read_minari_episodes)
+from thick_agents.data.replay import SequenceReplay, load_episode
 
-EXPLORERS = ("sticky-random", "random", "scripted", "plan2explore")
+POLICIES = ("sticky-random", "random", "scripted")     # the fixed policies make_explorer builds by name
+EXPLORERS = (*POLICIES, "plan2explore")                 # every explorer's name (``thick collect --explorer``)
 FORMATS = ("npz", "minari")
 
 
@@ -55,63 +66,69 @@ class StickyRandomPolicy:
 
 
 def make_explorer(name: str, env_id: str, seed: int = 0, repeat_prob: float = 0.8, noise: float = 0.2):
+    """The fixed exploring policy ``name`` (one of ``POLICIES``) as a policy ``(obs, env) -> action``."""
     if name == "sticky-random":
         return StickyRandomPolicy(repeat_prob, seed)
     if name == "random":
-        from thick_agents.data.collect import random_policy
-
         return random_policy
     if name == "scripted":
         from thick_envs.minihack.scripted import make_scripted_policy
 
         return make_scripted_policy(env_id, noise=noise, seed=seed)
-    raise ValueError(f"unknown explorer {name!r}; choose one of {', '.join(EXPLORERS)}")
+    if name == "plan2explore":
+        raise ValueError("explorer 'plan2explore' learns while it collects: pass an explorer object, "
+                         "thick_agents.algorithms.plan2explore.Plan2ExploreExplorer(preset=..., overrides=..., "
+                         "device=...)")
+    raise ValueError(f"unknown explorer {name!r}; choose one of {', '.join(POLICIES)}, or pass a policy or an "
+                     f"explorer object")
 
 
-def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "sticky-random", image_size: int = 64,
+def explorer_name(explorer) -> str:
+    """What a dataset records as its ``explorer``: the name, or the explorer object's ``name``
+    attribute, or its function or class name."""
+    if isinstance(explorer, str):
+        return explorer
+    return getattr(explorer, "name", None) or getattr(explorer, "__name__", None) or type(explorer).__name__
+
+
+def collect_dataset(env_id: str, steps: int, out: str | Path, explorer="sticky-random", image_size: int = 64,
                     seed: int = 0, repeat_prob: float = 0.8, noise: float = 0.2, progress: bool = True,
-                    format: str = "npz", preset: str = "cpu-small", overrides: dict | None = None,
-                    device: str = "auto", detour_fraction: float = 0.0) -> dict:
-    """Collect ``steps`` env steps of ``env_id`` with an exploring policy into the folder ``out``,
-    as ``format`` (``npz`` or ``minari``, module docstring). ``detour_fraction`` (``scripted``
-    only): the share of episodes in which the scripted policy first tries the item's use without
-    the item (``thick_envs.minihack.scripted.DetourMix``). ``plan2explore`` learns while it
-    collects (``learned_explorer.py``; ``preset``, ``overrides`` and ``device`` are its agent's)."""
-    if explorer == "plan2explore":
-        from thick_agents.data.learned_explorer import collect_plan2explore
-
-        return collect_plan2explore(env_id, steps, out, image_size, seed, preset, overrides, device, progress,
-                                    format=format)
-    import gymnasium as gym
-
-    import thick_envs  # noqa: F401
-    from thick_agents.data.collect import collect
-    from thick_agents.data.replay import SequenceReplay
-
+                    format: str = "npz", detour_fraction: float = 0.0) -> dict:
+    """Collect ``steps`` env steps of ``env_id`` with an explorer into the folder ``out``, as
+    ``format`` (``npz`` or ``minari``, module docstring). ``explorer``: a name of ``POLICIES``
+    (``repeat_prob``: sticky-random's, ``noise``: scripted's), a policy ``(obs, env) -> action``,
+    or an explorer that learns while it collects (an object with ``collect_into``, such as a
+    ``learned_explorer.LearningExplorer``, to which the collection is handed). ``detour_fraction``
+    (``scripted`` only): the share of episodes in which the scripted policy first tries the
+    item's use without the item (``thick_envs.minihack.scripted.DetourMix``)."""
+    if hasattr(explorer, "collect_into"):
+        if detour_fraction:
+            raise ValueError(f"detour_fraction applies to the scripted explorer only, not {explorer_name(explorer)!r}")
+        return explorer.collect_into(env_id, steps, out, image_size=image_size, seed=seed, progress=progress,
+                                     format=format)
     if steps < 1:
         raise ValueError(f"steps must be positive, got {steps}")
     if format not in FORMATS:
         raise ValueError(f"unknown dataset format {format!r}; choose one of {', '.join(FORMATS)}")
     out = Path(out)
-    from thick_agents.data.collect import action_dim
-    from thick_agents.train import check_env_id
-
     check_env_id(env_id)
-    policy = make_explorer(explorer, env_id, seed, repeat_prob, noise)
+    policy = make_explorer(explorer, env_id, seed, repeat_prob, noise) if isinstance(explorer, str) else explorer
+    if not callable(policy):
+        raise TypeError(f"explorer must be a name ({', '.join(POLICIES)}), a policy (obs, env) -> action or an "
+                        f"object with collect_into; got {type(explorer).__name__}")
+    name = explorer_name(explorer)
     env = gym.make(env_id, image_size=image_size)
     if explorer == "scripted":
         from thick_envs.minihack.scripted import DetourMix
 
         env = DetourMix(env, policy, detour_fraction, seed)
     elif detour_fraction:
-        raise ValueError(f"detour_fraction applies to the scripted explorer only, not {explorer!r}")
+        raise ValueError(f"detour_fraction applies to the scripted explorer only, not {name!r}")
     replay = SequenceReplay(capacity=10 ** 12, seed=seed)
     minari_out, stepped = None, env
     try:
         if format == "minari":               # the env is recorded; the episodes are staged in out
-            from thick_agents.data.minari_format import MinariCollection
-
-            minari_out = MinariCollection(out, env_id, image_size, explorer, env.action_space)
+            minari_out = MinariCollection(out, env_id, image_size, name, env.action_space)
             stepped = minari_out.wrap(env)
             replay.add_episodes(minari_out.replay_episodes())   # appending: the explorer sees them too
         elif out.is_dir() and any(out.glob("*.npz")):
@@ -143,7 +160,7 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
         env.close()
     new = replay.episodes[before:]
     returns = [float(e["reward"].sum()) for e in new]
-    meta = {"env_id": env_id, "explorer": explorer, "image_size": image_size, "seed": seed,
+    meta = {"env_id": env_id, "explorer": name, "image_size": image_size, "seed": seed,
             "repeat_prob": repeat_prob if explorer == "sticky-random" else None,
             "noise": noise if explorer == "scripted" else None,
             "detour_fraction": detour_fraction if explorer == "scripted" else None,
@@ -157,8 +174,6 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer: str = "s
 
 def check_not_minari(out: Path) -> None:
     """An npz collection is refused where ``out`` holds a Minari dataset (it would be mixed in)."""
-    from thick_agents.data.minari_format import find_minari_data
-
     if find_minari_data(out) is not None:
         raise ValueError(f"{out} holds a Minari dataset; collect with --format minari to append to it, or "
                          f"--format npz into another --out")
@@ -172,8 +187,6 @@ def check_appendable(out: Path, env_id: str, image_size: int, n_actions: int) ->
     if meta.get("image_size") not in (None, image_size):
         raise ValueError(f"{out} holds {meta['image_size']} px episodes; collect with --image-size "
                          f"{meta['image_size']} to append, or into another --out")
-    from thick_agents.data.replay import load_episode
-
     first = next((p for p in sorted(out.glob("*.npz")) if not p.name.startswith(".")), None)
     if first is not None:
         ep = load_episode(first)
@@ -196,8 +209,6 @@ def dataset_format(path: str | Path) -> str:
     dataset, a run's ``replay/``, ``save_replay_buffer``), ``minari`` for Minari's layout
     (``metadata.json`` + episode data, or a datasets root holding one); ``npz`` otherwise, so
     a missing or empty folder gets the npz reader's message."""
-    from thick_agents.data.minari_format import find_minari_data
-
     path = Path(path)
     if (path / "dataset.json").is_file() or any(path.glob("*.npz")):
         return "npz"
@@ -212,8 +223,6 @@ def read_dataset_into(replay, path: str | Path, snapshot: dict | None = None):
         return replay.load(path, snapshot=snapshot)
     if snapshot is not None:
         raise ValueError(f"{path} is a Minari dataset: a replay snapshot (a run checkpoint) names npz files")
-    from thick_agents.data.minari_format import find_minari_data, read_minari_episodes
-
     data = find_minari_data(path)
     replay.add_episodes(read_minari_episodes(data))
     return replay
@@ -221,8 +230,6 @@ def read_dataset_into(replay, path: str | Path, snapshot: dict | None = None):
 
 def open_dataset(path: str | Path, snapshot: dict | None = None, **replay_kwargs):
     """A ``SequenceReplay(**replay_kwargs)`` holding the dataset at ``path`` (either format)."""
-    from thick_agents.data.replay import SequenceReplay
-
     path = Path(path)
     if not path.is_dir():
         raise FileNotFoundError(f"no replay/dataset folder at {path}")
@@ -233,8 +240,6 @@ def read_metadata(path: str | Path) -> dict:
     """What a dataset says about itself: ``env_id``, ``image_size``, ... (``dataset.json`` of
     the npz format, the env spec of a Minari dataset); ``{}`` where it says nothing."""
     if dataset_format(path) == "minari":
-        from thick_agents.data.minari_format import find_minari_data, minari_metadata
-
         return minari_metadata(find_minari_data(path))
     meta = Path(path) / "dataset.json"
     if not meta.is_file():

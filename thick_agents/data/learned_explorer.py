@@ -1,13 +1,16 @@
-"""``thick collect --explorer plan2explore``: a dataset written by a Plan2Explore agent learning online.
+"""Datasets from an explorer that learns while it collects (``thick collect --explorer plan2explore``).
 
-The paper's offline datasets come from Plan2Explore (Sec. 3.3). Here a ``Plan2Explore`` agent
-(``algorithms/plan2explore.py``; preset ``cpu-small`` unless ``preset``, fields by ``overrides``)
-learns for ``steps`` env steps, and its replay *is* the dataset: the replay is attached to the
-dataset folder, so every episode it sees is written there the moment it ends, in the same
-format as the other explorers' (``<index>-<length>.npz`` + ``dataset.json``; the unfinished
-episode as ``ongoing-0.npz``). The model's image size is the dataset's (``image_size``).
+The paper's offline datasets come from Plan2Explore (Sec. 3.3), an agent that learns while it
+explores. Such an explorer is a ``LearningExplorer``: ``collect_dataset`` hands it the task and
+the folder, and it learns for ``steps`` env steps with its replay *as* the dataset: the replay
+is attached to the dataset folder, so every episode it sees is written there the moment it ends,
+in the same format as the other explorers' (``<index>-<length>.npz`` + ``dataset.json``; the
+unfinished episode as ``ongoing-0.npz``). The model's image size is the dataset's
+(``image_size``). Which agent learns is the subclass's choice (``new_agent`` / ``load_agent``):
+this layer imports no algorithm; ``thick_agents.algorithms.plan2explore.Plan2ExploreExplorer``
+is the one the toolkit ships.
 
-Resuming (the same command again on the same folder) continues the agent, not only the
+Resuming (the same collection again on the same folder) continues the agent, not only the
 dataset: the agent is saved beside the episodes as ``explorer-agent.zip`` every
 ``checkpoint_every`` steps and at the end (or Ctrl-C); a resumed collect loads it, reads every
 episode in the folder into its replay (those written after its last checkpoint too: data it
@@ -17,46 +20,65 @@ toward its random prefill).
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+from thick_envs import check_env_id
 
 from thick_agents.atomic import write_json
+from thick_agents.data.collect import action_dim
+from thick_agents.data.datasets import FORMATS, check_appendable, check_not_minari, read_metadata
+from thick_agents.data.minari_format import MinariCollection
 
 AGENT_FILE = "explorer-agent.zip"
 
 
-def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: int = 64, seed: int = 0,
-                         preset: str = "cpu-small", overrides: dict | None = None, device: str = "auto",
-                         progress: bool = True, checkpoint_every: int = 5000, format: str = "npz") -> dict:
-    """Collect ``steps`` env steps of ``env_id`` into ``out`` with a learning Plan2Explore agent
-    (module docstring). ``format`` ``"minari"``: the env is recorded into a Minari dataset as the
-    other explorers' (its working copy in ``out/.thick-episodes/``, the agent saved there too).
-    Returns the dataset's metadata fields plus ``path``."""
-    import gymnasium as gym
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.env_util import make_vec_env
+class LearningExplorer(ABC):
+    """An explorer that learns while it collects (module docstring). A subclass says which agent
+    learns; the agent is one of the toolkit's SB3 algorithms (``learn``, ``save``,
+    ``num_timesteps``, ``_n_updates``, ``preset``, its ``SequenceReplay`` as ``replay``,
+    ``load_replay_buffer(path, attach=True)`` and ``count_replay_toward_prefill()``).
 
-    import thick_envs  # noqa: F401
-    from thick_agents.algorithms.plan2explore import Plan2Explore
-    from thick_agents.data.collect import action_dim
-    from thick_agents.data.datasets import FORMATS, check_appendable, check_not_minari, read_metadata
-    from thick_agents.train import check_env_id
+    ``name`` is recorded as the dataset's ``explorer``; the agent is saved every
+    ``checkpoint_every`` env steps."""
 
+    name = "learning-explorer"
+    checkpoint_every = 5000
+
+    @abstractmethod
+    def new_agent(self, env, env_id: str, seed: int, image_size: int):
+        """A fresh agent on the VecEnv ``env`` of ``env_id`` whose model sees ``image_size`` px frames."""
+
+    @abstractmethod
+    def load_agent(self, path: Path, env):
+        """The agent saved at ``path``, on the VecEnv ``env``."""
+
+    def collect_into(self, env_id: str, steps: int, out: str | Path, image_size: int = 64, seed: int = 0,
+                     progress: bool = True, format: str = "npz") -> dict:
+        """Collect ``steps`` env steps of ``env_id`` into ``out`` while the agent learns (module
+        docstring); ``collect_dataset`` calls it. ``format`` ``"minari"``: the env is recorded into
+        a Minari dataset as the other explorers' (its working copy in ``out/.thick-episodes/``, the
+        agent saved there too). Returns the dataset's metadata fields plus ``path``."""
+        return _collect_learning(self, env_id, steps, out, image_size, seed, progress, format)
+
+
+def _collect_learning(explorer: LearningExplorer, env_id: str, steps: int, out: str | Path, image_size: int,
+                      seed: int, progress: bool, format: str) -> dict:
     if steps < 1:
         raise ValueError(f"steps must be positive, got {steps}")
     if format not in FORMATS:
         raise ValueError(f"unknown dataset format {format!r}; choose one of {', '.join(FORMATS)}")
     check_env_id(env_id)
     out = Path(out)
-    overrides = {**(overrides or {}), "image_size": image_size}
     minari_out = spec_env = None
     if format == "minari":
-        from thick_agents.data.minari_format import MinariCollection
-
         spec_env = gym.make(env_id, image_size=image_size)   # its spec and spaces (Minari records them)
         try:
-            minari_out = MinariCollection(out, env_id, image_size, "plan2explore", spec_env.action_space)
+            minari_out = MinariCollection(out, env_id, image_size, explorer.name, spec_env.action_space)
         except BaseException:
             spec_env.close()
             raise
@@ -73,10 +95,9 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
         agent_path = home / AGENT_FILE
         resumed = agent_path.is_file()
         if resumed:
-            agent = Plan2Explore.load(agent_path, env=env, device=device)
+            agent = explorer.load_agent(agent_path, env)
         else:
-            agent = Plan2Explore(env, preset=preset, seed=seed, device=device, **overrides)
-            agent.env_id = env_id
+            agent = explorer.new_agent(env, env_id, seed, image_size)
     except BaseException:
         env.close()
         if spec_env is not None:
@@ -101,7 +122,7 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
         def _on_step(self) -> bool:
             if minari_out is not None:
                 minari_out.flush(every=20)
-            if self.n_calls % max(checkpoint_every, 1) == 0:
+            if self.n_calls % max(explorer.checkpoint_every, 1) == 0:
                 self.model.save(agent_path)
             return True
 
@@ -125,7 +146,7 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
     new = replay.episodes[before:]
     returns = [float(e["reward"].sum()) for e in new]
     old = read_metadata(out) if minari_out is None else minari_out.info
-    meta = {"env_id": env_id, "explorer": "plan2explore", "image_size": image_size, "seed": seed,
+    meta = {"env_id": env_id, "explorer": explorer.name, "image_size": image_size, "seed": seed,
             "repeat_prob": None, "noise": None,
             "episodes": replay.num_episodes, "frames": replay.num_steps,
             "steps": replay.num_steps - replay.num_episodes,
@@ -133,7 +154,7 @@ def collect_plan2explore(env_id: str, steps: int, out: str | Path, image_size: i
             "interrupted": interrupted, "format": format,
             "preset": agent.preset, "agent": AGENT_FILE, "agent_steps": int(agent.num_timesteps),
             "agent_updates": int(agent._n_updates), **written}
-    if old.get("explorer") and "plan2explore" not in old["explorer"]:
-        meta["explorer"] = f"{old['explorer']}+plan2explore"   # appended to another explorer's data
+    if old.get("explorer") and explorer.name not in old["explorer"]:
+        meta["explorer"] = f"{old['explorer']}+{explorer.name}"   # appended to another explorer's data
     write_json(out / "dataset.json" if minari_out is None else minari_out.work / "collection.json", meta)
     return {**meta, "path": str(out)}

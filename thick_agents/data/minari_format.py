@@ -53,6 +53,7 @@ import numpy as np
 from gymnasium import spaces
 
 from thick_agents.atomic import is_temporary, remove_stale_temporaries, save_npz, write_json
+from thick_agents.data.collect import action_dim, encode_action
 
 WORKING_COPY = ".thick-episodes"
 INFO_KEYS = ("success", "item_picked_up")
@@ -153,8 +154,6 @@ def read_minari_episodes(data_path: str | Path) -> list[dict[str, np.ndarray]]:
             and obs_space.shape[-1] == 3):
         raise ValueError(f"{data_path} holds observations of {obs_space}; THICK agents learn from uint8 "
                          f"(S, S, 3) images (datasets of `thick collect --format minari`)")
-    from thick_agents.data.collect import action_dim
-
     action_dim(act_space)  # Discrete or 1-D Box, else a ValueError naming the space
     return [minari_to_replay(ep.observations, ep.actions, ep.rewards, ep.terminations, act_space)
             for ep in dataset.iterate_episodes()]
@@ -162,8 +161,6 @@ def read_minari_episodes(data_path: str | Path) -> list[dict[str, np.ndarray]]:
 
 def minari_to_replay(observations, actions, rewards, terminations, action_space: spaces.Space) -> dict[str, np.ndarray]:
     """One Minari episode (T steps) -> one replay episode (T + 1 frames)."""
-    from thick_agents.data.collect import action_dim, encode_action
-
     obs = np.asarray(observations, np.uint8)
     T = len(rewards)
     if len(obs) != T + 1:
