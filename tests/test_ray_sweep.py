@@ -4,7 +4,7 @@ One local Ray instance (2 CPUs) serves the module. Budgets are tiny: the corrido
 a world model that updates every 20 steps after 100 of prefill (2-3 updates), 2-4 evaluation
 episodes. What is checked: the ray backend writes the very rows the local backend writes (same
 seeds, same returns: both run one torch thread, and the trial builds and trains the agent as
-``compare.train_one`` does); a trial whose worker is SIGKILLed after its first checkpoint
+``trials.train_one`` does); a trial whose worker is SIGKILLed after its first checkpoint
 restarts from that checkpoint (its reports go on from step 100, never again from 0); finished
 trials are not rerun; the sweep file is validated with clear errors.
 """

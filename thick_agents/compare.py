@@ -17,7 +17,8 @@ mean ± s.e. only). Without rliable (the ``stats`` extra) compare still runs: ``
 get them. ``<out>/compare.png``: success rate (mean ± s.e.) and the return's IQM with its 95 %
 CI beside its mean ± s.e.
 
-Algorithms: ``thick-dreamer`` and ``dreamer`` (preset + ``overrides``), ``zoo:ppo`` (SB3 PPO
+Algorithms (how one trial trains and is evaluated: ``thick_agents/trials.py``, which both
+backends run): ``thick-dreamer`` and ``dreamer`` (preset + ``overrides``), ``zoo:ppo`` (SB3 PPO
 trained by rl-zoo3 from ``thick_agents/zoo/ppo.yml``, or read from a zoo log folder; see
 ``thick_agents.zoo``; not in the default list, it needs the ``zoo`` extra), ``ppo``
 (``stable_baselines3.PPO("CnnPolicy")`` at SB3's defaults except ``n_steps = 128`` and
@@ -38,87 +39,29 @@ Ray Tune trial, ``thick_agents/ray_tune.py``); both write the same rows to the s
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import numpy as np
 
 from thick_agents import stats
 from thick_agents.atomic import save_figure, write_json
-from thick_agents.config import CPU_RECIPE  # noqa: F401  (re-exported: compare.CPU_RECIPE is public)
-from thick_agents.registry import algo_names
-from thick_agents.zoo import ZOO_ALGOS
+from thick_agents.config import CPU_RECIPE, load_preset
+from thick_agents.data.datasets import read_metadata
 from thick_agents.evaluate import stderr
+from thick_agents.ray_tune import run_trials
+from thick_agents.train import check_online_dataset
+from thick_agents.trials import (ALGOS, EVAL_SEED, PPO_KWARGS, WORLD_MODEL_ALGOS, UniformRandom, evaluate_model,
+                                 result_row, run_one, train_one)
+from thick_agents.zoo import ZOO_ALGOS, check_options
 
-WORLD_MODEL_ALGOS = algo_names("dreamer")
-ALGOS = (*WORLD_MODEL_ALGOS, "ppo", "random")
+# One trial's code (ALGOS ... train_one) lives in trials.py, shared with the Ray backend; compare re-exports it.
+__all__ = ["ALGOS", "BACKENDS", "CPU_RECIPE", "DEFAULT_ALGOS", "EVAL_SEED", "PPO_KWARGS", "WORLD_MODEL_ALGOS",
+           "UniformRandom", "check_trials", "compare", "evaluate_model", "plan_trials", "plot_comparison", "report",
+           "result_row", "run_one", "summarise", "train_one"]
 # Without --algo: the paper's comparison (THICK Dreamer vs its flat baseline) and the two references;
 # director and plan2explore (an explorer: it ignores the task reward) run when named.
 DEFAULT_ALGOS = ("thick-dreamer", "dreamer", "ppo", "random")
-EVAL_SEED = 10_000
-PPO_KWARGS = dict(n_steps=128, batch_size=64)  # SB3's defaults otherwise (module docstring)
-
-
-class UniformRandom:
-    """The random baseline with SB3's ``predict``: uniform actions from ``space``, seeded."""
-
-    def __init__(self, space, seed: int = 0):
-        import copy
-
-        self.space = copy.deepcopy(space)
-        self.space.seed(seed)
-
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
-        return np.asarray([self.space.sample()]), state
-
-
-def evaluate_model(model, env_id: str, episodes: int, image_size: int | None = None, seed: int = 0) -> dict:
-    """Deterministic returns and success rate of ``model`` (anything with SB3's ``predict``, or
-    None for uniform random actions, drawn with ``seed``) on ``episodes`` episodes seeded
-    ``EVAL_SEED + k`` (``thick eval``'s loop)."""
-    import gymnasium as gym
-
-    import thick_envs  # noqa: F401
-    from thick_agents.evaluate import evaluate_agent
-
-    if model is None:
-        env = gym.make(env_id)
-        model = UniformRandom(env.action_space, seed)
-        env.close()
-    r = evaluate_agent(model, env_id, episodes, EVAL_SEED, deterministic=True, image_size=image_size)
-    return {k: r[k] for k in ("returns", "mean_return", "success_rate")}
-
-
-def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overrides: dict, device: str = "auto",
-              zoo: dict | None = None, dataset: str | None = None):
-    """Train one agent for ``steps`` env steps; returns ``(model, image_size)`` (None for random).
-    ``zoo:ppo``: ``thick_agents.zoo.model_for(**zoo)`` (``log_dir``, ``logs``, ``conf``) trains it
-    through rl-zoo3 or reads a finished zoo run; the model carries that run as ``zoo_run``.
-    ``dataset``: a world-model agent's replay starts with it (``load_replay_buffer``, the paper's
-    PinPad protocol); PPO (on-policy) and random cannot use offline data and ignore it."""
-    if algo == "random":
-        return None, None
-    if algo in ZOO_ALGOS:
-        from thick_agents.zoo import model_for
-
-        model, run = model_for(algo, env_id, steps, seed, **(zoo or {}))
-        model.zoo_run = {k: run[k] for k in ("model", "seed", "n_timesteps")}
-        return model, None
-    if algo == "ppo":
-        from stable_baselines3 import PPO
-
-        import thick_envs  # noqa: F401
-
-        model = PPO("CnnPolicy", env_id, seed=seed, device="cpu", verbose=0, **PPO_KWARGS)
-        return model.learn(steps), None
-    from thick_agents.train import algo_class
-
-    agent = algo_class(algo)(env_id, preset=preset, seed=seed, device=device, verbose=0, **overrides)
-    if dataset is not None:
-        agent.load_replay_buffer(dataset, attach=False)
-    agent.learn(steps)
-    return agent, agent.cfg.data.image_size
-
+BACKENDS = ("local", "ray")
 
 def overrides_key(overrides: dict | None) -> str:
     """A run's grid point as one canonical string (rows of one (algo, overrides) group match)."""
@@ -260,8 +203,6 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
     if bad:
         raise ValueError(f"unknown algorithms {bad}; choose from {', '.join(ALGOS + ZOO_ALGOS)}")
     if set(algos) & set(ZOO_ALGOS):
-        from thick_agents.zoo import check_options
-
         if backend == "ray":
             raise ValueError("--algo zoo:ppo trains through rl-zoo3's own subprocess: run it with --backend local")
         check_options(env_id, zoo_logs, zoo_conf)
@@ -271,8 +212,6 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
         raise ValueError(f"unknown backend {backend!r}; choose {' or '.join(BACKENDS)}")
     overrides = dict(CPU_RECIPE if overrides is None else overrides)
     if dataset is not None:
-        from thick_agents.train import check_online_dataset
-
         check_online_dataset(dataset, env_id)
         dataset = str(dataset)
     trials = plan_trials(algos, seeds, grid)
@@ -295,8 +234,6 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
         write_json(path, report(setup, runs, intervals=False), indent=1)  # atomic: nothing half-written
 
     if backend == "ray" and todo:
-        from thick_agents.ray_tune import run_trials
-
         run_trials(todo, setup, out, record, device=device, address=address, cpus_per_trial=cpus_per_trial,
                    checkpoint_every=checkpoint_every, progress=progress)
     else:
@@ -312,8 +249,6 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
     return {**result, "runs": runs, "json": str(path), "png": str(png)}
 
 
-BACKENDS = ("local", "ray")
-
 
 def trial_key(trial: tuple[str, int, dict]) -> tuple:
     """``run_key`` of a planned (algo, seed, grid point)."""
@@ -326,35 +261,9 @@ def check_trials(trials, preset: str, overrides: dict, dataset: str | None = Non
     (``thick_agents.config`` raises one line naming a bad field or value) and, with a
     ``dataset``, uses the image size of the dataset's images (checked before any run, not when
     the first world-model run reads it)."""
-    from thick_agents.config import load_preset
-    from thick_agents.data.datasets import read_metadata
-
     size = read_metadata(dataset).get("image_size") if dataset is not None else None
     for point in dict.fromkeys(overrides_key(p) for a, _, p in trials if a in WORLD_MODEL_ALGOS):
         want = load_preset(preset, **{**overrides, **json.loads(point)}).image_size
         if size is not None and size != want:
             raise ValueError(f"--dataset {dataset} holds {size} px images; the world-model agents use {want} px "
                              f"(collect with --image-size {want} or --set image_size={size})")
-
-
-def run_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overrides: dict, episodes: int,
-            device: str = "auto", point: dict | None = None, zoo: dict | None = None,
-            dataset: str | None = None) -> dict:
-    """One row of compare.json: train (``overrides``: preset + recipe + grid point) and evaluate.
-    ``zoo``, ``dataset``: ``train_one``'s."""
-    start = time.perf_counter()
-    model, size = train_one(algo, env_id, steps, seed, preset, overrides, device, zoo, dataset)
-    train_s = time.perf_counter() - start
-    return result_row(algo, seed, point, train_s, evaluate_model(model, env_id, episodes, size, seed), model, dataset)
-
-
-def result_row(algo: str, seed: int, point: dict | None, train_s: float, result: dict, model,
-               dataset: str | None = None) -> dict:
-    """One row of compare.json (both backends): the trial, its training time, its evaluation and,
-    where they apply, the rl-zoo3 run it evaluated and the dataset transitions it started with."""
-    row = {"algo": algo, "seed": seed, "overrides": dict(point or {}), "train_s": round(train_s, 1), **result}
-    if getattr(model, "zoo_run", None):
-        row["zoo"] = model.zoo_run           # which rl-zoo3 model this row evaluated, and its budget
-    if dataset is not None:                  # 0 for ppo and random: they cannot use offline data
-        row["dataset_steps"] = int(getattr(model, "dataset_steps", 0) or 0)
-    return row

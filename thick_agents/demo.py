@@ -180,9 +180,9 @@ def run_demo(out: str | Path = "runs/demo", steps: int = DEMO_STEPS, seed: int =
     from rich.console import Console
     from rich.table import Table
 
-    from thick_agents.compare import evaluate_model
     from thick_agents.config import CPU_RECIPE
     from thick_agents.train import train_agent
+    from thick_agents.trials import evaluate_model
 
     out = Path(out)
     console = Console()

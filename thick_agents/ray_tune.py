@@ -44,8 +44,6 @@ every trial that trains kills its own worker (SIGKILL) right after its first che
 """
 from __future__ import annotations
 
-from thick_envs.common import require
-
 import contextlib
 import hashlib
 import json
@@ -58,6 +56,16 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import torch
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+from thick_envs.common import require
+
+from thick_agents.config import load_preset
+from thick_agents.registry import algo_class
+from thick_agents.runs import RunCheckpoint, RunDir
+from thick_agents.trials import PPO_KWARGS, WORLD_MODEL_ALGOS, evaluate_model, result_row
 
 KILL_ONCE_ENV = "THICK_TUNE_KILL_ONCE"
 
@@ -274,12 +282,6 @@ def _track_callback(base, reporter: _Reporter, fill, **kwargs):
 
 
 def _train_world_model(algo: str, seed: int, overrides: dict, config: dict, reporter: _Reporter):
-    from stable_baselines3.common.env_util import make_vec_env
-
-    from thick_agents.config import load_preset
-    from thick_agents.registry import algo_class
-    from thick_agents.runs import RunCheckpoint, RunDir
-
     cls, env_id, preset, steps = algo_class(algo), config["env"], config["preset"], config["steps"]
     run = RunDir(reporter.work / "run")
     agent = None
@@ -293,7 +295,7 @@ def _train_world_model(algo: str, seed: int, overrides: dict, config: dict, repo
     if agent is None:
         run.start({"algo": algo, "env_id": env_id, "preset": preset, "overrides": overrides, "seed": seed,
                    "steps": steps}, overwrite=True)
-        agent = cls(env_id, preset=preset, seed=seed, device=config["device"], verbose=0, **overrides)  # = train_one
+        agent = cls(env_id, preset=preset, seed=seed, device=config["device"], verbose=0, **overrides)  # = trials.train_one
         if config.get("dataset"):        # copied into the run's replay/, so a restored trial has it too
             agent.load_replay_buffer(config["dataset"], attach=False)
         agent.replay.attach(run.replay_dir)
@@ -315,17 +317,13 @@ def _train_world_model(algo: str, seed: int, overrides: dict, config: dict, repo
 
 def _train_ppo(seed: int, config: dict, reporter: _Reporter):
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.env_util import make_vec_env
-
-    from thick_agents.compare import PPO_KWARGS
 
     env_id, steps = config["env"], config["steps"]
     folder = reporter.work / "ppo"
     if reporter.restore_into(folder):
         model = PPO.load(folder / "ppo.zip", env=make_vec_env(env_id, n_envs=1, seed=seed), device="cpu")
     else:
-        model = PPO("CnnPolicy", env_id, seed=seed, device="cpu", verbose=0, **PPO_KWARGS)  # = compare.train_one
+        model = PPO("CnnPolicy", env_id, seed=seed, device="cpu", verbose=0, **PPO_KWARGS)  # = trials.train_one
 
     class Every(BaseCallback):
         def __init__(self, save_freq: int):
@@ -345,12 +343,7 @@ def _train_ppo(seed: int, config: dict, reporter: _Reporter):
 
 def trial(config: dict) -> None:
     """One (algo, seed, grid point) of a comparison as a Tune trial (module docstring)."""
-    import torch
-
-    import thick_envs  # noqa: F401  (registers the thick/* ids in this worker)
     from ray import tune
-
-    from thick_agents.compare import WORLD_MODEL_ALGOS, evaluate_model, result_row
 
     spec = json.loads(config["trial"])
     algo, seed, point = spec["algo"], int(spec["seed"]), spec["overrides"]

@@ -16,7 +16,7 @@ Pad and corridor tasks. ``thick compare --algo zoo:ppo`` puts such a baseline in
   ``python -m rl_zoo3.train ... -f DIR``: the newest ``DIR/ppo/<env>_<N>/<env>.zip`` whose
   ``args.yml`` has the seed.
 
-Either way the model is loaded with SB3 and evaluated by ``thick_agents.compare.evaluate_model``
+Either way the model is loaded with SB3 and evaluated by ``thick_agents.trials.evaluate_model``
 (the same deterministic episodes as every other row). That loop runs the bare task, so the
 zoo entry must not ``normalize``, ``frame_stack`` or add an ``env_wrapper``: ``check_entry``
 refuses those, saying so.

@@ -1,0 +1,102 @@
+"""One trial of a comparison: train one agent for a budget of env steps, then evaluate it.
+
+The code that both backends of ``thick compare`` and ``thick sweep`` run for an (algo, seed,
+grid point): the local backend (``compare.py``, one trial after another in this process) and
+the Ray Tune backend (``ray_tune.py``, each trial in a Ray worker). Both import it from here, so
+a row of ``compare.json`` is the same whichever backend wrote it.
+
+Algorithms (``ALGOS``): the world-model agents of the registry's ``dreamer`` kind (preset +
+``overrides``), ``ppo`` (``stable_baselines3.PPO("CnnPolicy")`` at SB3's defaults except
+``PPO_KWARGS``: ``n_steps = 128`` and ``batch_size = 64``, so that it updates at all within
+small budgets; it sees the env's default 64x64 images, NatureCNN's minimum is 36x36) and
+``random`` (uniform actions, no training); ``zoo:ppo`` (``thick_agents.zoo``) trains through
+rl-zoo3. Every trial is evaluated deterministically on the same episodes (seeds
+``EVAL_SEED + k``).
+"""
+from __future__ import annotations
+
+import copy
+import time
+
+import gymnasium as gym
+import numpy as np
+
+from thick_agents.evaluate import evaluate_agent
+from thick_agents.registry import algo_class, algo_names
+from thick_agents.zoo import ZOO_ALGOS, model_for
+
+WORLD_MODEL_ALGOS = algo_names("dreamer")
+ALGOS = (*WORLD_MODEL_ALGOS, "ppo", "random")
+EVAL_SEED = 10_000
+PPO_KWARGS = dict(n_steps=128, batch_size=64)  # SB3's defaults otherwise (module docstring)
+
+
+class UniformRandom:
+    """The random baseline with SB3's ``predict``: uniform actions from ``space``, seeded."""
+
+    def __init__(self, space, seed: int = 0):
+        self.space = copy.deepcopy(space)
+        self.space.seed(seed)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
+        return np.asarray([self.space.sample()]), state
+
+
+def evaluate_model(model, env_id: str, episodes: int, image_size: int | None = None, seed: int = 0) -> dict:
+    """Deterministic returns and success rate of ``model`` (anything with SB3's ``predict``, or
+    None for uniform random actions, drawn with ``seed``) on ``episodes`` episodes seeded
+    ``EVAL_SEED + k`` (``thick eval``'s loop)."""
+    if model is None:
+        env = gym.make(env_id)
+        model = UniformRandom(env.action_space, seed)
+        env.close()
+    r = evaluate_agent(model, env_id, episodes, EVAL_SEED, deterministic=True, image_size=image_size)
+    return {k: r[k] for k in ("returns", "mean_return", "success_rate")}
+
+
+def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overrides: dict, device: str = "auto",
+              zoo: dict | None = None, dataset: str | None = None):
+    """Train one agent for ``steps`` env steps; returns ``(model, image_size)`` (None for random).
+    ``zoo:ppo``: ``thick_agents.zoo.model_for(**zoo)`` (``log_dir``, ``logs``, ``conf``) trains it
+    through rl-zoo3 or reads a finished zoo run; the model carries that run as ``zoo_run``.
+    ``dataset``: a world-model agent's replay starts with it (``load_replay_buffer``, the paper's
+    PinPad protocol); PPO (on-policy) and random cannot use offline data and ignore it."""
+    if algo == "random":
+        return None, None
+    if algo in ZOO_ALGOS:
+        model, run = model_for(algo, env_id, steps, seed, **(zoo or {}))
+        model.zoo_run = {k: run[k] for k in ("model", "seed", "n_timesteps")}
+        return model, None
+    if algo == "ppo":
+        from stable_baselines3 import PPO
+
+        model = PPO("CnnPolicy", env_id, seed=seed, device="cpu", verbose=0, **PPO_KWARGS)
+        return model.learn(steps), None
+    agent = algo_class(algo)(env_id, preset=preset, seed=seed, device=device, verbose=0, **overrides)
+    if dataset is not None:
+        agent.load_replay_buffer(dataset, attach=False)
+    agent.learn(steps)
+    return agent, agent.cfg.data.image_size
+
+
+def run_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overrides: dict, episodes: int,
+            device: str = "auto", point: dict | None = None, zoo: dict | None = None,
+            dataset: str | None = None) -> dict:
+    """One row of compare.json: train (``overrides``: preset + recipe + grid point) and evaluate.
+    ``zoo``, ``dataset``: ``train_one``'s."""
+    start = time.perf_counter()
+    model, size = train_one(algo, env_id, steps, seed, preset, overrides, device, zoo, dataset)
+    train_s = time.perf_counter() - start
+    return result_row(algo, seed, point, train_s, evaluate_model(model, env_id, episodes, size, seed), model, dataset)
+
+
+def result_row(algo: str, seed: int, point: dict | None, train_s: float, result: dict, model,
+               dataset: str | None = None) -> dict:
+    """One row of compare.json (both backends): the trial, its training time, its evaluation and,
+    where they apply, the rl-zoo3 run it evaluated and the dataset transitions it started with."""
+    row = {"algo": algo, "seed": seed, "overrides": dict(point or {}), "train_s": round(train_s, 1), **result}
+    if getattr(model, "zoo_run", None):
+        row["zoo"] = model.zoo_run           # which rl-zoo3 model this row evaluated, and its budget
+    if dataset is not None:                  # 0 for ppo and random: they cannot use offline data
+        row["dataset_steps"] = int(getattr(model, "dataset_steps", 0) or 0)
+    return row
