@@ -53,14 +53,14 @@ def _register_all() -> None:
 
 
 def check_env_id(env_id: str):
-    """The registered spec of ``env_id``, or a ValueError in one line that lists the toolkit's
-    tasks (the whole list is ``ENV_IDS`` + ``EXTRA_IDS``)."""
+    """The registered spec of ``env_id``, or a ValueError in one line that lists the toolkit's tasks."""
     try:
         return gym.spec(env_id)
     except gym.error.Error as exc:
         thick = sorted(k for k in registry if k.startswith("thick/"))
         raise ValueError(f"unknown env id {env_id!r} ({type(exc).__name__}); the toolkit's tasks are "
-                         f"{', '.join(thick[:6])}, ... ({len(thick)} in all; `thick bench env` lists them)") from None
+                         f"{', '.join(thick[:6])}, ... ({len(thick)} in all; thick_envs.ENV_IDS + thick_envs.EXTRA_IDS "
+                         f"list them)") from None
 
 
 def make_raw_backend(env_id: str, **kwargs):

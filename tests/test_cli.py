@@ -171,3 +171,73 @@ def test_a_missing_optional_extra_is_one_line_naming_it(tmp_path, capsys, monkey
     assert code == 2
     assert "thick-toolkit[minari]" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert MissingExtra in USER_ERRORS and ImportError not in USER_ERRORS
+
+
+# ------------------------------------------------------------------ library errors, command-line words
+def _options(parser) -> set[str]:
+    """Every option string of ``parser`` and its subparsers."""
+    import argparse
+
+    found = set()
+    for action in parser._actions:
+        found.update(action.option_strings)
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                found |= _options(sub)
+    return found
+
+
+def test_every_flag_that_library_messages_are_translated_to_exists():
+    from thick_agents.cli import _build_parser
+    from thick_agents.commands.common import FLAGS
+
+    assert set(FLAGS.values()) <= _options(_build_parser())
+
+
+def test_cli_message_names_flags_for_parameters():
+    from thick_agents.commands.common import cli_message
+
+    assert cli_message("pass resume=True to continue it, overwrite=True to replace it, or another logdir=...") == \
+        "pass --resume to continue it, --overwrite to replace it, or another --logdir"
+    assert cli_message("collect with image_size=32 or pass overrides={'image_size': 64, 'lr': 0.001}.") == \
+        "collect with --image-size 32 or pass --set image_size=64 --set lr=0.001."
+    assert cli_message("unknown algos=['ppo', 'sac']; run it with backend='local'") == \
+        "unknown --algo ppo --algo sac; run it with --backend local"
+    # a --set pair is the command line's already, and names that are no parameter stay as they are
+    assert cli_message("--set image_size='x': bad; ratio=2") == "--set image_size='x': bad; ratio=2"
+
+
+def test_library_errors_name_parameters_and_the_command_line_says_flags(tmp_path, capsys):
+    """The same refusal: a library user reads the parameters, `thick train` the flags."""
+    from thick_agents.runs import RunDir
+
+    RunDir(tmp_path).start({"algo": "dreamer"})
+    with pytest.raises(ValueError, match=r"pass resume=True .* overwrite=True .* another logdir=\.\.\.") as info:
+        RunDir(tmp_path).start({"algo": "dreamer"})
+    assert "--" not in str(info.value)
+    assert main(["train", "--algo", "dreamer", "--env", "thick/Corridor-v0", "--steps", "5", "--logdir",
+                 str(tmp_path), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pass --resume to continue it, --overwrite to replace it, or choose another " \
+                                   "--logdir" in err
+
+
+def test_no_library_error_spells_a_flag():
+    """Outside ``thick_agents/commands/`` exceptions name parameters; a command line the user is told
+    to run (another program's, ``python -m ...``) is quoted as it is."""
+    import ast
+    import re
+
+    flag = re.compile(r"(?<![\w-])--[a-z]")
+    root = Path(__file__).resolve().parents[1]
+    found = []
+    for path in sorted([*(root / "thick_agents").rglob("*.py"), *(root / "envs").rglob("*.py")]):
+        if "commands" in path.relative_to(root).parts:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Raise) and node.exc is not None:
+                text = "".join(n.value for n in ast.walk(node.exc) if isinstance(n, ast.Constant)
+                               and isinstance(n.value, str))
+                if flag.search(text) and "python -m " not in text:
+                    found.append(f"{path.relative_to(root)}:{node.lineno}: {text[:100]}")
+    assert not found, "\n".join(found)

@@ -132,7 +132,7 @@ def test_resume_warns_when_the_settings_differ_and_refuses_another_env(tmp_path,
     capsys.readouterr()
     assert main(_train_args(logdir, 30, "--resume", overrides={**SMALL, "actor_ent": 0.01})) == 0
     err = capsys.readouterr().err
-    assert "warning: --overrides" in err and "keeps its own" in err
+    assert "warning: --set " in err and "--set actor_ent=0.01 differs" in err and "keeps its own" in err
     args = _train_args(logdir, 40, "--resume")
     args[args.index(ENV)] = "thick/PinPadThree-v0"
     assert main(args) == 2

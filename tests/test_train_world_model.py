@@ -93,5 +93,5 @@ def test_bench_update_json_contract():
         assert row["s_per_update"] > 0 and row["env_steps_per_s"] > 0
     assert result["ratio"] == pytest.approx(rows["thick-dreamer"]["s_per_update"] / rows["dreamer"]["s_per_update"],
                                             rel=0.01)
-    with pytest.raises(ValueError, match="unknown --algo"):
+    with pytest.raises(ValueError, match=r"unknown algos=\['ppo'\]"):    # the parameter; the command line says --algo
         bench(["ppo"], ["cpu-small"])

@@ -28,7 +28,7 @@ import argparse
 import sys
 
 from thick_agents.commands import COMMANDS
-from thick_agents.commands.common import USER_ERRORS, Parser, fail
+from thick_agents.commands.common import USER_ERRORS, Parser, command_line_warnings, fail
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -46,7 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = getattr(args, "bench", None) or getattr(args, "viz", None) or getattr(args, "config", None)
     name = " ".join(filter(None, [args.command, sub]))
     try:
-        return args.run(args)
+        with command_line_warnings():
+            return args.run(args)
     except USER_ERRORS as exc:
         return fail(name, exc)
     except BrokenPipeError:  # `thick ... | head`: the reader went away

@@ -204,10 +204,10 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
         raise ValueError(f"unknown algorithms {bad}; choose from {', '.join(ALGOS + ZOO_ALGOS)}")
     if set(algos) & set(ZOO_ALGOS):
         if backend == "ray":
-            raise ValueError("--algo zoo:ppo trains through rl-zoo3's own subprocess: run it with --backend local")
+            raise ValueError("zoo:ppo trains through rl-zoo3's own subprocess: run it with backend='local'")
         check_options(env_id, zoo_logs, zoo_conf)
     elif zoo_logs is not None or zoo_conf is not None:
-        raise ValueError("--zoo-logs and --zoo-conf are for --algo zoo:ppo")
+        raise ValueError("zoo_logs=... and zoo_conf=... are for algos=['zoo:ppo']")
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; choose {' or '.join(BACKENDS)}")
     overrides = dict(CPU_RECIPE if overrides is None else overrides)
@@ -265,5 +265,5 @@ def check_trials(trials, preset: str, overrides: dict, dataset: str | None = Non
     for point in dict.fromkeys(overrides_key(p) for a, _, p in trials if a in WORLD_MODEL_ALGOS):
         want = load_preset(preset, **{**overrides, **json.loads(point)}).image_size
         if size is not None and size != want:
-            raise ValueError(f"--dataset {dataset} holds {size} px images; the world-model agents use {want} px "
-                             f"(collect with --image-size {want} or --set image_size={size})")
+            raise ValueError(f"dataset={dataset} holds {size} px images; the world-model agents use {want} px "
+                             f"(collect with image_size={want} or pass overrides={{'image_size': {size}}})")

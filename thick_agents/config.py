@@ -433,7 +433,7 @@ class ThickConfig:
 
 
 def valid_keys() -> list[str]:
-    """Every key a preset, an override or ``--set`` may name: flat and dotted."""
+    """Every key a preset or an override may name: flat and dotted."""
     return ["name", *FIELD_SECTION, *(f"{sec}.{k}" for k, sec in FIELD_SECTION.items())]
 
 
@@ -476,7 +476,7 @@ def nest(values: dict, what: str = "config") -> dict:
                 bad.append(key)
     if bad:
         raise TypeError(f"unknown {what} key(s) {sorted(bad)}{_did_you_mean(sorted(bad))}; valid keys: the fields "
-                        f"of {', '.join(SECTIONS)}, flat or as section.field (`thick config show --docs` lists them)")
+                        f"of {', '.join(SECTIONS)}, flat or as section.field (thick_agents.config.field_docs() lists them)")
     return out
 
 
@@ -549,15 +549,16 @@ def load_preset(name: str = "cpu-small", **overrides: Any) -> ThickConfig:
     return ThickConfig(**overlay).replace(**overrides)
 
 
-def parse_overrides(pairs: list[str] | None) -> dict:
-    """``--set key=value`` pairs -> dict. Keys flat (``lr``) or dotted (``world_model.lr``); values
-    are read as YAML scalars (``1e-4``, ``true``, ``auto``); each key must be a field and each
-    value of the field's type and range, else one ``TypeError``/``ValueError`` line names the
-    field, what it expects and the value."""
+def parse_overrides(pairs: list[str] | None, what: str = "override") -> dict:
+    """``key=value`` strings (``thick ... --set key=value``) -> dict. Keys flat (``lr``) or dotted
+    (``world_model.lr``); values are read as YAML scalars (``1e-4``, ``true``, ``auto``); each key
+    must be a field and each value of the field's type and range, else one
+    ``TypeError``/``ValueError`` line names the field, what it expects and the value. ``what``
+    names the strings' source in those lines (the command line passes its flag, ``--set``)."""
     out = {}
     for pair in pairs or []:
         if "=" not in pair:
-            raise ValueError(f"--set expects KEY=VALUE, got {pair!r}")
+            raise ValueError(f"{what} expects KEY=VALUE, got {pair!r}")
         key, value = (part.strip() for part in pair.split("=", 1))
         parsed = yaml.safe_load(value) if value else None
         if isinstance(parsed, str):  # YAML 1.1 reads "1e-3" as a string: take numbers as numbers
@@ -566,10 +567,10 @@ def parse_overrides(pairs: list[str] | None) -> dict:
             except ValueError:
                 pass
         out[key] = parsed
-    nest(out, "--set")
+    nest(out, what)
     for key, value in out.items():
         try:
             ThickConfig().replace(**{key: value})
         except (TypeError, ValueError) as exc:
-            raise type(exc)(f"--set {key}={value!r}: {exc}") from None
+            raise type(exc)(f"{what} {key}={value!r}: {exc}") from None
     return out

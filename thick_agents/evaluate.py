@@ -69,7 +69,7 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
     agent = load_agent(model, device=device) if isinstance(model, (str, Path)) else model
     env_id = env_id or agent.env_id
     if env_id is None:
-        raise ValueError("the agent does not name its env; pass --env ID")
+        raise ValueError("the agent does not name its env; pass env_id=ID")
     policy = getattr(agent, "policy", None)
     planner_thick = hasattr(policy, "record_subgoals") and policy.thick
     if planner_thick:

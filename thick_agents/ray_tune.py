@@ -107,7 +107,7 @@ def run_trials(trials, setup: dict, out: Path, record, device: str = "auto", add
     stopped (Ctrl-C), after the others' rows are recorded."""
     ray, tune = import_tune()
     if not isinstance(cpus_per_trial, int) or cpus_per_trial < 1:
-        raise ValueError(f"--cpus-per-trial must be an integer of at least 1, got {cpus_per_trial!r}")
+        raise ValueError(f"cpus_per_trial must be an integer of at least 1, got {cpus_per_trial!r}")
     every = max(setup["steps"] // 4, 1) if checkpoint_every is None else checkpoint_every
     if not isinstance(every, int) or isinstance(every, bool) or every < 1:
         raise ValueError(f"checkpoint_every must be an integer of at least 1, got {checkpoint_every!r}")

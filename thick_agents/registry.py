@@ -37,18 +37,18 @@ ALGORITHMS: dict[str, AlgoSpec] = {spec.name: spec for spec in (
 
 
 def algo_names(kind: str | None = None) -> tuple[str, ...]:
-    """The --algo names, optionally of one kind (``dreamer`` / ``planner``)."""
+    """The algorithms' names (the CLI's ``--algo``), optionally of one kind (``dreamer`` / ``planner``)."""
     return tuple(n for n, s in ALGORITHMS.items() if kind is None or s.kind == kind)
 
 
 def spec(name: str) -> AlgoSpec:
     if name not in ALGORITHMS:
-        raise ValueError(f"unknown --algo {name!r}; choose one of {', '.join(ALGORITHMS)}")
+        raise ValueError(f"unknown algo={name!r}; choose one of {', '.join(ALGORITHMS)}")
     return ALGORITHMS[name]
 
 
 def algo_class(name: str) -> type:
-    """The class behind an --algo name."""
+    """The class behind an algorithm's name."""
     s = spec(name)
     return getattr(importlib.import_module(s.module), s.class_name)
 

@@ -22,8 +22,8 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +31,7 @@ from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from thick_agents.atomic import commit, remove_stale_temporaries, write_json
 from thick_agents.data.replay import SequenceReplay
+from thick_agents.errors import RunWarning
 
 RUN_FORMAT = "thick-run"
 RUN_VERSION = 1
@@ -40,7 +41,9 @@ _WARN_IF_DIFFERENT = ("preset", "overrides", "seed")
 
 
 def warn(message: str) -> None:
-    print(f"warning: {message}", file=sys.stderr, flush=True)
+    """A ``RunWarning`` (Python's warnings: filter or record it as any other; ``thick`` prints it
+    as one line)."""
+    warnings.warn(message, RunWarning, stacklevel=3)
 
 
 class RunDir:
@@ -56,7 +59,7 @@ class RunDir:
 
     # ---- what is there ------------------------------------------------------------------
     def artifacts(self) -> list[Path]:
-        """The files and folders a training run writes (what ``--overwrite`` removes)."""
+        """The files and folders a training run writes (what ``overwrite`` removes)."""
         found = [p for p in (self.manifest_path, self.model_path, self.replay_dir, self.checkpoint_dir,
                              self.evaluations, self.logdir / "learning_curve.png") if p.exists()]
         if self.logdir.is_dir():  # TensorBoard folders of SB3's logger: <tb_log_name>_<n>
@@ -71,9 +74,9 @@ class RunDir:
             manifest = json.loads(self.manifest_path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise ValueError(f"{self.manifest_path} is not a readable run file ({exc}); start afresh with "
-                             f"--overwrite") from exc
+                             f"overwrite=True") from exc
         if not isinstance(manifest, dict) or manifest.get("format") != RUN_FORMAT:
-            raise ValueError(f"{self.manifest_path} was not written by thick train; use another --logdir")
+            raise ValueError(f"{self.manifest_path} was not written by a training run; use another logdir=...")
         return manifest
 
     # ---- starting -----------------------------------------------------------------------
@@ -82,8 +85,8 @@ class RunDir:
         existing = self.artifacts()
         if existing and not overwrite:
             names = ", ".join(sorted(p.name for p in existing))
-            raise ValueError(f"{self.logdir} already holds a run ({names}); pass --resume to continue it, "
-                             f"--overwrite to replace it, or choose another --logdir")
+            raise ValueError(f"{self.logdir} already holds a run ({names}); pass resume=True to continue it, "
+                             f"overwrite=True to replace it, or choose another logdir=...")
         for path in existing:
             shutil.rmtree(path) if path.is_dir() else path.unlink()
         manifest = {"format": RUN_FORMAT, "version": RUN_VERSION, **settings, "checkpoint": None,
@@ -95,10 +98,10 @@ class RunDir:
         for key in _MUST_MATCH:
             if manifest.get(key) != settings.get(key):
                 raise ValueError(f"{self.logdir} is a run of {key} {manifest.get(key)!r}, not {settings.get(key)!r}; "
-                                 f"resume it with the same {key}, or start a new run in another --logdir")
+                                 f"resume it with the same {key}, or start a new run in another logdir=...")
         for key in _WARN_IF_DIFFERENT:
             if key in settings and manifest.get(key) != settings.get(key):
-                warn(f"--{key} {settings.get(key)!r} differs from the run's {manifest.get(key)!r}: the resumed run "
+                warn(f"{key}={settings.get(key)!r} differs from the run's {manifest.get(key)!r}: the resumed run "
                      f"keeps its own ({manifest.get(key)!r})")
 
     # ---- checkpoints --------------------------------------------------------------------
@@ -173,7 +176,7 @@ class ResumableEvalCallback(EvalCallback):
             return
         if len(history["timesteps"]) and history["results"].shape[1] != n_episodes:
             raise ValueError(f"the run evaluated {history['results'].shape[1]} episodes each time; resume with "
-                             f"--eval-episodes {history['results'].shape[1]} to keep one history")
+                             f"eval_episodes={history['results'].shape[1]} to keep one history")
         self.evaluations_timesteps = [int(t) for t in history["timesteps"]]
         self.evaluations_results = [list(r) for r in history["results"]]
         self.evaluations_length = [list(r) for r in history["ep_lengths"]]

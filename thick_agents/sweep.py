@@ -48,7 +48,7 @@ def read_sweep(path: str | Path) -> dict:
     """The sweep file at ``path``, checked and completed with the defaults (see the module docstring)."""
     path = Path(path)
     if path.is_dir():
-        raise ValueError(f"{path} is a folder; --config takes a sweep file (YAML, e.g. examples/sweeps/thick_beta.yaml)")
+        raise ValueError(f"{path} is a folder, not a sweep file (YAML, e.g. examples/sweeps/thick_beta.yaml)")
     if not path.is_file():
         raise FileNotFoundError(f"no sweep file at {path}")
     try:

@@ -109,7 +109,8 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
         run.remove_temporaries()
         if manifest is None:
             if not run.model_path.exists():
-                raise FileNotFoundError(f"--resume: {logdir} holds no run (no run.json); start one without --resume")
+                raise FileNotFoundError(f"resume=True: {logdir} holds no run (no run.json); start one without "
+                                        f"resume=True")
             agent, checkpoint = _resume_legacy(cls, run, settings, n_envs, device)
         else:
             run.check_resume(manifest, settings)
@@ -137,7 +138,7 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
     else:
         agent.tensorboard_log, agent.verbose = str(logdir), verbose
         if dataset is not None:
-            print(f"resume: the run's replay/ already holds the dataset it started from; --dataset {dataset} is not "
+            print(f"resume: the run's replay/ already holds the dataset it started from; dataset={dataset} is not "
                   f"read again")
     if agent.num_timesteps >= steps:
         print(f"the run already has {agent.num_timesteps} of the {steps} steps asked for; nothing to do")
@@ -170,15 +171,15 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
 
 
 def check_online_dataset(dataset, env_id: str, logdir=None) -> None:
-    """``--dataset`` for an online agent (``thick train``, ``thick compare``): a dataset folder of
+    """``dataset`` for an online agent (``train_agent``, ``compare``): a dataset folder of
     ``env_id``, not the run's own replay (``logdir``'s)."""
     from thick_agents.data.datasets import read_metadata
 
     path = Path(dataset)
     if not path.is_dir():
-        raise FileNotFoundError(f"--dataset: no dataset folder at {path} (make one with `thick collect`)")
+        raise FileNotFoundError(f"dataset={path}: no dataset folder there (make one with `thick collect`)")
     if logdir is not None and path.resolve() == (Path(logdir) / "replay").resolve():
-        raise ValueError(f"--dataset {path} is this run's own replay folder; pass a `thick collect` dataset")
+        raise ValueError(f"dataset={path} is this run's own replay folder; pass a `thick collect` dataset")
     meta = read_metadata(path)
     if meta.get("env_id") and meta["env_id"] != env_id:
         raise ValueError(f"dataset {path} was collected on {meta['env_id']}, not {env_id}")
@@ -208,10 +209,10 @@ def _resume_legacy(cls, run, settings: dict, n_envs: int, device: str):
 
 
 def _check_counts(**counts) -> None:
-    """Counts the user gives must be at least 1: one line naming the flag otherwise."""
+    """Counts the user gives must be at least 1: one line naming the parameter otherwise."""
     for name, value in counts.items():
         if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be an integer of at least 1, got {value!r}")
+            raise ValueError(f"{name} must be an integer of at least 1, got {value!r}")
 
 
 def train_offline(algo: str, env_id: str, dataset: str, preset: str = "cpu-small", updates: int = 1000, seed: int = 0,
@@ -227,15 +228,16 @@ def train_offline(algo: str, env_id: str, dataset: str, preset: str = "cpu-small
 
     cls = algo_class(algo)
     if not issubclass(cls, PlanningAgent):
-        raise ValueError(f"--dataset trains a planner offline; --algo {algo} learns online (use thick-planet or planet)")
+        raise ValueError(f"dataset=... trains a planner offline; algo={algo!r} learns online (use thick-planet or "
+                         f"planet)")
     meta = read_metadata(dataset)
     if meta.get("env_id") and meta["env_id"] != env_id:
         raise ValueError(f"dataset {dataset} was collected on {meta['env_id']}, not {env_id}")
     logdir = Path(logdir)
     model_path = logdir / "model.zip"
     if model_path.exists() and not overwrite:
-        raise ValueError(f"{logdir} already holds an agent (model.zip); pass --overwrite to replace it, or choose "
-                         f"another --logdir")
+        raise ValueError(f"{logdir} already holds an agent (model.zip); pass overwrite=True to replace it, or "
+                         f"choose another logdir=...")
     (logdir / "checkpoints").mkdir(parents=True, exist_ok=True)
     agent = cls(env_id, preset=preset, seed=seed, device=device, tensorboard_log=str(logdir), verbose=verbose,
                 **(overrides or {}))
@@ -278,7 +280,7 @@ def enjoy(model: str, env_id: str | None = None, episodes: int = 1, out: str | N
     agent = load_agent(model, device=device)
     env_id = env_id or agent.env_id
     if env_id is None:
-        raise ValueError("the checkpoint does not name its env; pass --env ID")
+        raise ValueError("the checkpoint does not name its env; pass env_id=ID")
     env = gym.make(env_id, render_mode="rgb_array")
     frames, returns = [], []
     for ep in range(episodes):

@@ -68,7 +68,7 @@ class WorldModelRun:
                    if key in saved and saved[key] != value]
         if differs and not self.overwrite:
             raise ValueError(f"{self.logdir} holds a world-model run with another " + ", ".join(differs) +
-                             "; rerun that command to resume it, or pass --overwrite to start afresh here")
+                             "; rerun that command to resume it, or pass overwrite=True to start afresh here")
         if self.overwrite:
             for path in (ckpt, progress_file, self.logdir / "replay"):
                 shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
@@ -93,13 +93,13 @@ class WorldModelRun:
             collect(env, self.collect_steps, replay=replay, seed=self.seed, progress=self.progress)
             replay.save(replay_dir)
         if len(replay) == 0:
-            raise ValueError(f"no data: {self.dataset or replay_dir} holds no episodes; pass --dataset PATH "
-                             f"(a dataset from `thick collect`, npz or Minari) or --collect N")
+            raise ValueError(f"no data: {self.dataset or replay_dir} holds no episodes; pass dataset=PATH "
+                             f"(a dataset from `thick collect`, npz or Minari) or collect=N")
         S = self.cfg.data.image_size
         shape = replay.all_episodes()[0]["image"].shape[1:3]
         if shape != (S, S):
             raise ValueError(f"{self.dataset or replay_dir} holds {shape[0]} px images; preset {self.cfg.name} "
-                             f"uses {S} px (collect with --image-size {S} or --set image_size={shape[0]})")
+                             f"uses {S} px (collect with image_size={S} or pass overrides={{'image_size': {shape[0]}}})")
         return replay
 
     def run(self) -> dict:

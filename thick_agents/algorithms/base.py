@@ -316,7 +316,8 @@ class WorldModelAgent(BaseAlgorithm):
             expected = (cfg.data.image_size, cfg.data.image_size, 3)
             if shape != expected:
                 raise ValueError(f"{path} holds {shape[0]} px images; this agent's preset uses {cfg.data.image_size} px "
-                                 f"(collect with --image-size {cfg.data.image_size} or --set image_size={shape[0]})")
+                                 f"(collect with image_size={cfg.data.image_size} or override the preset with "
+                                 f"overrides={{'image_size': {shape[0]}}})")
         if truncate_last_traj:
             replay.finish_ongoing()
         if attach and dataset_format(path) == "npz":
@@ -332,7 +333,7 @@ class WorldModelAgent(BaseAlgorithm):
         env_id = read_metadata(path).get("env_id")
         if env_id and self.env_id and env_id != self.env_id:
             raise ValueError(f"{path} holds episodes of {env_id}, but this agent learns {self.env_id}: "
-                             f"collect a dataset of {self.env_id} (thick collect --env {self.env_id})")
+                             f"collect a dataset of {self.env_id}")
         if len(replay):
             width = replay.all_episodes()[0]["action"].shape[-1]
             if width != self.world_model.action_dim:

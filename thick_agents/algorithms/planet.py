@@ -107,7 +107,7 @@ class PlanningAgent(WorldModelAgent):
         S, A = self.cfg.data.image_size, self.world_model.action_dim
         if episode["image"].shape[1:] != (S, S, 3):
             raise ValueError(f"dataset images are {episode['image'].shape[1:3]} but the model expects ({S}, {S}); "
-                             f"collect with --image-size {S} or train with --set image_size=...")
+                             f"collect with image_size={S} or train with overrides={{'image_size': ...}}")
         if episode["action"].shape[1:] != (A,):
             raise ValueError(f"dataset actions have width {episode['action'].shape[1]} but this env's action space "
                              f"needs {A}: was the dataset collected on another task?")

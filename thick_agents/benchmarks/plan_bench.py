@@ -29,7 +29,7 @@ def bench(algos: list[str] | None = None, preset: str = "cpu-small", env_id: str
     algos = list(algos or PLANNERS)
     unknown = [a for a in algos if a not in PLANNERS]
     if unknown:
-        raise ValueError(f"unknown --algo {unknown}; choose from {list(PLANNERS)}")
+        raise ValueError(f"unknown algos={unknown}; choose from {list(PLANNERS)}")
     agents, envs_, obs, state, start, times = {}, {}, {}, {}, {}, {}
     for algo in algos:
         path = (models or {}).get(algo)

@@ -25,7 +25,7 @@ def ready_agents(algos, env_id: str, preset: str, seed: int, device: str, overri
     step, then ``learn(seq_len + 1)`` (which also runs the first updates)."""
     unknown = [a for a in algos if a not in ALGO_CLASSES]
     if unknown:
-        raise ValueError(f"unknown --algo {unknown}; choose from {list(ALGO_CLASSES)}")
+        raise ValueError(f"unknown algos={unknown}; choose from {list(ALGO_CLASSES)}")
     agents = {}
     for algo in algos:
         agent = _agent(algo, env_id, preset, seed, device, {**(overrides or {}), "prefill": 1})

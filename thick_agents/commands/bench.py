@@ -4,8 +4,7 @@ from __future__ import annotations
 import json
 
 from thick_agents.commands.common import (add_device, add_overrides, add_preset, add_run_options, count_arg, emit,
-                                          fraction_arg)
-from thick_agents.config import parse_overrides
+                                          fraction_arg, parse_set)
 from thick_agents.data.datasets import EXPLORERS
 
 
@@ -146,7 +145,7 @@ def bench_floor(args) -> int:
     from thick_agents.benchmarks.floor_bench import run
 
     result = run(args.presets or ["cpu-small"], args.algos or ["dreamer", "thick-dreamer"], args.device, args.updates,
-                 args.env, overrides=parse_overrides(args.overrides))
+                 args.env, overrides=parse_set(args.overrides))
     return emit(args, result, "results", lambda r: f"{r['preset']:10s} {r['algo']:14s} {r['gflop']:8.1f} GFLOP  "
                                                     f"{r['s_per_update']:.3f} s/update  x{r['x_floor']:.2f} the floor "
                                                     f"(peak {result['peak_gflops']:.0f} GFLOP/s) = kernels "
@@ -159,7 +158,7 @@ def bench_contexts(args) -> int:
 
     result = run(args.env, args.steps, args.updates, args.noise, args.preset, args.seed, args.device,
                  progress=not args.json, detour_fraction=args.detour_fraction, trace_every=args.trace_every,
-                 **parse_overrides(args.overrides))
+                 **parse_set(args.overrides))
     print(json.dumps(result) if args.json else contexts_summary(result))
     return 0
 
@@ -194,7 +193,7 @@ def bench_plan(args) -> int:
         algo, path = pair.split("=", 1)
         models[algo] = path
     result = bench(args.algos, args.preset, args.env, args.steps, args.device, args.seed, models,
-                   parse_overrides(args.overrides))
+                   parse_set(args.overrides))
     return emit(args, result, "results", lambda r: f"{r['algo']:13s} {r['s_per_action']:.3f} s/action "
                                                     f"({r['episode_50_steps_s']:.0f} s per 50-step episode)")
 
@@ -204,7 +203,7 @@ def bench_zero_shot(args) -> int:
 
     kwargs = {"env_ids": args.env_ids} if args.env_ids else {}
     result = bench(steps=args.steps, updates=args.updates, episodes=args.episodes, preset=args.preset, seed=args.seed,
-                   out=args.out, planner=parse_overrides(args.planner), overrides=parse_overrides(args.overrides),
+                   out=args.out, planner=parse_set(args.planner, "--planner"), overrides=parse_set(args.overrides),
                    device=args.device, progress=not args.json, explorer=args.explorer, **kwargs)
     return emit(args, result, "results", lambda r: f"{r['env']:24s} {r['algo']:13s} return {r['mean_return']:.3f} "
                                                     f"± {r['stderr']:.3f}, success {r['success_rate']:.2f}, "
@@ -214,7 +213,7 @@ def bench_zero_shot(args) -> int:
 def bench_coverage(args) -> int:
     from thick_agents.benchmarks.coverage_bench import TASKS, bench
 
-    result = bench(args.env_ids or list(TASKS), args.steps, args.seed, args.device, parse_overrides(args.overrides))
+    result = bench(args.env_ids or list(TASKS), args.steps, args.seed, args.device, parse_set(args.overrides))
     return emit(args, result, "rows", lambda r: f"{r['task']:24s} {r['explorer']:13s} "
                                                  + "  ".join(f"{k} {v}" for k, v in r.items()
                                                              if k not in ("task", "explorer")))
@@ -225,7 +224,7 @@ def bench_plan_diagnosis(args) -> int:
     from thick_agents.benchmarks.zero_shot_bench import BENCH_PLANNER
 
     result = run(args.model, args.dataset, args.env, args.episodes, device=args.device,
-                 planner={**BENCH_PLANNER, **parse_overrides(args.planner)})
+                 planner={**BENCH_PLANNER, **parse_set(args.planner, "--planner")})
     if args.json:
         print(json.dumps(result))
         return 0
@@ -243,7 +242,7 @@ def bench_plan_diagnosis(args) -> int:
 def bench_director_goal(args) -> int:
     from thick_agents.benchmarks.director_goal_bench import run
 
-    result = run(args.updates, args.seed, device=args.device, **parse_overrides(args.overrides))
+    result = run(args.updates, args.seed, device=args.device, **parse_set(args.overrides))
     if args.json:
         print(json.dumps(result))
     else:

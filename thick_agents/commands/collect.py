@@ -1,7 +1,8 @@
 """``thick collect``: an offline dataset from an exploring policy."""
 from __future__ import annotations
 
-from thick_agents.commands.common import add_device, add_overrides, add_preset, add_seed, count_arg, fraction_arg
+from thick_agents.commands.common import (add_device, add_overrides, add_preset, add_seed, count_arg, fraction_arg,
+                                          parse_set)
 from thick_agents.data.datasets import FORMATS
 
 
@@ -29,14 +30,13 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from thick_agents.config import parse_overrides
     from thick_agents.data.datasets import collect_dataset
 
-    explorer = args.explorer
+    explorer, overrides = args.explorer, parse_set(args.overrides)    # a bad --set fails whatever the explorer
     if explorer == "plan2explore":     # the learning explorer: --preset, --set and --device are its agent's
         from thick_agents.algorithms.plan2explore import Plan2ExploreExplorer
 
-        explorer = Plan2ExploreExplorer(args.preset, parse_overrides(args.overrides), args.device)
+        explorer = Plan2ExploreExplorer(args.preset, overrides, args.device)
     r = collect_dataset(args.env, args.steps, args.out, explorer, args.image_size, args.seed,
                         args.repeat_prob, args.noise, format=args.format)
     if r["format"] == "minari":

@@ -1,12 +1,19 @@
 """What every ``thick`` command shares: one-line argparse errors, typed counts, the common
-options and the output of results."""
+options, the output of results, and the library's messages in the command line's words."""
 from __future__ import annotations
 
 import argparse
+import ast
+import contextlib
 import json
+import re
 import sys
+import warnings
 
 from thick_envs.common import MissingExtra
+
+from thick_agents.config import parse_overrides
+from thick_agents.errors import RunWarning
 
 # Errors that are the user's to fix (bad id, preset, field, file; a missing optional extra, whose
 # message names it): one line, exit code 2.
@@ -83,7 +90,79 @@ def emit(args, result: dict, rows: str, line) -> int:
     return 0
 
 
+# The library's errors name Python parameters, as a library user passes them: ``image_size=32``,
+# ``overwrite=True``, ``logdir=...`` (any value), preset fields as ``overrides={'image_size': 32}``.
+# On the command line they read as the flags that set those parameters: ``--image-size 32``,
+# ``--overwrite``, ``--logdir``, ``--set image_size=32``.
+FLAGS = {
+    "algo": "--algo", "algos": "--algo", "backend": "--backend", "collect": "--collect",
+    "cpus_per_trial": "--cpus-per-trial", "dataset": "--dataset", "env_id": "--env",
+    "eval_episodes": "--eval-episodes", "format": "--format", "image_size": "--image-size", "logdir": "--logdir",
+    "out": "--out", "overrides": "--set", "overwrite": "--overwrite", "preset": "--preset", "resume": "--resume",
+    "seed": "--seed", "zoo_conf": "--zoo-conf", "zoo_logs": "--zoo-logs",
+}
+# Python names in library messages that a command names otherwise.
+PHRASES = {
+    "thick_agents.config.field_docs() lists them": "`thick config show --docs` lists them",
+    "thick_envs.ENV_IDS + thick_envs.EXTRA_IDS list them": "`thick bench env` lists them",
+}
+# name=value, not inside a longer name or a --set/--planner pair (those are already the command line's)
+_PARAMETER = re.compile(r"(?<![\w.\-])(?<!--set )(?<!--planner )(?P<name>[a-z_]+)="
+                        r"(?P<value>\.\.\.|'[^']*'|\"[^\"]*\"|\[[^\]]*\]|\{[^}]*\}|[^\s,;)]+)")
+
+
+def _flag(match: re.Match) -> str:
+    name, value = match["name"], match["value"]
+    if name not in FLAGS:
+        return match[0]
+    flag, tail = FLAGS[name], ""
+    if value[0] not in "'\"[{.":
+        tail = value[len(value.rstrip(".:")):]           # the sentence's punctuation, not the value's
+        value = value[:len(value) - len(tail)]
+    if value in ("...", "True"):
+        return flag + tail
+    try:
+        literal = ast.literal_eval(value)
+    except (ValueError, SyntaxError):
+        literal = value
+    if name == "overrides" and isinstance(literal, dict):
+        return " ".join(f"--set {k}={'...' if v is Ellipsis else v}" for k, v in literal.items()) + tail
+    if isinstance(literal, list):
+        return " ".join(f"{flag} {v}" for v in literal) + tail
+    return f"{flag} {literal}{tail}"
+
+
+def cli_message(text: str) -> str:
+    """A library message as the command line says it (``FLAGS``, ``PHRASES``)."""
+    for python, command in PHRASES.items():
+        text = text.replace(python, command)
+    return _PARAMETER.sub(_flag, text)
+
+
+def parse_set(pairs: list[str] | None, flag: str = "--set") -> dict:
+    """``--set KEY=VALUE`` pairs (or another flag's) -> overrides; errors name the flag."""
+    return parse_overrides(pairs, what=flag)
+
+
 def fail(command: str, exc: Exception) -> int:
     text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc  # KeyError's str() adds quotes
-    print(f"thick {command}: {text}", file=sys.stderr)
+    print(f"thick {command}: {cli_message(str(text))}", file=sys.stderr)
     return 2
+
+
+@contextlib.contextmanager
+def command_line_warnings():
+    """Within it, every ``RunWarning`` of the library prints as one line, each time, in the
+    command line's words (``warning: ...``); other warnings print as Python prints them."""
+    with warnings.catch_warnings():
+        original = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, RunWarning):
+                print(f"warning: {cli_message(str(message))}", file=sys.stderr, flush=True)
+            else:
+                original(message, category, filename, lineno, file, line)
+
+        warnings.simplefilter("always", RunWarning)
+        warnings.showwarning = show
+        yield

@@ -4,8 +4,7 @@ from __future__ import annotations
 import json
 
 from thick_envs.common import MissingExtra
-from thick_agents.commands.common import add_device, add_overrides, add_preset, count_arg, fail
-from thick_agents.config import parse_overrides
+from thick_agents.commands.common import add_device, add_overrides, add_preset, count_arg, fail, parse_set
 
 
 def register(sub) -> None:
@@ -65,7 +64,7 @@ def run(args) -> int:
     check_backend(args, backend)
     try:
         r = compare(args.env, args.algos or DEFAULT_ALGOS, args.steps, tuple(range(args.seeds)), args.episodes, args.preset,
-                    {**CPU_RECIPE, **parse_overrides(args.overrides)}, args.out, args.device, progress=not args.json,
+                    {**CPU_RECIPE, **parse_set(args.overrides)}, args.out, args.device, progress=not args.json,
                     backend=backend, address=args.address, cpus_per_trial=args.cpus_per_trial or 1,
                     zoo_logs=args.zoo_logs, zoo_conf=args.zoo_conf, dataset=args.dataset)
     except (MissingExtra, TrialsUnfinished) as exc:  # no ray extra; trials failed or stopped (rows kept)

@@ -3,8 +3,7 @@ from __future__ import annotations
 
 import json
 
-from thick_agents.commands.common import add_overrides
-from thick_agents.config import parse_overrides
+from thick_agents.commands.common import add_overrides, parse_set
 
 
 def register(sub) -> None:
@@ -24,7 +23,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from thick_agents.config import field_docs, load_preset
 
-    cfg = load_preset(args.preset, **parse_overrides(args.overrides)).to_dict()
+    cfg = load_preset(args.preset, **parse_set(args.overrides)).to_dict()
     if args.json:
         print(json.dumps(cfg))
     elif args.docs:

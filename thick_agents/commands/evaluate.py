@@ -3,8 +3,7 @@ from __future__ import annotations
 
 import json
 
-from thick_agents.commands.common import add_device, add_overrides, add_seed, count_arg
-from thick_agents.config import parse_overrides
+from thick_agents.commands.common import add_device, add_overrides, add_seed, count_arg, parse_set
 
 
 def register(sub) -> None:
@@ -28,7 +27,7 @@ def run(args) -> int:
     from thick_agents.evaluate import evaluate_agent
     from thick_agents.train import load_agent
 
-    overrides = parse_overrides(args.overrides)
+    overrides = parse_set(args.overrides)
     agent = load_agent(args.model, device=args.device)
     if overrides:
         if not hasattr(agent, "set_planner"):

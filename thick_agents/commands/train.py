@@ -1,8 +1,7 @@
 """``thick train``: an agent online (run folders, resume) or a planner offline on a dataset."""
 from __future__ import annotations
 
-from thick_agents.commands.common import add_device, add_overrides, add_preset, add_seed, count_arg
-from thick_agents.config import parse_overrides
+from thick_agents.commands.common import add_device, add_overrides, add_preset, add_seed, count_arg, parse_set
 from thick_agents.registry import algo_names
 
 
@@ -41,14 +40,14 @@ def run(args) -> int:
 
     if args.dataset and spec(args.algo).kind == "planner":
         result = train_offline(args.algo, args.env, args.dataset, args.preset, args.updates, args.seed, args.logdir,
-                               args.device, parse_overrides(args.overrides), args.checkpoint_every,
+                               args.device, parse_set(args.overrides), args.checkpoint_every,
                                progress_bar=not args.quiet, verbose=0 if args.quiet else 1, overwrite=args.overwrite)
         print(f"agent: {result['model']} ({result['updates']} offline updates on {result['dataset']})\n"
               f"evaluate it zero-shot: thick eval --model {result['model']} --episodes 5 --out {args.logdir}/eval\n"
               f"TensorBoard: tensorboard --logdir {args.logdir}")
         return 130 if result["interrupted"] else 0
     result = train_agent(args.algo, args.env, args.preset, args.steps, args.seed, args.logdir, args.device,
-                         parse_overrides(args.overrides), args.n_envs, args.eval_every, args.eval_episodes,
+                         parse_set(args.overrides), args.n_envs, args.eval_every, args.eval_episodes,
                          args.checkpoint_every, args.resume, progress_bar=not args.quiet,
                          verbose=0 if args.quiet else 1, overwrite=args.overwrite, dataset=args.dataset)
     print(f"agent: {result['model']} ({result['steps']} steps, {result['updates']} updates)\n"

@@ -1,8 +1,7 @@
 """``thick train-world-model``: both levels of a THICK world model from replay."""
 from __future__ import annotations
 
-from thick_agents.commands.common import add_device, add_overrides, add_preset, add_seed, count_arg
-from thick_agents.config import parse_overrides
+from thick_agents.commands.common import add_device, add_overrides, add_preset, add_seed, count_arg, parse_set
 
 
 def register(sub) -> None:
@@ -28,7 +27,7 @@ def run(args) -> int:
     from thick_agents.train_world_model import train_world_model
 
     result = train_world_model(args.env, args.preset, args.updates, args.logdir, args.dataset,
-                               args.collect or 0, args.seed, args.device, parse_overrides(args.overrides),
+                               args.collect or 0, args.seed, args.device, parse_set(args.overrides),
                                checkpoint_every=args.checkpoint_every, overwrite=args.overwrite)
     print(f"world model: {result['checkpoint']}  (updates {result['updates']}, logs in {result['logdir']})")
     return 0

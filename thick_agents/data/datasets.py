@@ -76,9 +76,8 @@ def make_explorer(name: str, env_id: str, seed: int = 0, repeat_prob: float = 0.
 
         return make_scripted_policy(env_id, noise=noise, seed=seed)
     if name == "plan2explore":
-        raise ValueError("explorer 'plan2explore' learns while it collects: pass an explorer object, "
-                         "thick_agents.algorithms.plan2explore.Plan2ExploreExplorer(preset=..., overrides=..., "
-                         "device=...)")
+        raise ValueError("explorer 'plan2explore' learns while it collects: pass it as an object, a "
+                         "Plan2ExploreExplorer (thick_agents.algorithms.plan2explore) with its agent's settings")
     raise ValueError(f"unknown explorer {name!r}; choose one of {', '.join(POLICIES)}, or pass a policy or an "
                      f"explorer object")
 
@@ -175,24 +174,25 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer="sticky-r
 def check_not_minari(out: Path) -> None:
     """An npz collection is refused where ``out`` holds a Minari dataset (it would be mixed in)."""
     if find_minari_data(out) is not None:
-        raise ValueError(f"{out} holds a Minari dataset; collect with --format minari to append to it, or "
-                         f"--format npz into another --out")
+        raise ValueError(f"{out} holds a Minari dataset; collect with format='minari' to append to it, or "
+                         f"with format='npz' into another folder (out=...)")
 
 
 def check_appendable(out: Path, env_id: str, image_size: int, n_actions: int) -> None:
     """A dataset holds one task at one image size: appending anything else is refused."""
     meta = read_metadata(out)
     if meta.get("env_id") not in (None, env_id):
-        raise ValueError(f"{out} holds episodes of {meta['env_id']}, not {env_id}: collect into another --out")
+        raise ValueError(f"{out} holds episodes of {meta['env_id']}, not {env_id}: collect into another folder "
+                         f"(out=...)")
     if meta.get("image_size") not in (None, image_size):
-        raise ValueError(f"{out} holds {meta['image_size']} px episodes; collect with --image-size "
-                         f"{meta['image_size']} to append, or into another --out")
+        raise ValueError(f"{out} holds {meta['image_size']} px episodes; collect with "
+                         f"image_size={meta['image_size']} to append, or into another folder (out=...)")
     first = next((p for p in sorted(out.glob("*.npz")) if not p.name.startswith(".")), None)
     if first is not None:
         ep = load_episode(first)
         if ep["image"].shape[1:3] != (image_size, image_size):
-            raise ValueError(f"{out} holds {ep['image'].shape[1]} px episodes; collect with --image-size "
-                             f"{ep['image'].shape[1]} to append, or into another --out")
+            raise ValueError(f"{out} holds {ep['image'].shape[1]} px episodes; collect with "
+                             f"image_size={ep['image'].shape[1]} to append, or into another folder (out=...)")
         if ep["action"].shape[1] != n_actions:
             raise ValueError(f"{out} holds episodes with {ep['action'].shape[1]}-wide actions, but {env_id} "
                              f"needs {n_actions}: were they collected on another task?")

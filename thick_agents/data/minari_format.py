@@ -153,7 +153,7 @@ def read_minari_episodes(data_path: str | Path) -> list[dict[str, np.ndarray]]:
     if not (isinstance(obs_space, spaces.Box) and obs_space.dtype == np.uint8 and len(obs_space.shape) == 3
             and obs_space.shape[-1] == 3):
         raise ValueError(f"{data_path} holds observations of {obs_space}; THICK agents learn from uint8 "
-                         f"(S, S, 3) images (datasets of `thick collect --format minari`)")
+                         f"(S, S, 3) images (datasets collected with format='minari')")
     action_dim(act_space)  # Discrete or 1-D Box, else a ValueError naming the space
     return [minari_to_replay(ep.observations, ep.actions, ep.rewards, ep.terminations, act_space)
             for ep in dataset.iterate_episodes()]
@@ -249,12 +249,12 @@ def _load_staged(path: Path) -> dict[str, np.ndarray]:
         raise ValueError(f"{path} is not a readable episode of a Minari collection: {exc}") from exc
     missing = [k for k in _ARRAYS if k not in ep]
     if missing:
-        raise ValueError(f"{path} lacks {missing}: not an episode of `thick collect --format minari`")
+        raise ValueError(f"{path} lacks {missing}: not an episode of a collection with format='minari'")
     return ep
 
 
 class MinariCollection:
-    """The working copy of a ``--format minari`` collection in ``out`` and the Minari dataset
+    """The working copy of a ``format="minari"`` collection in ``out`` and the Minari dataset
     built from it (module docstring). Constructing one checks that ``out`` may be appended to."""
 
     def __init__(self, out: str | Path, env_id: str, image_size: int, explorer: str, action_space: spaces.Space):
@@ -275,8 +275,8 @@ class MinariCollection:
         """One DIR holds one task at one image size, in one format; the same messages as npz."""
         out = self.out
         if (out / "dataset.json").is_file() or any(p for p in out.glob("*.npz") if not is_temporary(p)):
-            raise ValueError(f"{out} holds an npz dataset; collect with --format npz to append to it, or "
-                             f"--format minari into another --out")
+            raise ValueError(f"{out} holds an npz dataset; collect with format='npz' to append to it, or "
+                             f"with format='minari' into another folder (out=...)")
         info: dict = {}
         if (self.work / "collection.json").is_file():
             try:
@@ -285,20 +285,21 @@ class MinariCollection:
                 raise ValueError(f"{self.work / 'collection.json'} is not readable JSON ({exc})") from exc
         elif find_minari_data(out) is not None:
             raise ValueError(f"{out} holds a Minari dataset without its working copy ({WORKING_COPY}/), so it cannot "
-                             f"be appended to: collect into another --out")
+                             f"be appended to: collect into another folder (out=...)")
         if info.get("env_id") not in (None, self.env_id):
-            raise ValueError(f"{out} holds episodes of {info['env_id']}, not {self.env_id}: collect into another --out")
+            raise ValueError(f"{out} holds episodes of {info['env_id']}, not {self.env_id}: collect into another "
+                             f"folder (out=...)")
         if info.get("image_size") not in (None, self.image_size):
-            raise ValueError(f"{out} holds {info['image_size']} px episodes; collect with --image-size "
-                             f"{info['image_size']} to append, or into another --out")
+            raise ValueError(f"{out} holds {info['image_size']} px episodes; collect with "
+                             f"image_size={info['image_size']} to append, or into another folder (out=...)")
         first = next((p for p in sorted(self.work.glob("*.npz")) if not is_temporary(p)), None) \
             if self.work.is_dir() else None
         if first is not None:
             ep = _load_staged(first)
             size = ep["observations"].shape[1]
             if ep["observations"].shape[1:] != (self.image_size, self.image_size, 3):
-                raise ValueError(f"{out} holds {size} px episodes; collect with --image-size {size} to append, "
-                                 f"or into another --out")
+                raise ValueError(f"{out} holds {size} px episodes; collect with image_size={size} to append, "
+                                 f"or into another folder (out=...)")
             if not all(self._fits(a) for a in ep["actions"]):
                 raise ValueError(f"{out} holds episodes whose actions do not fit {self.env_id}'s action space "
                                  f"{self.action_space}: were they collected on another task?")

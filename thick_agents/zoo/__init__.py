@@ -52,7 +52,7 @@ def hyperparams(algo: str = "ppo") -> Path:
 
 def require() -> None:
     """``MissingExtra`` naming the extra when rl_zoo3 is missing."""
-    require_extra("rl_zoo3", "zoo", "--algo zoo:ppo (rl-zoo3)")
+    require_extra("rl_zoo3", "zoo", "the zoo:ppo algorithm (rl-zoo3)")
 
 
 def _yaml_loader():
@@ -96,7 +96,7 @@ def entry(env_id: str, conf: str | Path) -> dict:
     table = read_yaml(conf)
     if env_id not in table and "default" not in table:
         raise ValueError(f"{conf} has no entry for {env_id} (and no 'default'): add one, or pass another "
-                         "hyper-parameter file with --zoo-conf")
+                         "hyper-parameter file as zoo_conf=...")
     return check_entry(table.get(env_id, table.get("default")), env_id, str(conf))
 
 
@@ -186,9 +186,9 @@ def check_options(env_id: str, logs: str | Path | None = None, conf: str | Path 
     """Before anything runs: ``logs`` is a folder, ``conf`` a file with a usable entry for
     ``env_id``, and (when training, without ``logs``) rl_zoo3 imports. ValueErrors say what to do."""
     if logs is not None and not Path(logs).is_dir():
-        raise ValueError(f"--zoo-logs {logs}: not a folder; give the -f folder of python -m rl_zoo3.train")
+        raise ValueError(f"zoo_logs={logs} is not a folder; give the -f folder of python -m rl_zoo3.train")
     if conf is not None and not Path(conf).is_file():
-        raise ValueError(f"--zoo-conf {conf}: no such file; give an rl-zoo3 hyper-parameter YAML file")
+        raise ValueError(f"zoo_conf={conf} is no such file; give an rl-zoo3 hyper-parameter YAML file")
     if logs is None:
         require()
         entry(env_id, conf if conf is not None else hyperparams("ppo"))
