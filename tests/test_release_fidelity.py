@@ -66,7 +66,7 @@ def test_surrogate_gate_has_retanh_values_and_tanh_gradient():
 def test_shut_gate_gets_task_gradient_only_with_surrogate():
     torch.manual_seed(0)
     for grad, expect in (("exact", False), ("surrogate", True)):
-        cell = GateL0RDCell(3, 2, gate_noise=0.0, gate_grad=grad)
+        cell = GateL0RDCell(3, 2, gate_noise=0.0, layers=0, units=128, noise_always=False, gate_grad=grad)
         with torch.no_grad():
             cell.gate.net[-1].bias.fill_(-5.0)                      # every gate shut
         c, lam = cell(torch.randn(4, 3), torch.zeros(4, 2))
@@ -91,7 +91,7 @@ def test_adaptive_beta_dual_steps_by_hand():
         s.update(torch.tensor(0.0))
     assert s.beta.item() == pytest.approx(1e-3 - 1e3)   # bounds of both logs
     with pytest.raises(ValueError, match="target_change_rate"):
-        AdaptiveSparsity(target=0.0)
+        AdaptiveSparsity(target=0.0, init=1.0, lr=0.003)
 
 
 def test_change_rate_leaves_out_episode_starts():

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import inspect
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, ClassVar
@@ -430,6 +431,15 @@ class ThickConfig:
     def to_flat_dict(self) -> dict:
         """Every field by its flat name (plus ``name``)."""
         return {"name": self.name, **{k: v for sec in SECTIONS for k, v in getattr(self, sec).to_dict().items()}}
+
+
+def section_kwargs(component, *sections: Section) -> dict[str, Any]:
+    """The fields of ``sections`` that ``component`` (a class or a function) takes as parameters
+    of the same name: what a component built from its config section is called with, as
+    dreamerv3 splats ``**config.rssm``. Such parameters have no defaults of their own: the
+    defaults here are the only ones (``tests/test_defaults_once.py``)."""
+    params = inspect.signature(component).parameters
+    return {f.name: getattr(s, f.name) for s in sections for f in fields(s) if f.name in params}
 
 
 def valid_keys() -> list[str]:

@@ -29,7 +29,7 @@ import torch
 from torch import nn
 
 from thick_agents.behavior.returns import lambda_return, long_horizon_value, mix_values
-from thick_agents.config import BehaviorConfig, OptimConfig
+from thick_agents.config import BehaviorConfig, DataConfig, OptimConfig
 from thick_agents.nn.distributions import onehot_st
 from thick_agents.nn.mlp import MLP
 from thick_agents.nn.optim import adam
@@ -142,11 +142,12 @@ class ActorCritic(nn.Module):
 
     def __init__(self, feat_dim: int, action_dim: int, discrete: bool, cfg: BehaviorConfig | dict | None = None,
                  thick: bool = False, coarse_feat_dim: int | None = None, actor: nn.Module | None = None, *,
-                 optim: OptimConfig | None = None, max_delta: float = 50.0):
+                 optim: OptimConfig | None = None, max_delta: float | None = None):
         super().__init__()
         cfg = cfg if isinstance(cfg, BehaviorConfig) else BehaviorConfig.from_dict(cfg)
         self.optim = optim = optim if optim is not None else OptimConfig()
-        self.max_delta = float(max_delta)    # Δτ̂ clamped to [1, max_delta] (the replay window length)
+        # Δτ̂ clamped to [1, max_delta]: the replay window length (None: the default seq_len)
+        self.max_delta = float(DataConfig().seq_len if max_delta is None else max_delta)
         self.cfg, self.action_dim, self.discrete, self.thick = cfg, action_dim, discrete, thick
         dist = cfg.actor_dist if cfg.actor_dist != "auto" else ("onehot" if discrete else "trunc_normal")
         self.actor_grad = cfg.actor_grad if cfg.actor_grad != "auto" else ("reinforce" if discrete else "dynamics")

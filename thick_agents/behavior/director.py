@@ -93,8 +93,7 @@ class GoalAutoencoder(nn.Module):
     tolerance 10 %), starting at 1."""
 
     def __init__(self, deter_dim: int, groups: int, classes: int, layers: int, units: int, lr: float,
-                 kl_target: float, adam_eps: float = 1e-5, weight_decay: float = 1e-6, decoupled: bool = True,
-                 grad_clip: float = 100.0):
+                 kl_target: float, adam_eps: float, weight_decay: float, decoupled: bool, grad_clip: float):
         super().__init__()
         self.shape, self.kl_target, self.grad_clip = (groups, classes), kl_target, grad_clip
         self.enc = MLP(deter_dim, groups * classes, layers, units)           # goal_encoder

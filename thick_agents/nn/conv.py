@@ -87,7 +87,7 @@ def preprocess_image(image: torch.Tensor) -> torch.Tensor:
 class ConvEncoder(nn.Module):
     """Image ``(..., H, W, 3)`` float in [-0.5, 0.5] -> embedding ``(..., out_dim)``."""
 
-    def __init__(self, depth: int = 48, image_size: int = 64):
+    def __init__(self, depth: int, image_size: int):
         super().__init__()
         if image_size not in _ENC_LAYERS:
             raise ValueError(f"image_size must be one of {sorted(_ENC_LAYERS)}, got {image_size}")
@@ -112,7 +112,7 @@ class ConvEncoder(nn.Module):
 class ConvDecoder(nn.Module):
     """Features ``(..., in_dim)`` -> image mean ``(..., H, W, 3)`` (pixel scale [-0.5, 0.5])."""
 
-    def __init__(self, in_dim: int, depth: int = 48, image_size: int = 64):
+    def __init__(self, in_dim: int, depth: int, image_size: int):
         super().__init__()
         if image_size not in _DEC_KERNELS:
             raise ValueError(f"image_size must be one of {sorted(_DEC_KERNELS)}, got {image_size}")

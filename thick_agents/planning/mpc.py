@@ -38,11 +38,13 @@ recurrent ``state`` tuple.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
 
+from thick_agents.config import PlannerConfig
 from thick_agents.planning.cem import cem_plan
 from thick_agents.planning.mcts import Expansion, mcts_search
 from thick_agents.planning.objectives import goal_similarity, subgoal_return
@@ -93,16 +95,28 @@ def imagined_returns(wm, start: dict, actions: torch.Tensor, goal_logits: torch.
 
 @dataclass
 class FlatMPC:
-    """PlaNet's planner (Table 1 / PlaNet: H = 12, 1000 candidates, top 100, 10 iterations)."""
+    """PlaNet's planner (Table 1 / PlaNet: H = 12, 1000 candidates, top 100, 10 iterations: the
+    ``planner`` section's defaults). Its settings are ``planner`` fields (``CONFIG_FIELDS``);
+    ``from_config`` builds one from that section."""
+
+    CONFIG_FIELDS: ClassVar[dict[str, str]] = {
+        "horizon": "cem_horizon", "candidates": "cem_candidates", "top_k": "cem_top_k",
+        "iterations": "cem_iterations", "continuation": "cem_continuation", "similarity": "subgoal_similarity"}
 
     wm: object
-    horizon: int = 12
-    candidates: int = 1000
-    top_k: int = 100
-    iterations: int = 10
+    _: KW_ONLY
+    horizon: int
+    candidates: int
+    top_k: int
+    iterations: int
+    continuation: bool
+    similarity: str
     generator: torch.Generator | None = None
-    continuation: bool = False
-    similarity: str = "probs"
+
+    @classmethod
+    def from_config(cls, wm, cfg: PlannerConfig, **kwargs):
+        """The planner of the ``planner`` section ``cfg`` on ``wm``; ``kwargs``: the rest (generators)."""
+        return cls(wm, **{name: getattr(cfg, field) for name, field in cls.CONFIG_FIELDS.items()}, **kwargs)
 
     def _cem(self, post: dict, goal_logits: torch.Tensor | None, kappa: float, deterministic: bool,
              allowed: np.ndarray | None = None):
@@ -145,13 +159,18 @@ class SubgoalState:
 class SubgoalMPC(FlatMPC):
     """THICK PlaNet's planner: MCTS subgoals (Eq. 22) + subgoal-guided CEM (Eqs. 23-24)."""
 
-    kappa: float = 0.025
-    simulations: int = 100
-    discount: float = 0.997
-    inhibit: int = 3
+    CONFIG_FIELDS: ClassVar[dict[str, str]] = {
+        **FlatMPC.CONFIG_FIELDS, "kappa": "long_horizon_scale", "simulations": "mcts_simulations",
+        "discount": "mcts_discount", "inhibit": "replan_inhibit", "completion": "subgoal_completion"}
+
+    _: KW_ONLY
+    kappa: float
+    simulations: int
+    discount: float
+    inhibit: int
+    completion: str
     max_depth: int | None = None
     rng: np.random.Generator | None = None
-    completion: str = "gate"
 
     def __post_init__(self):
         if self.completion not in COMPLETIONS:

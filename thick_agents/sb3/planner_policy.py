@@ -33,17 +33,11 @@ class PlannerPolicy(ThickPolicy):
     """World-model filter + model-predictive planner (see the module docstring)."""
 
     def build_behaviour(self) -> None:
-        cfg = self.cfg
-        pc = cfg.planner
-        common = dict(horizon=pc.cem_horizon, candidates=pc.cem_candidates, top_k=pc.cem_top_k,
-                      iterations=pc.cem_iterations, continuation=pc.cem_continuation)
+        pc = self.cfg.planner
         if self.thick:
-            self.planner = SubgoalMPC(self.world_model, kappa=pc.long_horizon_scale, similarity=pc.subgoal_similarity,
-                                      simulations=pc.mcts_simulations, discount=pc.mcts_discount,
-                                      inhibit=pc.replan_inhibit, completion=pc.subgoal_completion,
-                                      rng=np.random.default_rng(0), **common)
+            self.planner = SubgoalMPC.from_config(self.world_model, pc, rng=np.random.default_rng(0))
         else:
-            self.planner = FlatMPC(self.world_model, **common)
+            self.planner = FlatMPC.from_config(self.world_model, pc)
         self.record_subgoals = False
         self.subgoal_log: list[dict] = []
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from thick_agents.config import WorldModelConfig, section_kwargs
 from thick_agents.nn.distributions import onehot_st, skip_onehot_sample
 from thick_agents.nn.mlp import MLP
 from thick_agents.world_model.gatel0rd import GateL0RDCell
@@ -34,12 +35,13 @@ class CRSSM(nn.Module):
     prior p^h(ẑ | c, h) (Eq. 6).
     """
 
-    def __init__(self, embed_dim: int, action_dim: int, *, context_dim: int = 16, deter_dim: int = 256,
-                 stoch_categoricals: int = 32, stoch_classes: int = 32, hidden_dim: int = 256,
-                 gate_noise: float = 0.1, gate_layers: int = 0, use_context: bool = True,
-                 gate_input: str = "embedding", coarse_prior_layers: int = 3, gate_noise_always: bool = True,
-                 gate_grad: str = "exact", noise_free_changes: bool = False):
-        """``gate_input``: what the GateL0RD cell reads besides c_{t-1}: ``"embedding"`` (the
+    def __init__(self, embed_dim: int, action_dim: int, *, context_dim: int, deter_dim: int,
+                 stoch_categoricals: int, stoch_classes: int, hidden_dim: int, gate_noise: float, gate_layers: int,
+                 use_context: bool, gate_input: str, coarse_prior_layers: int, gate_noise_always: bool,
+                 gate_grad: str, noise_free_changes: bool = False):
+        """Every keyword but ``noise_free_changes`` is the ``world_model`` field of its name
+        (``from_config`` builds one from that section; ``thick_agents.config`` documents each and
+        holds their defaults). ``gate_input``: what the GateL0RD cell reads besides c_{t-1}: ``"embedding"`` (the
         release: the ``elu(Linear([a_{t-1}, z_{t-1}]))`` embedding that also feeds the GRU, which
         then reads ``[embedding, c_t]``) or ``"raw"`` (the one-hot z_{t-1} and a_{t-1} themselves;
         the GRU then reads ``elu(Linear([a, c, z]))``). ``coarse_prior_layers``: depth of p^c
@@ -76,6 +78,13 @@ class CRSSM(nn.Module):
         self.gru = nn.GRUCell(hidden_dim + (self.C if shared else 0), deter_dim)
         self.prior_net = MLP(self.C + deter_dim, self.Z, 1, hidden_dim)
         self.post_net = MLP(self.C + deter_dim + embed_dim, self.Z, 1, hidden_dim)
+
+    @classmethod
+    def from_config(cls, embed_dim: int, action_dim: int, cfg: WorldModelConfig) -> "CRSSM":
+        """The C-RSSM of the ``world_model`` section ``cfg``: each keyword is the field of its name;
+        the noise-free gates are returned where ``sparsity_scale: auto`` steers their rate."""
+        return cls(embed_dim, action_dim, **section_kwargs(cls, cfg),
+                   noise_free_changes=cfg.adaptive_sparsity and cfg.sparsity_rate_gates == "noise_free")
 
     # ----------------------------------------------------------------- state utilities
     @property

@@ -44,8 +44,11 @@ class GateL0RDCell(nn.Module):
     ``gate_grad="surrogate"``: shut gates get tanh's gradient (see :func:`retanh_surrogate`).
     """
 
-    def __init__(self, in_dim: int, context_dim: int, gate_noise: float = 0.1,
-                 layers: int = 0, units: int = 128, noise_always: bool = False, gate_grad: str = "exact"):
+    def __init__(self, in_dim: int, context_dim: int, gate_noise: float, layers: int, units: int, *,
+                 noise_always: bool, gate_grad: str):
+        """``gate_noise``, ``layers`` (of g^p and g^g), ``units``, ``noise_always`` and ``gate_grad``
+        are the ``world_model`` fields ``gate_noise``, ``gate_layers``, ``hidden_dim``,
+        ``gate_noise_always`` and ``gate_grad`` (the C-RSSM passes them)."""
         super().__init__()
         if gate_grad not in GATE_GRADS:
             raise ValueError(f"gate_grad must be one of {GATE_GRADS}, got {gate_grad!r}")
@@ -135,8 +138,7 @@ class AdaptiveSparsity(nn.Module):
     at ``init`` (β = 0). The variables are buffers: saved with the model, not optimised by Adam.
     """
 
-    def __init__(self, target: float, init: float = 1.0, lr: float = 0.003,
-                 beta_min: float = 1e-3, beta_max: float = 1e3):
+    def __init__(self, target: float, init: float, lr: float, beta_min: float = 1e-3, beta_max: float = 1e3):
         super().__init__()
         if not 0.0 < target < 1.0:
             raise ValueError(f"target_change_rate must lie in (0, 1), got {target}")

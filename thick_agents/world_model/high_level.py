@@ -10,6 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from thick_agents.config import HighLevelConfig, section_kwargs
 from thick_agents.nn.distributions import balanced_kl, categorical_nll, gaussian_nll, mse_nll, onehot_st
 from thick_agents.nn.metrics import to_floats
 from thick_agents.nn.mlp import MLP
@@ -19,28 +20,34 @@ from thick_agents.world_model.segmentation import Segments, segment
 class HighLevel(nn.Module):
     """Posterior Q(A | c, z, c_τ, z_τ), prior P(A | c, z) and predictors F(· | A, c, z).
 
-    F is one trunk (``f_layers x f_units``) with four output layers: ẑ_{τ-1} logits
+    F is one trunk (``hl_f_layers x hl_f_units``) with four output layers: ẑ_{τ-1} logits
     ``(..., n_cat, n_cls)``, â_{τ-1} (logits ``(..., A)`` for discrete actions, mean and std
     for continuous), Δτ̂ ``(...)`` and r̂^γ ``(...)``.
     """
 
-    def __init__(self, context_dim: int, n_cat: int, n_cls: int, action_dim: int, discrete: bool,
-                 n_actions: int = 3, ap_layers: int = 3, ap_units: int = 200, f_layers: int = 5,
-                 f_units: int = 1024):
+    def __init__(self, context_dim: int, n_cat: int, n_cls: int, action_dim: int, discrete: bool, *,
+                 hl_actions: int, hl_ap_layers: int, hl_ap_units: int, hl_f_layers: int, hl_f_units: int):
+        """The keywords are the ``high_level`` fields of their names (``from_config``)."""
         super().__init__()
         self.C, self.n_cat, self.n_cls = context_dim, n_cat, n_cls
         self.Z = n_cat * n_cls
         self.A = action_dim
         self.discrete = discrete
-        self.n_actions = n_actions
+        self.n_actions = n_actions = hl_actions
         cz = context_dim + self.Z
-        self.post_net = MLP(2 * cz, n_actions, ap_layers, ap_units)     # Q_θ
-        self.prior_net = MLP(cz, n_actions, ap_layers, ap_units)        # P_θ
-        self.trunk = MLP(n_actions + cz, None, f_layers, f_units)       # F_θ
-        self.z_out = nn.Linear(f_units, self.Z)
-        self.a_out = nn.Linear(f_units, action_dim if discrete else 2 * action_dim)
-        self.dt_out = nn.Linear(f_units, 1)
-        self.r_out = nn.Linear(f_units, 1)
+        self.post_net = MLP(2 * cz, n_actions, hl_ap_layers, hl_ap_units)     # Q_θ
+        self.prior_net = MLP(cz, n_actions, hl_ap_layers, hl_ap_units)        # P_θ
+        self.trunk = MLP(n_actions + cz, None, hl_f_layers, hl_f_units)       # F_θ
+        self.z_out = nn.Linear(hl_f_units, self.Z)
+        self.a_out = nn.Linear(hl_f_units, action_dim if discrete else 2 * action_dim)
+        self.dt_out = nn.Linear(hl_f_units, 1)
+        self.r_out = nn.Linear(hl_f_units, 1)
+
+    @classmethod
+    def from_config(cls, context_dim: int, n_cat: int, n_cls: int, action_dim: int, discrete: bool,
+                    cfg: HighLevelConfig) -> "HighLevel":
+        """The high level of the ``high_level`` section ``cfg`` (each keyword the field of its name)."""
+        return cls(context_dim, n_cat, n_cls, action_dim, discrete, **section_kwargs(cls, cfg))
 
     @staticmethod
     def _cz(c: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -77,7 +84,7 @@ class HighLevel(nn.Module):
 
     def loss(self, c: torch.Tensor, z: torch.Tensor, actions: torch.Tensor, changes: torch.Tensor,
              rewards: torch.Tensor, is_first: torch.Tensor, is_terminal: torch.Tensor | None,
-             gamma: float, scales: dict[str, float], kl_balance: float = 0.8, float_metrics: bool = True):
+             gamma: float, scales: dict[str, float], kl_balance: float, float_metrics: bool = True):
         """High-level loss (Eq. 18) on one batch of low-level posteriors.
 
         c ``(B, T, C)``, z ``(B, T, n_cat, n_cls)``, actions ``(B, T, A)`` with ``actions[:, t]`` =

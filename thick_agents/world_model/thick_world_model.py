@@ -41,20 +41,13 @@ class ThickWorldModel(nn.Module):
         self.cfg, self.action_dim, self.discrete = cfg, action_dim, discrete
         wmc, hlc, opt = cfg.world_model, cfg.high_level, cfg.optim
         self.encoder = ConvEncoder(wmc.cnn_depth, cfg.data.image_size)
-        self.rssm = CRSSM(self.encoder.out_dim, action_dim, context_dim=wmc.context_dim, deter_dim=wmc.deter_dim,
-                          stoch_categoricals=wmc.stoch_categoricals, stoch_classes=wmc.stoch_classes,
-                          hidden_dim=wmc.hidden_dim, gate_noise=wmc.gate_noise, gate_layers=wmc.gate_layers,
-                          use_context=wmc.use_context, gate_input=wmc.gate_input,
-                          coarse_prior_layers=wmc.coarse_prior_layers, gate_noise_always=wmc.gate_noise_always,
-                          gate_grad=wmc.gate_grad,
-                          noise_free_changes=wmc.adaptive_sparsity and wmc.sparsity_rate_gates == "noise_free")
+        self.rssm = CRSSM.from_config(self.encoder.out_dim, action_dim, wmc)
         hk = dict(depth=wmc.cnn_depth, image_size=cfg.data.image_size, layers=wmc.head_layers,
                   units=wmc.head_units, predict_discount=wmc.predict_discount)
         self.heads = Heads(self.rssm.feat_dim, **hk)                          # o (Eq. 7)
         self.coarse_heads = Heads(self.rssm.coarse_feat_dim, **hk) if wmc.use_context else None  # o^c (Eq. 8)
-        self.high_level = (HighLevel(self.rssm.C, wmc.stoch_categoricals, wmc.stoch_classes, action_dim, discrete,
-                                     n_actions=hlc.hl_actions, ap_layers=hlc.hl_ap_layers, ap_units=hlc.hl_ap_units,
-                                     f_layers=hlc.hl_f_layers, f_units=hlc.hl_f_units)
+        self.high_level = (HighLevel.from_config(self.rssm.C, wmc.stoch_categoricals, wmc.stoch_classes, action_dim,
+                                                 discrete, hlc)
                            if wmc.use_context else None)
         # sparsity_scale auto: beta^sparse is a dual variable driven by the change rate
         self.sparsity = (AdaptiveSparsity(wmc.target_change_rate, wmc.sparsity_init, wmc.sparsity_lr)
