@@ -21,8 +21,11 @@ from pathlib import Path
 import numpy as np
 from thick_envs import check_env_id  # noqa: F401  (also re-exported: train.check_env_id was its first home)
 
-from thick_agents.atomic import save_figure
-from thick_agents.registry import ALGORITHMS, algo_class, class_by_name  # noqa: F401 (algo_class re-exported)
+from thick_agents.atomic import deferred_interrupt, save_figure, write_json
+from thick_agents.config import load_preset
+from thick_agents.data.datasets import read_metadata
+from thick_agents.registry import ALGORITHMS, algo_class, class_by_name, spec  # noqa: F401 (algo_class re-exported)
+from thick_agents.runs import RUN_FORMAT, RUN_VERSION, ResumableEvalCallback, RunCheckpoint, RunDir, warn
 
 ALGOS = {name: s.class_name for name, s in ALGORITHMS.items()}  # kept for scripts that read it
 
@@ -84,17 +87,11 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.monitor import Monitor
 
-    import thick_envs  # noqa: F401
-    from thick_agents.atomic import deferred_interrupt
-    from thick_agents.runs import ResumableEvalCallback, RunCheckpoint, RunDir
-
     _check_counts(steps=steps, n_envs=n_envs, eval_every=eval_every, eval_episodes=eval_episodes,
                   checkpoint_every=checkpoint_every)
     cls = algo_class(algo)
     check_env_id(env_id)  # an unknown id, preset or field fails here, before anything is written
     if not resume:
-        from thick_agents.config import load_preset
-
         load_preset(preset, **(overrides or {}))
     run = RunDir(logdir)
     settings = {"algo": algo, "env_id": env_id, "preset": preset, "overrides": overrides or {}, "seed": seed,
@@ -173,8 +170,6 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
 def check_online_dataset(dataset, env_id: str, logdir=None) -> None:
     """``dataset`` for an online agent (``train_agent``, ``compare``): a dataset folder of
     ``env_id``, not the run's own replay (``logdir``'s)."""
-    from thick_agents.data.datasets import read_metadata
-
     path = Path(dataset)
     if not path.is_dir():
         raise FileNotFoundError(f"dataset={path}: no dataset folder there (make one with `thick collect`)")
@@ -186,16 +181,11 @@ def check_online_dataset(dataset, env_id: str, logdir=None) -> None:
 
 
 def _config_image_size(manifest: dict) -> int:
-    from thick_agents.config import load_preset
-
     return load_preset(manifest["preset"], **(manifest.get("overrides") or {})).image_size
 
 
 def _resume_legacy(cls, run, settings: dict, n_envs: int, device: str):
     """A run folder from before run.json: its model.zip and every episode in replay/."""
-    from thick_agents.atomic import write_json
-    from thick_agents.runs import RUN_FORMAT, RUN_VERSION, warn
-
     warn(f"{run.logdir} has no run.json (an older run): resuming from model.zip with all of replay/")
     agent = cls.load(run.model_path, device=device)
     agent.set_env(_make_train_env(settings["env_id"], agent.cfg.data.image_size, n_envs, agent.seed or 0))
@@ -223,11 +213,8 @@ def train_offline(algo: str, env_id: str, dataset: str, preset: str = "cpu-small
     A ``logdir`` that already holds an agent is refused unless ``overwrite``."""
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from thick_agents.algorithms.planet import PlanningAgent
-    from thick_agents.data.datasets import read_metadata
-
     cls = algo_class(algo)
-    if not issubclass(cls, PlanningAgent):
+    if spec(algo).kind != "planner":
         raise ValueError(f"dataset=... trains a planner offline; algo={algo!r} learns online (use thick-planet or "
                          f"planet)")
     meta = read_metadata(dataset)
@@ -274,8 +261,6 @@ def enjoy(model: str, env_id: str | None = None, episodes: int = 1, out: str | N
           deterministic: bool = True, device: str = "auto", max_steps: int | None = None) -> dict:
     """Play episodes with a saved agent; write them as an animated GIF (``out``)."""
     import gymnasium as gym
-
-    import thick_envs  # noqa: F401
 
     agent = load_agent(model, device=device)
     env_id = env_id or agent.env_id
