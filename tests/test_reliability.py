@@ -218,7 +218,7 @@ class _Payload:
         return (os.system, ("touch PWNED",))
 
 
-def test_a_pickle_payload_in_an_agent_zip_is_refused_in_one_line(small_agent, tmp_path, capsys):
+def test_a_pickle_payload_in_an_agent_zip_is_refused_in_one_line(small_agent, tmp_path, capsys, monkeypatch):
     good = tmp_path / "agent.zip"
     small_agent.save(good)
     bad = tmp_path / "bad.zip"
@@ -230,7 +230,7 @@ def test_a_pickle_payload_in_an_agent_zip_is_refused_in_one_line(small_agent, tm
                 dst.writestr(item, buffer.getvalue())
             else:
                 dst.writestr(item, src.read(item))
-    os.chdir(tmp_path)
+    monkeypatch.chdir(tmp_path)               # restored after the test (later tests read files by relative path)
     assert main(["eval", "--model", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "refused to load: it holds pickled Python objects" in err

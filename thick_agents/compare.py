@@ -50,14 +50,11 @@ from thick_agents.data.datasets import read_metadata
 from thick_agents.evaluate import stderr
 from thick_agents.ray_tune import run_trials
 from thick_agents.train import check_online_dataset
-from thick_agents.trials import (ALGOS, EVAL_SEED, PPO_KWARGS, WORLD_MODEL_ALGOS, UniformRandom, evaluate_model,
-                                 result_row, run_one, train_one)
+from thick_agents.trials import ALGOS, WORLD_MODEL_ALGOS, run_one
+# re-exported: compare's names for one trial's code, which lives in trials.py (shared with the Ray backend)
+from thick_agents.trials import EVAL_SEED, PPO_KWARGS, UniformRandom, evaluate_model, result_row, train_one  # noqa: F401
 from thick_agents.zoo import ZOO_ALGOS, check_options
 
-# One trial's code (ALGOS ... train_one) lives in trials.py, shared with the Ray backend; compare re-exports it.
-__all__ = ["ALGOS", "BACKENDS", "CPU_RECIPE", "DEFAULT_ALGOS", "EVAL_SEED", "PPO_KWARGS", "WORLD_MODEL_ALGOS",
-           "UniformRandom", "check_trials", "compare", "evaluate_model", "plan_trials", "plot_comparison", "report",
-           "result_row", "run_one", "summarise", "train_one"]
 # Without --algo: the paper's comparison (THICK Dreamer vs its flat baseline) and the two references;
 # director and plan2explore (an explorer: it ignores the task reward) run when named.
 DEFAULT_ALGOS = ("thick-dreamer", "dreamer", "ppo", "random")

@@ -19,7 +19,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
-from thick_envs import check_env_id  # noqa: F401  (also re-exported: train.check_env_id was its first home)
+from thick_envs import check_env_id  # noqa: F401  (also re-exported as thick_agents.train.check_env_id)
 
 from thick_agents.atomic import deferred_interrupt, save_figure, write_json
 from thick_agents.config import load_preset
