@@ -295,3 +295,39 @@ def test_long_critic_input_is_validated_and_old_saves_keep_theirs():
     assert load_preset("cpu-small").long_critic_input == "coarse_prior"
     old = {k: v for k, v in load_preset("cpu-small").to_flat_dict().items() if k != "long_critic_input"}
     assert config_from_saved(old).long_critic_input == "precise"   # a model saved before the field existed
+
+
+def test_replay_targets_hand_computed():
+    """The critic's replay loss (critic_replay_scale): λ-returns of the window's own rewards with
+    v_slow ≡ 2: a termination cuts the return, a window that runs into another episode after a
+    time limit gives that step no target (weight 0, target v_slow)."""
+    wm, ac, posts = _setup(thick=False, discount=0.5, lambda_=0.5)
+    with torch.no_grad():
+        for p in ac.slow_critic.parameters():
+            p.zero_()
+        ac.slow_critic.net[-1].bias.fill_(2.0)               # v_slow ≡ 2
+    reward = torch.tensor([[1.0, 0.0, 4.0, 8.0], [1.0, 2.0, 0.0, 0.0]])
+    first = torch.tensor([[True, False, False, True], [True, False, False, True]])
+    term = torch.tensor([[False, False, True, False], [False, False, False, False]])
+    feat, target, weight = ac.replay_targets(wm, posts, reward, first, term)
+    assert feat.shape[:2] == (2, 3)
+    # row 0: t=2 terminal -> V_2 = r_2 = 4; V_1 = 0 + 0.5 (0.5*2 + 0.5*4) = 1.5; V_0 = 1 + 0.5 (1 + 0.75) = 1.875
+    # row 1: t=2 runs into a new episode (no termination) -> V_2 = v = 2, weight 0;
+    #        V_1 = 2 + 0.5 (0.5*2 + 0.5*2) = 3; V_0 = 1 + 0.5 (0.5*2 + 0.5*3) = 2.25
+    torch.testing.assert_close(target, torch.tensor([[1.875, 1.5, 4.0], [2.25, 3.0, 2.0]]))
+    torch.testing.assert_close(weight, torch.tensor([[1.0, 1.0, 1.0], [1.0, 1.0, 0.0]]))
+
+
+def test_replay_loss_moves_the_critic_only_when_on():
+    torch.manual_seed(0)
+    wm, ac, posts = _setup(thick=False)
+    replay = {"reward": torch.ones(2, 4), "is_first": torch.zeros(2, 4, dtype=torch.bool),
+              "is_terminal": torch.zeros(2, 4, dtype=torch.bool)}
+    states = []
+    for scale in (0.0, 1.0):
+        wm, ac, posts = _setup(thick=False, critic_replay_scale=scale)
+        torch.manual_seed(1)
+        mets = ac.train_step(wm, posts, replay=replay)
+        states.append(_snap(ac.critic))
+        assert ("ac/replay_target" in mets) == (scale > 0)
+    assert any(not torch.equal(states[0][n], states[1][n]) for n in states[0])

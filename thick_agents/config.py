@@ -265,6 +265,8 @@ class BehaviorConfig(Section):
                                                 "on (release; the paper is silent), or on [c, z] ('precise')",
                                 choices=("coarse_prior", "precise"))
     abstract_sample: bool = _f(True, "Alg. 1 samples ẑ_{τ-1}, â_{τ-1}, ẑ^c_τ (False: modes)")
+    critic_replay_scale: float = _f(0.0, "beyond DreamerV2: weight of a second critic loss on λ-returns of the replay "
+                                         "windows' own rewards (DreamerV3's repval loss, 0.3 there); 0: DreamerV2")
     slow_target_update: int = _count(100, "updates between copies into the slow critics (Suppl. D.4)")
     slow_target_fraction: float = _f(1.0, "share copied each time (1: hard copy, DreamerV2)", unit=True)
 

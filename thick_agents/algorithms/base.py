@@ -179,11 +179,23 @@ class WorldModelAgent(BaseAlgorithm):
         batch = self.replay.sample()
         metrics, posts = self.world_model.train_step(batch, return_posts=True)
         is_terminal = torch.as_tensor(batch["is_terminal"], device=self.device)
-        metrics.update(self.actor_critic.train_step(self.world_model, posts, is_terminal))
+        metrics.update(self.actor_critic.train_step(self.world_model, posts, is_terminal,
+                                                    replay=self._replay_returns(batch, is_terminal)))
         self._n_updates += 1
         for key, value in metrics.items():
             self._train_metrics.setdefault(key, []).append(float(value))
         return metrics
+
+    def _replay_returns(self, batch: dict, is_terminal: torch.Tensor) -> dict | None:
+        """The window's rewards (transformed as the reward head's targets), ``is_first`` and
+        ``is_terminal`` for the critic's replay loss; None when ``critic_replay_scale`` is 0."""
+        if self.cfg.behavior.critic_replay_scale <= 0:
+            return None
+        reward = torch.as_tensor(np.asarray(batch["reward"]), dtype=torch.float32, device=self.device)
+        if self.cfg.world_model.reward_transform == "tanh":
+            reward = torch.tanh(reward)
+        return {"reward": reward, "is_terminal": is_terminal,
+                "is_first": torch.as_tensor(np.asarray(batch["is_first"]), device=self.device)}
 
     def _prefill_done(self) -> bool:
         return self.num_timesteps + self._dataset_steps >= self.cfg.loop.prefill and len(self.replay) > 0

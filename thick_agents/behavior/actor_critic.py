@@ -272,15 +272,37 @@ class ActorCritic(nn.Module):
         return v_long.reshape(N, H), (to_floats(mets) if float_metrics else mets)
 
     # --------------------------------------------------------------------------- training
+    def replay_targets(self, wm, posts: dict, reward: torch.Tensor, is_first: torch.Tensor,
+                       is_terminal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """λ-returns of the replay windows themselves (DreamerV3's replay value loss, beyond
+        DreamerV2): the rewards the env gave (``reward (B, T)``, already transformed as the reward
+        head's targets) bootstrapped with the slow critic on the posteriors ``posts``.
+        Returns the features ``(B, T-1, F)`` of s_0..s_{T-2}, their targets and their weights: 0
+        where a window crosses into another episode without a termination (a time limit), the
+        target there being the slow critic's own value; a termination cuts the return (V_t = r_t)."""
+        cfg = self.cfg
+        with torch.no_grad():
+            feat = wm.rssm.features({k: v.detach() for k, v in posts.items()})
+            v_slow = self.slow_critic(feat).squeeze(-1)                                       # (B, T)
+            term = is_terminal.to(feat.dtype)
+            cut = (is_first[:, 1:] & ~is_terminal[:, :-1]).to(feat.dtype)     # a boundary, not a termination
+            r = reward[:, :-1] * (1 - cut) + v_slow[:, :-1] * cut
+            disc = cfg.discount * (1 - term[:, :-1]) * (1 - cut)
+            target = lambda_return(r, v_slow, disc, cfg.lambda_)                                # Eq. 33 on data
+        return feat[:, :-1], target, 1 - cut
+
     def train_step(self, wm, posts: dict, is_terminal: torch.Tensor | None = None,
-                   reward_fn=None, traj: dict | None = None) -> dict[str, float]:
+                   reward_fn=None, traj: dict | None = None, replay: dict | None = None) -> dict[str, float]:
         """One actor and critic update from the posteriors ``posts`` (dict of ``(B, T, ...)``, e.g.
         from ``wm.observe``). Returns logging metrics (``ac/...``, python floats), gathered as 0-d
         tensors and converted once at the end (one host synchronisation on an accelerator).
         ``reward_fn(traj) -> (N, H+1)`` replaces the reward head's r̂_t (e.g. Plan2Explore's
         intrinsic reward; DreamerV2's ``reward_fn`` argument). ``traj``: a trajectory in ``imagine``'s
         format (``feat``, ``action``, ``reward``, ``discount``, ``weight``) to learn from instead of
-        imagining one with this actor (Director's worker and manager; ``posts`` is then unused)."""
+        imagining one with this actor (Director's worker and manager; ``posts`` is then unused).
+        ``replay``: ``reward``, ``is_first``, ``is_terminal`` ``(B, T)`` of the window ``posts`` came
+        from; with ``critic_replay_scale > 0`` v_ξ also regresses the window's own λ-returns
+        (:meth:`replay_targets`), in the same step as its imagination loss."""
         cfg = self.cfg
         dyn = self.actor_grad in ("dynamics", "both")
         traj = self.imagine(wm, posts, is_terminal, grad=dyn) if traj is None else dict(traj)
@@ -325,7 +347,14 @@ class ActorCritic(nn.Module):
 
         # critics: Eq. 21 for v_ξ on s and v_χ on [c, z], targets sg(V), cumulative-discount weights
         w, tgt = weight[:, :-1], target.detach()
-        mets["ac/critic_loss"] = self._regress(self.critic, self.critic_opt, feat[:, :-1], tgt, w, "critic", mets)
+        extra = None
+        if replay is not None and cfg.critic_replay_scale > 0:
+            r_feat, r_tgt, r_w = self.replay_targets(wm, posts, replay["reward"], replay["is_first"],
+                                                     replay["is_terminal"])
+            extra = (r_feat, r_tgt, r_w, cfg.critic_replay_scale)
+            mets["ac/replay_target"] = r_tgt.mean()
+        mets["ac/critic_loss"] = self._regress(self.critic, self.critic_opt, feat[:, :-1], tgt, w, "critic", mets,
+                                               extra)
         if self.thick:
             mets["ac/long_critic_loss"] = self._regress(self.long_critic, self.long_critic_opt,
                                                         traj["coarse_feat"][:, :-1], tgt, w, "long_critic", mets)
@@ -338,9 +367,12 @@ class ActorCritic(nn.Module):
                      "ac/updates": float(updates)})
         return to_floats(mets)   # one conversion for the whole step
 
-    def _regress(self, net, opt, x, target, w, name, mets) -> torch.Tensor:
+    def _regress(self, net, opt, x, target, w, name, mets, extra=None) -> torch.Tensor:
         v = net(x.detach()).squeeze(-1)
         loss = (w * 0.5 * (v - target) ** 2).mean()                                            # Eq. 21
+        if extra is not None:              # (x, target, weight, scale) of a second regression, same step
+            ex, et, ew, scale = extra
+            loss = loss + scale * (ew * 0.5 * (net(ex).squeeze(-1) - et) ** 2).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         mets[f"ac/{name}_grad_norm"] = nn.utils.clip_grad_norm_(net.parameters(), self.optim.grad_clip)
