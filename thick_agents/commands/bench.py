@@ -105,6 +105,32 @@ def register(sub) -> None:
     add_device(bpd)
     bpd.add_argument("--json", action="store_true", help="print one JSON object (the traces included)")
     bpd.set_defaults(run=bench_plan_diagnosis)
+    bhz = bench_sub.add_parser(
+        "horizon", help="THICK Dreamer vs DreamerV2 (Director, PPO) learning MiniHack tasks from a scripted "
+                        "dataset, then online: success, IQM, learning curves (paper Fig. 7)",
+        description="Every world-model agent starts its replay with the same scripted dataset per seed and learns "
+                    "online for --steps env steps; PPO learns from the env alone for the same steps. Runs are "
+                    "run folders under --out, resumed or read back when the command runs again.")
+    bhz.add_argument("--env", action="append", dest="env_ids", metavar="ID",
+                     help="task (repeatable; default thick/KeyRoom-Fixed-S5-v0 and thick/EscapeRoom-v0)")
+    bhz.add_argument("--algo", action="append", dest="algos", metavar="A",
+                     help="thick-dreamer, dreamer, director, ppo (repeatable; default all four)")
+    bhz.add_argument("--steps", type=count_arg, default=None, help="online env steps per run (default 10000)")
+    bhz.add_argument("--seeds", type=count_arg, default=3, help="seeds 0..K-1 (default 3)")
+    bhz.add_argument("--dataset-steps", type=count_arg, default=3000,
+                     help="env steps of each seed's scripted dataset (default 3000)")
+    bhz.add_argument("--eval-every", type=count_arg, default=1000, help="env steps between curve points (default 1000)")
+    bhz.add_argument("--eval-episodes", type=count_arg, default=10, help="episodes per curve point (default 10)")
+    bhz.add_argument("--episodes", type=count_arg, default=20, help="final scoring episodes per run (default 20)")
+    bhz.add_argument("--workers", type=count_arg, default=None, help="runs at once, one thread each (default: cores)")
+    bhz.add_argument("--out", default="runs/horizon", metavar="DIR", help="datasets and run folders (resumed)")
+    add_preset(bhz)
+    add_overrides(bhz, "override a preset field of the world-model agents, over the MiniHack CPU recipe "
+                       "(thick_agents.config.MINIHACK_CPU_RECIPE) unless --no-recipe (repeatable)")
+    bhz.add_argument("--no-recipe", action="store_true", help="the preset alone (with --set), without the recipe")
+    add_device(bhz)
+    bhz.add_argument("--json", action="store_true", help="print one JSON object (no progress bars)")
+    bhz.set_defaults(run=bench_horizon)
     benv.set_defaults(run=bench_env)
     bwm.set_defaults(run=bench_world_model)
     bup.set_defaults(run=bench_update)
@@ -249,3 +275,16 @@ def bench_director_goal(args) -> int:
         print(f"worker reaches the shown goal in {result['worker_success']:.2f} of {result['pairs']} (start, goal) "
               f"pairs within {result['budget']} steps; a random walk {result['random_success']:.2f}")
     return 0
+
+
+def bench_horizon(args) -> int:
+    from thick_agents.benchmarks.horizon_bench import ALGOS, DEFAULT_ENVS, bench
+
+    result = bench(args.env_ids or DEFAULT_ENVS, args.algos or ALGOS, args.steps or 10_000, args.seeds,
+                   args.dataset_steps, args.eval_every, args.eval_episodes, args.episodes, args.preset,
+                   parse_set(args.overrides), args.out, args.device, args.workers, progress=not args.json,
+                   recipe=not args.no_recipe)
+    return emit(args, result, "results", lambda r: f"{r['env']:28s} {r['algo']:14s} success {r['success_mean']:.2f} "
+                                                    f"± {r['success_se']:.2f} over seeds {r['seeds']}, return "
+                                                    f"{r['return_mean']:.2f}, {r['env_steps']} env steps, "
+                                                    f"{r['train_s']:.0f} s")

@@ -1,0 +1,84 @@
+"""``thick bench horizon``: one shared dataset per seed, the same env steps for every algorithm,
+the JSON contract, learning curves, resume, and the summary's statistics computed by hand."""
+import json
+
+import numpy as np
+import pytest
+
+from thick_agents import stats
+from thick_agents.benchmarks import horizon_bench
+
+TINY = dict(batch_size=4, seq_len=12, prefill=40, train_every=10, cnn_depth=8, deter_dim=32, hidden_dim=32,
+            stoch_categoricals=4, stoch_classes=4, context_dim=4, head_units=32, head_layers=1,
+            hl_ap_units=32, hl_ap_layers=1, hl_f_units=32, hl_f_layers=1, actor_units=32, actor_layers=1,
+            critic_units=32, critic_layers=1, lh_critic_units=32, lh_critic_layers=1, imag_horizon=5,
+            image_size=32)
+ENV = "thick/KeyRoom-Fixed-S5-v0"
+RESULT_KEYS = {"env", "algo", "seeds", "success_mean", "success_se", "iqm", "iqm_ci95", "return_mean", "env_steps",
+               "train_s"}
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("horizon")
+    result = horizon_bench.bench([ENV], ("dreamer", "ppo"), steps=128, seeds=1, dataset_steps=60, eval_every=64,
+                                 eval_episodes=1, episodes=2, overrides=TINY, out=str(out), workers=1,
+                                 progress=False, recipe=False)
+    return out, result
+
+
+def test_json_contract_and_fair_budget(report):
+    out, result = report
+    assert {r["algo"] for r in result["results"]} == {"dreamer", "ppo"}
+    for row in result["results"]:
+        assert set(row) == RESULT_KEYS
+        assert row["seeds"] == [0] and row["env"] == ENV
+    runs = {r["algo"]: r for r in result["runs"]}
+    data = out / "thick_KeyRoom-Fixed-S5-v0" / "datasets" / "seed0"
+    transitions = sum(len(np.load(f)["image"]) - 1 for f in data.glob("*.npz"))
+    assert runs["dreamer"]["dataset_steps"] == transitions >= 54     # the seed's dataset, read whole
+    assert runs["ppo"]["dataset_steps"] == 0                        # PPO learns from the env alone
+    assert result["setup"]["env_only"] == ["ppo"]
+    for r in runs.values():
+        assert r["env_steps"] == 128                                # the same online budget
+        assert r["curve"]["env_steps"] == [64, 128]                 # a curve point every eval_every
+        assert len(r["curve"]["success"]) == 2
+    saved = json.loads((out / "horizon.json").read_text())
+    assert saved["results"] == json.loads(json.dumps(result["results"]))
+    assert (out / "thick_KeyRoom-Fixed-S5-v0_curve.png").stat().st_size > 1000
+
+
+def test_finished_runs_are_read_back_not_trained_again(report, monkeypatch):
+    out, result = report
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a finished run was trained again")
+
+    monkeypatch.setattr(horizon_bench, "_train_world_model_agent", no_training)
+    monkeypatch.setattr(horizon_bench, "_train_ppo", no_training)
+    again = horizon_bench.bench([ENV], ("dreamer", "ppo"), steps=128, seeds=1, dataset_steps=60, eval_every=64,
+                                eval_episodes=1, episodes=2, overrides=TINY, out=str(out), workers=1,
+                                progress=False, recipe=False)
+    assert again["runs"] == result["runs"]
+
+
+def test_summary_by_hand():
+    rows = [{"env": "e", "algo": a, "seed": s, "success_rate": v, "mean_return": v - 1, "env_steps": 100,
+             "train_s": 10.0 + s}
+            for a, vals in (("thick-dreamer", (1.0, 0.5, 0.75)), ("dreamer", (0.0, 0.25, 0.5))) for s, v in enumerate(vals)]
+    results, poi = horizon_bench.summarise(rows)
+    thick, flat = results
+    assert thick["success_mean"] == pytest.approx(0.75)
+    assert thick["success_se"] == pytest.approx(np.std([1.0, 0.5, 0.75], ddof=1) / np.sqrt(3))
+    assert flat["return_mean"] == pytest.approx(0.25 - 1)
+    assert thick["train_s"] == 11.0
+    if stats.available():
+        assert thick["iqm"] == pytest.approx(0.75)       # 3 runs: the IQM is the middle one
+        assert poi["e"]["thick-dreamer>dreamer"]["p"] == pytest.approx(8.5 / 9)   # 8 of 9 pairs won, one tied (counts half)
+    else:
+        assert thick["iqm"] is None and poi == {}
+
+
+def test_unknown_algorithm_is_named(tmp_path):
+    with pytest.raises(ValueError, match="planet"):
+        horizon_bench.bench([ENV], ("planet",), out=str(tmp_path), progress=False)
