@@ -49,10 +49,12 @@ def _optimisers(agent) -> dict:
     return {k: v for k, v in opts.items() if v is not None}
 
 
-def fingerprint(cls, seed: int = 0) -> dict[str, float]:
+def fingerprint(cls, seed: int = 0, defaults: bool = False) -> dict[str, float]:
     """Every metric of one update on ``fixed_batch`` and, per optimiser and parameter group
-    (``world_model.encoder``, ``world_model.rssm``, ...), the sum of |grad| it steps with."""
-    pinned = {"long_critic_input": "precise", **LINEAR_GATE} if cls is ThickDreamer else {}
+    (``world_model.encoder``, ``world_model.rssm``, ...), the sum of |grad| it steps with.
+    ``defaults``: cpu-small as it is (THICK: its one-hidden-layer gate, the coarse-prior input of
+    v_χ) instead of the settings of the code the first constants were recorded from."""
+    pinned = {"long_critic_input": "precise", **LINEAR_GATE} if cls is ThickDreamer and not defaults else {}
     agent = cls(ENV, preset="cpu-small", seed=seed, **pinned)
     names = {id(p): n for n, p in agent.policy.named_parameters()}
     out: dict[str, float] = {}
@@ -161,12 +163,67 @@ EXPECTED = {
         "grad/critic/actor_critic.critic": 3.0503119,
         "grad/long_critic/actor_critic.long_critic": 2.3644921,
     },
+    # cpu-small's own THICK settings, recorded from the code that added this entry
+    "thick-dreamer-defaults": {
+        "wm/pred_image": 131.43692,
+        "wm/pred_reward": 0.025418658,
+        "wm/pred_discount": 0.73225904,
+        "wm/kl_precise": 0.055738997,
+        "wm/pred_coarse_image": 130.82585,
+        "wm/pred_coarse_reward": 0.033293568,
+        "wm/pred_coarse_discount": 0.6745128,
+        "wm/kl_coarse": 0.074759997,
+        "wm/sparsity": 4.6975002,
+        "wm/pred": 263.72827,
+        "wm/kl": 0.13049899,
+        "wm/loss": 263.85876,
+        "wm/change_rate": 0.99869794,
+        "wm/gate_mean": 0.060441777,
+        "wm/sparsity_scale": 0,
+        "wm/grad_norm": 82.638199,
+        "hl/grad_norm": 1.4760857,
+        "hl/state": 44.377087,
+        "hl/action": 0.69265932,
+        "hl/time": 0.44486031,
+        "hl/reward": 0.0014625696,
+        "hl/kl": 0.0020129757,
+        "hl/loss": 45.518078,
+        "hl/valid_frac": 0.95999998,
+        "hl/mean_delta": 1.0013021,
+        "ac/delta_mean": 1,
+        "ac/long_value_slow": 0.10146376,
+        "ac/hl_reward_gamma": 0.048414428,
+        "ac/v_long": 0.038286701,
+        "ac/actor_grad_norm": 0.001109531,
+        "ac/critic_grad_norm": 0.020568868,
+        "ac/critic": -0.052803874,
+        "ac/critic_loss": 0.0008471699,
+        "ac/long_critic_grad_norm": 0.021093749,
+        "ac/long_critic": 0.10147256,
+        "ac/long_critic_loss": 0.00093988457,
+        "ac/actor_loss": 0.0099406103,
+        "ac/actor_ent": 0.69238323,
+        "ac/v_lambda": 0.016732926,
+        "ac/target": 0.018888306,
+        "ac/critic_slow": -0.052756738,
+        "ac/imag_reward": 0.01235055,
+        "ac/imag_discount": 0.51285684,
+        "ac/updates": 1,
+        "grad/wm_low/world_model.encoder": 2.0729308,
+        "grad/wm_low/world_model.rssm": 44.622931,
+        "grad/wm_low/world_model.heads": 929.4611,
+        "grad/wm_low/world_model.coarse_heads": 883.47778,
+        "grad/wm_high/world_model.high_level": 273.61312,
+        "grad/actor/actor_critic.actor": 0.099669191,
+        "grad/critic/actor_critic.critic": 1.5357069,
+        "grad/long_critic/actor_critic.long_critic": 1.2490806,
+    },
 }
 
 
-@pytest.mark.parametrize("algo", ["dreamer", "thick-dreamer"])
+@pytest.mark.parametrize("algo", ["dreamer", "thick-dreamer", "thick-dreamer-defaults"])
 def test_one_update_is_pinned(algo):
-    got = fingerprint(DreamerV2 if algo == "dreamer" else ThickDreamer)
+    got = fingerprint(DreamerV2 if algo == "dreamer" else ThickDreamer, defaults=algo.endswith("defaults"))
     want = EXPECTED[algo]
     assert set(got) == set(want), (sorted(set(got) - set(want)), sorted(set(want) - set(got)))
     bad = {k: (got[k], v) for k, v in want.items() if not math.isclose(got[k], v, rel_tol=RTOL, abs_tol=1e-8)}
@@ -197,8 +254,8 @@ def test_floor_bench_shape_and_arithmetic():
 
 
 if __name__ == "__main__":   # prints the fingerprints in the form of EXPECTED
-    for algo, cls in (("dreamer", DreamerV2), ("thick-dreamer", ThickDreamer)):
-        fp = fingerprint(cls)
+    for algo, cls in (("dreamer", DreamerV2), ("thick-dreamer", ThickDreamer), ("thick-dreamer-defaults", ThickDreamer)):
+        fp = fingerprint(cls, defaults=algo.endswith("defaults"))
         print(f'    "{algo}": {{')
         for k, v in fp.items():
             print(f"        \"{k}\": {v:.8g},")
