@@ -123,3 +123,41 @@ def test_adaptive_sparsity_reopens_shut_gates_and_tracks_the_target(switch_world
     late = float(rates[-200:].mean())
     assert abs(late - TARGET_RATE) <= 0.4 * TARGET_RATE, f"training change rate {late:.3f} vs {TARGET_RATE}"
     assert switch_world_model.sparsity_scale().item() > 0      # sparse again: β is a penalty at the end
+
+
+# ---- cpu-small's own gate (one hidden layer in g^p and g^g), on two seeds ---------------------
+# Measured when written (1000 updates, one thread, ~2.5 min each): seed 0 near_flip 1.00,
+# rate_elsewhere 0.000, recall 1.00, hl_acc 0.702 (majority 0.590, same side 0.702); seed 1 0.83,
+# 0.025, 1.00, 0.705 (0.555, 0.705). The data's policy is memoryless (i.i.d. actions), so which
+# switch is pressed next depends on the history only through the current cell: "the switch on the
+# agent's current side" (hl_same_side) is the Bayes-optimal prediction, and no predictor can beat
+# it. The high level must reach it; one that predicts the majority side, or a switch at random,
+# falls short of it by 0.1 or more on these seeds.
+SAME_SIDE_TOLERANCE = 0.02
+
+
+@pytest.fixture(scope="module", params=[0, 1], ids=["seed0", "seed1"])
+def default_gate_metrics(request):
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        model = sw.train_model(seed=request.param, gate_layers=1)
+    finally:
+        torch.set_num_threads(threads)
+    return request.param, evaluate(model)
+
+
+def test_default_gate_changes_at_the_flips_on_two_seeds(default_gate_metrics):
+    seed, m = default_gate_metrics
+    msg = f"cpu-small's gate, seed {seed}: {m}"
+    assert m["near_flip"] >= MIN_NEAR_FLIP, msg
+    assert m["rate_elsewhere"] <= MAX_RATE_ELSEWHERE, msg
+    assert m["recall"] >= MIN_RECALL, msg
+
+
+def test_default_gate_high_level_reaches_the_bayes_optimal_rule(default_gate_metrics):
+    seed, m = default_gate_metrics
+    msg = f"cpu-small's gate, seed {seed}: {m}"
+    assert m["hl_n"] >= 100, msg
+    assert m["hl_same_side"] >= m["hl_chance"] + HL_MARGIN, msg      # the baseline itself is informative
+    assert m["hl_acc"] >= m["hl_same_side"] - SAME_SIDE_TOLERANCE, msg
