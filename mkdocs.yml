@@ -42,8 +42,6 @@ plugins:
             docstring_options:
               # types live in the signatures, not repeated in the docstrings
               warn_missing_types: false
-              # "Args:" entries may document several parameters on one line ("low, high: ...")
-              warn_unknown_params: false
             show_source: false
             show_root_heading: true
             members_order: source
@@ -97,6 +95,7 @@ nav:
       - Zero-shot planning (thick bench zero-shot): results/zero-shot.md
       - Exploration coverage (thick bench coverage): results/coverage.md
       - PinPad protocol: results/pinpad-protocol.md
+      - Learning MiniHack tasks (thick bench horizon): results/horizon.md
       - Director: results/director.md
       - Ray Tune backend: results/ray.md
   - Changelog: changelog.md

@@ -55,9 +55,13 @@ def cem_plan(evaluate: Callable[[torch.Tensor], torch.Tensor], action_dim: int, 
         evaluate: ``actions (N, H, A) -> returns (N,)`` (``(B, N, H, A) -> (B, N)`` when
             ``batch=B``); called exactly once per iteration with all N candidates.
         action_dim: A. With ``discrete=D`` it must equal D (one-hot width).
-        horizon, candidates, top_k, iterations: H, N, k, number of refits.
+        horizon: H, steps per candidate sequence.
+        candidates: N, sequences sampled per iteration.
+        top_k: k, elites refitted per iteration.
+        iterations: number of refits.
         discrete: number of discrete actions D, or None for continuous actions.
-        low, high: clip range of continuous actions.
+        low: lower clip of continuous actions.
+        high: upper clip of continuous actions.
         init_mean: warm start, ``(H, A)`` (or ``(B, H, A)``): Gaussian mean (continuous) or
             per-step probabilities (discrete; rows are renormalised). See ``shift_plan``.
         init_std: initial Gaussian std (scalar or broadcastable to ``(B, H, A)``).

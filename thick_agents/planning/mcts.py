@@ -194,8 +194,10 @@ def mcts_search(root_state: Any, expand: Callable[[Any], Expansion], n_actions: 
         n_actions: number of high-level actions (Table 1: 3 or 5).
         simulations: number of simulations (Table 1 / D.5: 100).
         discount: γ in γ^{Δτ̂} (Table 1, MCTS discount: 0.997).
-        dirichlet_alpha, exploration_fraction: root noise P ← (1−f) P + f·Dir(α); f = 0 disables.
-        pb_c_base, pb_c_init: MuZero's pUCT constants.
+        dirichlet_alpha: α of the root noise P ← (1−f) P + f·Dir(α).
+        exploration_fraction: f of the root noise; f = 0 disables it.
+        pb_c_base: MuZero's pUCT base constant.
+        pb_c_init: MuZero's pUCT initial constant.
         max_depth: K, the longest high-level sequence; nodes at depth K are not expanded
             (they end Eq. 22 with R_K = r̂^γ + γ^{Δτ̂} r̂^c). None = unbounded.
         generator: numpy Generator or seed, for the Dirichlet noise.
