@@ -14,7 +14,7 @@ TINY = dict(batch_size=4, seq_len=12, prefill=40, train_every=10, cnn_depth=8, d
             critic_units=32, critic_layers=1, lh_critic_units=32, lh_critic_layers=1, imag_horizon=5,
             image_size=32)
 ENV = "thick/KeyRoom-Fixed-S5-v0"
-RESULT_KEYS = {"env", "algo", "seeds", "success_mean", "success_se", "iqm", "iqm_ci95", "return_mean", "env_steps",
+RESULT_KEYS = {"env", "algo", "seeds", "seed_ids", "success_mean", "success_se", "iqm", "iqm_ci95", "return_mean", "env_steps",
                "train_s"}
 
 
@@ -32,7 +32,7 @@ def test_json_contract_and_fair_budget(report):
     assert {r["algo"] for r in result["results"]} == {"dreamer", "ppo"}
     for row in result["results"]:
         assert set(row) == RESULT_KEYS
-        assert row["seeds"] == [0] and row["env"] == ENV
+        assert row["seeds"] == 1 and row["seed_ids"] == [0] and row["env"] == ENV
     runs = {r["algo"]: r for r in result["runs"]}
     data = out / "thick_KeyRoom-Fixed-S5-v0" / "datasets" / "seed0"
     transitions = sum(len(np.load(f)["image"]) - 1 for f in data.glob("*.npz"))

@@ -13,10 +13,11 @@ After training, each agent is scored once on ``episodes`` fresh episodes (seeds 
 same for every agent): its ``success_rate`` is the run's score.
 
 Output (``out/horizon.json``, and the command's ``--json``): ``{"results": [{"env", "algo", "seeds",
-"success_mean", "success_se", "iqm", "iqm_ci95", "return_mean", "env_steps", "train_s"}, ...],
-"probability_of_improvement": {env: {"thick-dreamer>dreamer": {"p", "ci95"}}}, "runs": [...],
-"curves": {env: png}, "setup": {...}}``. ``iqm`` is the interquartile mean of the runs' success
-rates with its 95 % stratified-bootstrap interval (rliable; null without the ``stats`` extra).
+"seed_ids", "success_mean", "success_se", "iqm", "iqm_ci95", "return_mean", "env_steps", "train_s"},
+...], "probability_of_improvement": {env: {"thick-dreamer>dreamer": {"p", "ci95"}}}, "runs": [...],
+"curves": {env: png}, "setup": {...}}``; ``seeds`` is the number of runs, ``seed_ids`` which.
+``iqm`` is the interquartile mean of the runs' success rates with its 95 % stratified-bootstrap
+interval (rliable; null without the ``stats`` extra).
 ``out/<task>_curve.png``: success over env steps, mean ± s.e. over seeds, one line per algorithm.
 """
 from __future__ import annotations
@@ -149,7 +150,7 @@ def summarise(rows: list[dict]) -> tuple[list[dict], dict]:
         for algo in scores:
             runs = [r for r in mine if r["algo"] == algo]
             succ = [r["success_rate"] for r in runs]
-            results.append({"env": env, "algo": algo, "seeds": [r["seed"] for r in runs],
+            results.append({"env": env, "algo": algo, "seeds": len(runs), "seed_ids": [r["seed"] for r in runs],
                             "success_mean": float(np.mean(succ)), "success_se": stderr(succ),
                             **iqm.get(algo, {"iqm": None, "iqm_ci95": None}),
                             "return_mean": float(np.mean([r["mean_return"] for r in runs])),

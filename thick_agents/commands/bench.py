@@ -285,6 +285,6 @@ def bench_horizon(args) -> int:
                    parse_set(args.overrides), args.out, args.device, args.workers, progress=not args.json,
                    recipe=not args.no_recipe)
     return emit(args, result, "results", lambda r: f"{r['env']:28s} {r['algo']:14s} success {r['success_mean']:.2f} "
-                                                    f"± {r['success_se']:.2f} over seeds {r['seeds']}, return "
+                                                    f"± {r['success_se']:.2f} over seeds {r['seed_ids']}, return "
                                                     f"{r['return_mean']:.2f}, {r['env_steps']} env steps, "
                                                     f"{r['train_s']:.0f} s")
