@@ -6,7 +6,7 @@ STAMP := $(VENV)/.thick-installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: install test demo bench clean
+.PHONY: install test demo bench bench-gpu clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -23,6 +23,9 @@ test: $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/thick demo --out runs/demo
+
+bench-gpu: $(STAMP)
+	$(PY) -m thick_agents.benchmarks.gpu_check
 
 bench: $(STAMP)
 	$(VENV)/bin/thick bench env --json
