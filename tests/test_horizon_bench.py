@@ -39,6 +39,11 @@ def test_json_contract_and_fair_budget(report):
     assert runs["dreamer"]["dataset_steps"] == transitions >= 54     # the seed's dataset, read whole
     assert runs["ppo"]["dataset_steps"] == 0                        # PPO learns from the env alone
     assert result["setup"]["env_only"] == ["ppo"]
+    diag = runs["dreamer"]["diagnosis"]                             # measured on the seed's solved episodes
+    assert "diagnosis" not in runs["ppo"]
+    assert diag["uniform_p"] == pytest.approx(1 / 6, abs=1e-4) and diag["episodes"] >= 1
+    assert 0 < diag["on_path"]["1"]["p_next"] < 1 and diag["on_path"]["1"]["n"] == diag["episodes"]
+    assert diag["replay_reward"] > 0                                # solved episodes hold the goal's reward
     for r in runs.values():
         assert r["env_steps"] == 128                                # the same online budget
         assert r["curve"]["env_steps"] == [64, 128]                 # a curve point every eval_every
@@ -82,3 +87,30 @@ def test_summary_by_hand():
 def test_unknown_algorithm_is_named(tmp_path):
     with pytest.raises(ValueError, match="planet"):
         horizon_bench.bench([ENV], ("planet",), out=str(tmp_path), progress=False)
+
+
+def test_diagnosis_by_hand(report):
+    """A uniform actor and a constant critic: p_next is 1/A and the value the constant at every
+    distance, counted once per solved episode long enough to have that many steps to go."""
+    import torch
+
+    from thick_agents import DreamerV2
+    from thick_agents.benchmarks.learning_diagnosis import STEPS_TO_GO, diagnose
+
+    out, _ = report
+    data = out / "thick_KeyRoom-Fixed-S5-v0" / "datasets" / "seed0"
+    agent = DreamerV2(ENV, preset="cpu-small", seed=0, **TINY)
+    with torch.no_grad():
+        for net, bias in ((agent.actor_critic.actor.net, 0.0), (agent.actor_critic.critic, 0.5)):
+            last = [m for m in net.modules() if isinstance(m, torch.nn.Linear)][-1]
+            last.weight.zero_()
+            last.bias.fill_(bias)
+    d = diagnose(agent, data)
+    lengths = [len(np.load(f)["reward"]) for f in sorted(data.glob("*.npz")) if np.load(f)["reward"].max() > 0.5]
+    assert d["episodes"] == len(lengths) >= 1
+    for k in STEPS_TO_GO:
+        row = d["on_path"][str(k)]
+        assert row["n"] == sum(n - 1 - k >= 0 for n in lengths)
+        if row["n"]:
+            assert row["p_next"] == pytest.approx(1 / 6, abs=1e-4) and row["value"] == pytest.approx(0.5, abs=1e-4)
+    agent.env.close()

@@ -19,6 +19,9 @@ Output (``out/horizon.json``, and the command's ``--json``): ``{"results": [{"en
 ``iqm`` is the interquartile mean of the runs' success rates with its 95 % stratified-bootstrap
 interval (rliable; null without the ``stats`` extra).
 ``out/<task>_curve.png``: success over env steps, mean ± s.e. over seeds, one line per algorithm.
+Each world-model run's row carries ``diagnosis`` (``learning_diagnosis``): on the dataset's solved
+episodes, the actor's probability of the next scripted action and the critic's value by steps to
+the goal, and the imagined reward per step against the dataset's.
 """
 from __future__ import annotations
 
@@ -84,6 +87,10 @@ def run_cell(cell: dict) -> dict:
     row = {"env": cell["env"], "algo": cell["algo"], "seed": cell["seed"], "env_steps": int(model.num_timesteps),
            "train_s": round(train_s, 1), "success_rate": final["success_rate"], "mean_return": final["mean_return"],
            "dataset_steps": int(getattr(model, "dataset_steps", 0) or 0), "curve": read_curve(logdir)}
+    if cell["dataset"] is not None:
+        from thick_agents.benchmarks.learning_diagnosis import diagnose
+
+        row["diagnosis"] = diagnose(model, cell["dataset"])
     write_json(done, row, indent=1)
     return row
 
