@@ -1,4 +1,4 @@
-"""Learning claims against baselines computed in the test (issue #32, item 4).
+"""Learning claims against baselines computed in the test.
 
 - Director's manager: on abstract trajectories whose reward follows one skill class, its policy
   moves to that class; with a reward that ignores the skill (the control) it does not.
