@@ -114,3 +114,18 @@ def test_diagnosis_by_hand(report):
         if row["n"]:
             assert row["p_next"] == pytest.approx(1 / 6, abs=1e-4) and row["value"] == pytest.approx(0.5, abs=1e-4)
     agent.env.close()
+
+
+def test_a_run_stopped_before_its_first_checkpoint_starts_again_from_the_dataset(report, tmp_path):
+    from thick_agents.runs import RunDir
+
+    out, result = report
+    data = out / "thick_KeyRoom-Fixed-S5-v0" / "datasets" / "seed0"
+    logdir = tmp_path / "dreamer" / "seed0"
+    RunDir(logdir).start({"algo": "dreamer", "env_id": ENV, "preset": "cpu-small", "overrides": TINY, "seed": 0,
+                          "steps": 64, "dataset": str(data)})        # what a run killed at once leaves
+    row = horizon_bench.run_cell({"env": ENV, "algo": "dreamer", "seed": 0, "steps": 64, "preset": "cpu-small",
+                                  "overrides": TINY, "eval_every": 64, "eval_episodes": 1, "episodes": 1,
+                                  "device": "cpu", "dataset": str(data), "logdir": str(logdir)})
+    dreamer = next(r for r in result["runs"] if r["algo"] == "dreamer")
+    assert row["dataset_steps"] == dreamer["dataset_steps"] > 0 and row["env_steps"] == 64

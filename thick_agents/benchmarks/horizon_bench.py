@@ -102,7 +102,8 @@ def _train_world_model_agent(cell: dict, logdir: Path):
     result = train_agent(cell["algo"], cell["env"], cell["preset"], cell["steps"], cell["seed"], str(logdir),
                          cell["device"], cell["overrides"], 1, cell["eval_every"], cell["eval_episodes"],
                          max(cell["eval_every"], cell["steps"] // 4), resume, progress_bar=False, verbose=0,
-                         dataset=None if resume else cell["dataset"])
+                         dataset=cell["dataset"])   # a resumed run's replay holds it; one stopped before its
+                                                    # first checkpoint starts again and reads it
     if result["interrupted"]:
         raise KeyboardInterrupt
     agent = result["agent"]
