@@ -331,3 +331,13 @@ def test_replay_loss_moves_the_critic_only_when_on():
         states.append(_snap(ac.critic))
         assert ("ac/replay_target" in mets) == (scale > 0)
     assert any(not torch.equal(states[0][n], states[1][n]) for n in states[0])
+
+
+def test_replay_value_loss_is_refused_where_it_has_no_meaning():
+    from thick_agents.algorithms.plan2explore import Plan2Explore
+    from thick_agents.behavior.director import Hierarchy
+
+    with pytest.raises(ValueError, match="critic_replay_scale"):
+        Plan2Explore("thick/Corridor-v0", preset="cpu-small", critic_replay_scale=1.0)
+    with pytest.raises(ValueError, match="critic_replay_scale"):
+        Hierarchy.train_step(None, None, {}, replay={"reward": torch.zeros(1, 1)})

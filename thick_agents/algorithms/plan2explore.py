@@ -36,6 +36,9 @@ class Plan2Explore(WorldModelAgent):
     THICK = False
 
     def _setup_model(self) -> None:
+        if self.cfg.behavior.critic_replay_scale > 0:
+            raise ValueError("critic_replay_scale regresses the critic on the task's rewards; Plan2Explore's critic "
+                             "values the intrinsic reward: leave it at 0")
         super()._setup_model()
         wm = self.world_model
         self.disagreement = Disagreement(wm.rssm, wm.action_dim, self.cfg).to(self.device)

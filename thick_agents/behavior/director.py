@@ -251,10 +251,15 @@ class Hierarchy(nn.Module):
                 "reward": torch.cat(seg_r, 1), "discount": disc, "weight": weight}
 
     # ---------------------------------------------------------------------------- training
-    def train_step(self, wm, posts: dict, is_terminal: torch.Tensor | None = None) -> dict[str, float]:
+    def train_step(self, wm, posts: dict, is_terminal: torch.Tensor | None = None,
+                   replay: dict | None = None) -> dict[str, float]:
         """One update of goal autoencoder (on the replay posteriors' h), worker and manager (on one
         joint imagined roll-out from those posteriors); metrics ``goal/...``, ``worker/...``,
-        ``manager/...`` as python floats."""
+        ``manager/...`` as python floats. ``replay`` (the replay value loss, ``critic_replay_scale``)
+        has no meaning for the worker's goal rewards and the manager's skill-level returns: refused."""
+        if replay is not None:
+            raise ValueError("critic_replay_scale is for the DreamerV2 / THICK Dreamer critic; Director's worker "
+                             "and manager critics learn in imagination only: leave it at 0")
         mets = self.goal_vae.train_step(posts["h"].flatten(0, -2))                  # vae_replay
         grad = self.worker.actor_grad in ("dynamics", "both")
         traj = self.imagine(wm, posts, is_terminal, grad=grad)
