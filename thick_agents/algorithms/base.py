@@ -192,9 +192,7 @@ class WorldModelAgent(BaseAlgorithm):
         if self.cfg.behavior.critic_replay_scale <= 0:
             return None
         reward = torch.as_tensor(np.asarray(batch["reward"]), dtype=torch.float32, device=self.device)
-        if self.cfg.world_model.reward_transform == "tanh":
-            reward = torch.tanh(reward)
-        return {"reward": reward, "is_terminal": is_terminal,
+        return {"reward": self.world_model.reward_target(reward), "is_terminal": is_terminal,
                 "is_first": torch.as_tensor(np.asarray(batch["is_first"]), device=self.device)}
 
     def _prefill_done(self) -> bool:

@@ -39,7 +39,6 @@ ALGOS = ("thick-dreamer", "dreamer", "director", "ppo")
 ENV_ONLY = ("ppo",)                 # learn from the env alone: the dataset is not theirs to use
 DATASET_NOISE = 0.2                 # the contexts benchmark's scripted mix
 DATASET_DETOUR_FRACTION = 0.5
-EVAL_SEED = 10_000
 
 
 def dataset_for(env_id: str, seed: int, steps: int, out: Path, image_size: int, progress: bool = False) -> Path:
@@ -111,7 +110,7 @@ def _train_world_model_agent(cell: dict, logdir: Path):
 
 
 def _train_ppo(cell: dict, logdir: Path):
-    """SB3 PPO on the env alone (``thick_agents.compare``'s settings), its learning curve recorded
+    """SB3 PPO on the env alone (``thick_agents.trials``' settings), its learning curve recorded
     by the same evaluation callback as the world-model agents'; a stopped PPO run starts again."""
     import gymnasium as gym
     from stable_baselines3 import PPO

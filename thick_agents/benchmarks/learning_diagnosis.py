@@ -63,7 +63,7 @@ def diagnose(agent, dataset, episodes: int = 40) -> dict | None:
         traj = ac.imagine(wm, posts)
         imagined.append(float(traj["reward"][:, 1:].mean()))
         r = torch.as_tensor(batch["reward"][0], dtype=torch.float32)
-        rewards.append((torch.tanh(r) if wm.cfg.world_model.reward_transform == "tanh" else r)[1:].mean().item())
+        rewards.append(wm.reward_target(r)[1:].mean().item())
     mean = lambda xs: round(float(np.mean(xs)), 4) if xs else None  # noqa: E731
     return {"episodes": len(imagined), "uniform_p": round(1.0 / ac.action_dim, 4),
             "on_path": {str(k): {"p_next": mean(p_next[k]), "value": mean(value[k]), "n": len(p_next[k])}

@@ -64,6 +64,11 @@ class ThickWorldModel(nn.Module):
         return next(self.parameters()).device
 
     # ------------------------------------------------------------------------ data
+    def reward_target(self, reward: torch.Tensor) -> torch.Tensor:
+        """The env's rewards as the reward heads learn them (``reward_transform``; the release's
+        ``clip_rewards: tanh``)."""
+        return torch.tanh(reward) if self.cfg.world_model.reward_transform == "tanh" else reward
+
     def to_tensors(self, batch: dict) -> dict[str, torch.Tensor]:
         """Batch of numpy arrays / tensors -> tensors on the model's device with fixed dtypes."""
         dev = self.device
@@ -78,8 +83,7 @@ class ThickWorldModel(nn.Module):
             v = batch[k]
             v = torch.from_numpy(np.asarray(v)) if not torch.is_tensor(v) else v
             out[k] = v.to(device=dev, dtype=dt)
-        if self.cfg.world_model.reward_transform == "tanh":
-            out["reward"] = torch.tanh(out["reward"])          # the release's clip_rewards: tanh
+        out["reward"] = self.reward_target(out["reward"])
         B, T = out["reward"].shape
         S = self.cfg.data.image_size
         if out["image"].shape != (B, T, S, S, 3):
