@@ -158,3 +158,34 @@ def test_planet_offline_resumes_exactly_where_it_stopped(tmp_path):
 
     resumed_diff, control_diff = check_resume_equivalence(agent, tmp_path / "planet.zip", train_k=offline_k)
     _assert_equivalent(resumed_diff, control_diff)
+
+
+def test_ctrl_c_inside_an_update_stops_after_the_whole_update(tmp_path):
+    """Ctrl-C lands between the world model's step and the behaviour's: the update still ends
+    (every optimiser one step more, one more update counted), then KeyboardInterrupt stops
+    learn(), so the save that follows holds a consistent model. Before the update was held
+    whole, the world model stepped and the behaviour did not (Adam step counts 5 vs 4 in the
+    crash driver's double Ctrl-C)."""
+    import os
+    import signal
+
+    from thick_agents import ThickDreamer
+
+    torch.manual_seed(0)
+    agent = ThickDreamer(TwoGoalCorridor(), preset="cpu-small", seed=0, device="cpu", **TINY)
+    agent.learn(35)                              # prefill, then 1 update
+    assert agent._n_updates == 1
+    wm_step = agent.world_model.train_step
+
+    def interrupted_step(*args, **kwargs):
+        out = wm_step(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGINT)      # arrives here, in the main thread, before the behaviour's step
+        return out
+
+    agent.world_model.train_step = interrupted_step
+    with pytest.raises(KeyboardInterrupt):
+        agent.learn(20, reset_num_timesteps=False)
+    assert agent._n_updates == 2
+    assert agent._steps_since_train < TINY["train_every"]  # counted off: a resume does not make it again
+    steps = {name: sorted({int(s["step"]) for s in opt.state.values()}) for name, opt in _optimisers(agent).items()}
+    assert len(steps) >= 5 and all(v == [2] for v in steps.values()), steps

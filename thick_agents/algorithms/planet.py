@@ -93,7 +93,8 @@ class PlanningAgent(WorldModelAgent):
         callback.on_training_start(locals(), globals())
         self.start_time, self._num_timesteps_at_start = time.time_ns(), self.num_timesteps
         for update in tqdm(range(1, n_updates + 1), desc=f"{type(self).__name__} offline", disable=not progress_bar):
-            self.train()
+            with self.uninterrupted("update"):
+                self.train()
             callback.update_locals(locals())
             if not callback.on_step():
                 break
