@@ -341,3 +341,52 @@ def test_replay_value_loss_is_refused_where_it_has_no_meaning():
         Plan2Explore("thick/Corridor-v0", preset="cpu-small", critic_replay_scale=1.0)
     with pytest.raises(ValueError, match="critic_replay_scale"):
         Hierarchy.train_step(None, None, {}, replay={"reward": torch.zeros(1, 1)})
+
+
+def test_return_norm_hand_computed():
+    from thick_agents.behavior.normalize import ReturnNorm
+
+    adv = torch.tensor([1.0, -2.0, 0.5])
+    pct = ReturnNorm("percentile")
+    # P95 - P5 of 0..10 in steps of 0.1 is 9; the first batch's debiased average is 9 itself
+    assert torch.allclose(pct(adv, torch.linspace(0, 10, 101)), adv / 9)
+    # second batch, range 0.45: average (0.99 * 0.09 + 0.01 * 0.45) / (1 - 0.99^2)
+    span = (0.99 * 0.09 + 0.01 * 0.45) / (1 - 0.99 ** 2)
+    assert torch.allclose(pct(adv, torch.linspace(0, 0.5, 101)), adv / span, rtol=1e-5)
+    small = ReturnNorm("percentile")
+    assert torch.equal(small(adv, torch.linspace(0, 0.5, 101)), adv)   # max(1, S): small returns kept
+    std = ReturnNorm("advantage_std")
+    x = torch.tensor([1.0, 2.0, 3.0, 4.0])                            # mean 2.5, E[x^2] 7.5
+    assert torch.allclose(std(x, x), (x - 2.5) / math.sqrt(7.5 - 2.5 ** 2), atol=1e-6)
+    # the statistics are saved with the agent; the identity has none (older saves load as they are)
+    assert set(std.state_dict()) == {"stats", "count"} and not ReturnNorm("none").state_dict()
+    with pytest.raises(ValueError, match="return_norm"):
+        ReturnNorm("minmax")
+
+
+def _reward_scaled_grad_norm(return_norm: str, scale: float) -> float:
+    """The actor's gradient norm (REINFORCE, no entropy) on one fixed imagined trajectory whose
+    rewards are multiplied by ``scale``; the critics output 0, so the advantages scale with it."""
+    torch.manual_seed(0)
+    F, A, N, H = 6, 3, 64, 5
+    ac = ActorCritic(F, A, True, BehaviorConfig(actor_layers=1, actor_units=8, critic_layers=1, critic_units=8,
+                                                actor_ent=0.0, imag_horizon=H, return_norm=return_norm))
+    for net in (ac.critic, ac.slow_critic):
+        for p in net.parameters():
+            torch.nn.init.zeros_(p)
+    g = torch.Generator().manual_seed(1)
+    traj = {"feat": torch.randn(N, H + 1, F, generator=g),
+            "action": torch.eye(A)[torch.randint(0, A, (N, H), generator=g)],
+            "reward": scale * torch.rand(N, H + 1, generator=g), "discount": torch.full((N, H + 1), 0.99),
+            "weight": torch.ones(N, H + 1)}
+    return ac.train_step(None, {}, traj=traj)["ac/actor_grad_norm"]
+
+
+def test_return_norm_makes_the_actor_see_small_rewards():
+    """DreamerV2 (``none``): rewards 100x smaller give a 100x smaller actor gradient, which a fixed
+    entropy scale then outweighs; ``advantage_std`` standardises the advantages, so the gradient
+    does not depend on the reward scale."""
+    raw = [_reward_scaled_grad_norm("none", s) for s in (1.0, 0.01)]
+    assert raw[1] == pytest.approx(raw[0] / 100, rel=1e-3)
+    normed = [_reward_scaled_grad_norm("advantage_std", s) for s in (1.0, 0.01)]
+    assert normed[1] == pytest.approx(normed[0], rel=1e-3) and normed[1] > 10 * raw[1]

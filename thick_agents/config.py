@@ -267,6 +267,10 @@ class BehaviorConfig(Section):
     abstract_sample: bool = _f(True, "Alg. 1 samples ẑ_{τ-1}, â_{τ-1}, ẑ^c_τ (False: modes)")
     critic_replay_scale: float = _f(0.0, "beyond DreamerV2: weight of a second critic loss on λ-returns of the replay "
                                          "windows' own rewards (DreamerV3's repval loss, 0.3 there); 0: DreamerV2")
+    return_norm: str = _f("none", "beyond DreamerV2: the actor's advantages divided by a running scale "
+                                  "(behavior/normalize.py): 'percentile' max(1, P95-P5 of the returns) as "
+                                  "DreamerV3, 'advantage_std' standardised as Director's release; 'none': "
+                                  "DreamerV2", choices=("none", "percentile", "advantage_std"))
     slow_target_update: int = _count(100, "updates between copies into the slow critics (Suppl. D.4)")
     slow_target_fraction: float = _f(1.0, "share copied each time (1: hard copy, DreamerV2)", unit=True)
 
@@ -348,6 +352,11 @@ class DirectorConfig(Section):
     goal_vae_lr: float = _f(1e-4, "goal autoencoder learning rate (encdec_opt.lr)", positive=True)
     goal_kl_target: float = _f(10.0, "encdec_kl: the KL scale adapts (x or / 1.1 per update, in [1e-5, 1]) "
                                      "to this KL")
+    worker_termination: str = _f("cut", "the worker's goal returns at a predicted termination: 'cut' them (the "
+                                        "release: a goal state that ends the episode is worth less than circling "
+                                        "near it) or treat the final state as 'absorbing' (beyond the release: "
+                                        "every later step pays that state's goal reward)",
+                                 choices=("cut", "absorbing"))
 
     def validate(self) -> None:
         if self.director_horizon % self.skill_duration:
@@ -500,10 +509,13 @@ def field_docs() -> dict[str, dict[str, str]]:
 # Overrides of cpu-small that make the world-model agents learn within a few hundred env steps on
 # 2 cores (make demo, thick compare and sweeps with cpu_recipe: true start from them): an update
 # every 2 env steps, learning rates 1e-3, a replay window of 16 (the corridor's episodes are <= 20
-# steps), a faster slow critic, more entropy and a short prefill. A CPU-budget recipe, not Table 1.
-# Flat keys, as users' overrides merged over it usually are (a later key wins either way).
+# steps), a faster slow critic, more entropy and a short prefill; for Director, a final state that
+# is absorbing for its worker (the release's cut makes a goal that ends the episode worth less than
+# circling near it: 0.00 on the corridor with the cut, 1.00 without, docs/results/director.md).
+# A CPU-budget recipe, not Table 1. Flat keys, as users' overrides merged over it usually are (a
+# later key wins either way).
 CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_target_update=20, actor_ent=0.1,
-                  prefill=200, seq_len=16)
+                  prefill=200, seq_len=16, worker_termination="absorbing")
 
 # The release's linear context gate (g^p and g^g one linear layer) with the faster dual step that
 # suits it; cpu-small's default gate has a hidden layer instead (presets/cpu-small.yaml says why).
@@ -597,4 +609,4 @@ def parse_overrides(pairs: list[str] | None, what: str = "override") -> dict:
 # step), and DreamerV2's small entropy (0.003; 0.03 and 0.1 leave the policy uniform).
 # A CPU-budget recipe, not Table 1.
 MINIHACK_CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_target_update=20, seq_len=16,
-                           actor_grad="dynamics", discount=0.95, actor_ent=0.003)
+                           actor_grad="dynamics", discount=0.95, actor_ent=0.003, worker_termination="absorbing")

@@ -28,6 +28,7 @@ import math
 import torch
 from torch import nn
 
+from thick_agents.behavior.normalize import ReturnNorm
 from thick_agents.behavior.returns import lambda_return, long_horizon_value, mix_values
 from thick_agents.config import BehaviorConfig, DataConfig, OptimConfig
 from thick_agents.nn.distributions import onehot_st
@@ -165,6 +166,7 @@ class ActorCritic(nn.Module):
                 raise ValueError("thick=True needs coarse_feat_dim (size of [c, z])")
             self.long_critic, self.slow_long_critic = _critic(coarse_feat_dim, cfg.lh_critic_layers, cfg.lh_critic_units)
             self.long_critic_opt = opt(self.long_critic.parameters(), cfg.lh_critic_lr)
+        self.return_norm = ReturnNorm(cfg.return_norm)      # none (DreamerV2): the identity
         self.register_buffer("updates", torch.zeros((), dtype=torch.long))
         self._updates_host = None  # (buffer, its _version, its value): ``updates`` known on the host
 
@@ -328,10 +330,11 @@ class ActorCritic(nn.Module):
             dist = self.actor.dist_from(traj["actor_out"])
         else:
             dist = self.actor(feat[:, :-2].detach())
+        # return_norm (beyond DreamerV2): one running scale for both kinds of gradient
         if self.actor_grad == "dynamics":
-            objective = actor_target[:, 1:]
+            objective = self.return_norm(actor_target[:, 1:], actor_target)
         else:
-            adv = (actor_target[:, 1:] - v_slow[:, :-2]).detach()
+            adv = self.return_norm((actor_target[:, 1:] - v_slow[:, :-2]).detach(), actor_target)
             objective = dist.log_prob(traj["action"][:, :-1].detach()) * adv
             if self.actor_grad == "both":
                 objective = cfg.actor_grad_mix * actor_target[:, 1:] + (1 - cfg.actor_grad_mix) * objective
