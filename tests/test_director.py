@@ -57,6 +57,28 @@ def test_worker_pieces_reward_each_state_against_its_own_goal():
     assert m["action"].shape == (1, 2, 16) and m["feat"].shape == (1, 3, F)
 
 
+
+def test_absorbing_termination_hand_computed():
+    """s_1 ends the episode (P(continue) 0): 'absorbing' pays its reward again at s_2, keeps γ and
+    stops cutting the weights; with it, reaching a goal that ends the episode is worth more than
+    circling near it, which 'cut' (the release) prefers."""
+    from thick_agents.behavior.director import absorbing_returns
+    from thick_agents.behavior.returns import lambda_return
+
+    g = 0.5
+    r, d, w = absorbing_returns(torch.tensor([[1.0, 2.0, 3.0]]), torch.tensor([[g, 0.0, g]]),
+                                torch.tensor([[0.8, 0.4, 0.0]]), g)
+    assert torch.allclose(r, torch.tensor([[1.0, 2.0, 2.0]]))
+    assert torch.allclose(d, torch.full((1, 3), g)) and torch.allclose(w, torch.tensor([[0.8, 0.4, 0.2]]))
+    # reach the goal (reward 1, terminal) vs circle beside it (0.5 a step); 4 steps, γ 0.9, λ 1
+    gamma, zero_v = 0.9, torch.zeros(1, 5)
+    reach_r, reach_d = torch.tensor([[1.0, 1.0, 1.0, 1.0]]), torch.tensor([[0.0, 0.0, 0.0, 0.0]])
+    circle_r, circle_d = torch.full((1, 4), 0.5), torch.full((1, 4), gamma)
+    cut = [lambda_return(x, zero_v, y, 1.0)[0, 0] for x, y in ((reach_r, reach_d), (circle_r, circle_d))]
+    assert cut[0] < cut[1]                                   # the release's worker avoids the goal
+    ab_r, ab_d, _ = absorbing_returns(reach_r, reach_d, torch.ones(1, 4), gamma)
+    assert lambda_return(ab_r, zero_v, ab_d, 1.0)[0, 0] > cut[1]
+
 # ------------------------------------------------------------------- (b) manager every K steps
 def test_manager_sets_a_goal_every_k_steps_and_at_episode_starts():
     agent = tiny_director()
