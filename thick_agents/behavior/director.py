@@ -28,7 +28,11 @@ H-1 of H decisions: with H = 16, K = 8 the manager's first skill of each roll-ou
 has one critic on the weighted reward extr + 0.1 expl instead of one critic per reward: without
 the release's per-critic return normalisation the two are the same target (λ-returns are linear in
 the reward). The segment discount is γ · Π P(continue) per abstract step (the release's
-``abstract_traj``). The worker's pieces keep the roll-out's cumulative discount weights.
+``abstract_traj``). The worker's pieces keep the roll-out's cumulative discount weights, unless
+``worker_termination="absorbing"`` (beyond the release; :func:`absorbing_returns`) makes a final
+state pay its goal reward on every later step: with the release's cut, a goal that ends the episode
+is worth less than circling near it. ``return_norm`` (``ActorCritic``) gives both actor-critics
+the release's advantage standardisation (``advantage_std``) or DreamerV3's return scale.
 """
 from __future__ import annotations
 
