@@ -95,3 +95,32 @@ def test_bench_update_json_contract():
                                             rel=0.01)
     with pytest.raises(ValueError, match=r"unknown algos=\['ppo'\]"):    # the parameter; the command line says --algo
         bench(["ppo"], ["cpu-small"])
+
+
+def test_ctrl_c_inside_an_update_checkpoints_that_update_whole(tmp_path, monkeypatch):
+    """Ctrl-C arrives inside the second update: it finishes and is counted, then the run stops and
+    checkpoints. The checkpoint's Adam step counts (both levels) equal its update count."""
+    import os
+    import signal
+
+    import torch
+
+    from thick_agents.world_model import ThickWorldModel
+
+    real, calls = ThickWorldModel.train_step, []
+
+    def interrupted_step(self, *args, **kwargs):
+        out = real(self, *args, **kwargs)
+        calls.append(1)
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGINT)      # after the step's optimisers, before it is counted
+        return out
+
+    monkeypatch.setattr(ThickWorldModel, "train_step", interrupted_step)
+    logdir = tmp_path / "wm"
+    main(["train-world-model", "--env", "thick/PinPadThree-v0", "--collect", "60", "--logdir", str(logdir),
+          "--updates", "4"] + SMALL)
+    assert len(calls) == 2 and json.loads((logdir / "progress.json").read_text())["updates"] == 2
+    ckpt = torch.load(logdir / "world_model.pt", weights_only=True)
+    for opt in ("opt_low", "opt_high"):
+        assert {int(s["step"]) for s in ckpt[opt]["state"].values()} == {2}, opt

@@ -138,6 +138,20 @@ def deferred_interrupt(message: str = "saving: Ctrl-C takes effect once the save
         signal.signal(signal.SIGINT, previous)
 
 
+
+@contextlib.contextmanager
+def uninterrupted(what: str) -> Iterator[None]:
+    """A block that Ctrl-C cannot cut in half (an update and its counting-off; an env step, its
+    storing and its counting): a SIGINT meanwhile is held until the block is done, then raised
+    as KeyboardInterrupt. Cut inside an update, some optimisers would have stepped and others
+    not (or one only for part of its parameters), and the save that follows would keep that mix
+    (Adam's step counts disagreeing with the update count); cut after an env step, the step
+    would be counted but not stored or not counted towards the next update."""
+    with deferred_interrupt(f"Ctrl-C: finishing the {what} under way, then stopping") as pending:
+        yield
+    if pending:
+        raise KeyboardInterrupt
+
 # ---- safe reads -------------------------------------------------------------------------
 def read_error(path: str | Path, what: str, exc: BaseException) -> ValueError:
     """One line saying why ``path`` could not be read as ``what``. A refused pickle payload

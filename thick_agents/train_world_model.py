@@ -26,7 +26,7 @@ import torch
 from stable_baselines3.common.utils import get_device  # 'auto': CUDA when present
 from thick_envs import check_env_id
 
-from thick_agents.atomic import deferred_interrupt, write_json
+from thick_agents.atomic import deferred_interrupt, uninterrupted, write_json
 from thick_agents.config import ThickConfig, load_preset, parse_overrides  # noqa: F401 (re-exported)
 from thick_agents.data.replay import SequenceReplay
 
@@ -141,8 +141,9 @@ class WorldModelRun:
                    disable=not self.progress)
         try:
             while done < self.updates:
-                metrics = model.train_step(replay.sample())
-                done += 1
+                with uninterrupted("update"):       # stepped and counted, or neither: the checkpoint matches
+                    metrics = model.train_step(replay.sample())
+                    done += 1
                 bar.update(1)
                 if done % self.log_every == 0 or done == self.updates:
                     for key, value in metrics.items():

@@ -14,7 +14,6 @@ Nothing in a checkpoint is unpickled.
 """
 from __future__ import annotations
 
-import contextlib
 import json
 import pickle
 import time
@@ -31,7 +30,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
-from thick_agents.atomic import atomic_path, deferred_interrupt, read_error
+from thick_agents.atomic import atomic_path, read_error, uninterrupted
 from thick_agents.config import ThickConfig, config_from_saved, load_preset
 from thick_agents.data.datasets import dataset_format, open_dataset, read_metadata
 from thick_agents.data.replay import SequenceReplay
@@ -150,7 +149,7 @@ class WorldModelAgent(BaseAlgorithm):
             model_actions = self._explore(model_actions).cpu().numpy()
             env_actions = policy.to_env_action(torch.as_tensor(model_actions))
             self._latent = self._latent._replace(action=model_actions.astype(np.float32))
-        with self.uninterrupted("env step"):     # stepped, stored and counted, or not at all
+        with uninterrupted("env step"):     # stepped, stored and counted, or not at all
             new_obs, rewards, dones, infos = self.env.step(env_actions)
             self.num_timesteps += n
             self._update_info_buffer(infos, dones)
@@ -188,20 +187,6 @@ class WorldModelAgent(BaseAlgorithm):
             self._train_metrics.setdefault(key, []).append(float(value))
         return metrics
 
-    @staticmethod
-    @contextlib.contextmanager
-    def uninterrupted(what: str):
-        """A block that Ctrl-C cannot cut in half (an update and its counting-off; an env step,
-        its storing and its counting): a SIGINT meanwhile is held until the block is done, then
-        raised. Cut inside an update, some optimisers would have stepped and others not (or one
-        only for part of its parameters), and the save that follows would keep that mix (Adam's
-        step counts disagreeing with the update count); cut after an env step, the step would be
-        counted but not stored or not counted towards the next update."""
-        with deferred_interrupt(f"Ctrl-C: finishing the {what} under way, then stopping") as pending:
-            yield
-        if pending:
-            raise KeyboardInterrupt
-
     def _replay_returns(self, batch: dict, is_terminal: torch.Tensor) -> dict | None:
         """The window's rewards (transformed as the reward head's targets), ``is_first`` and
         ``is_terminal`` for the critic's replay loss; None when ``critic_replay_scale`` is 0."""
@@ -229,7 +214,7 @@ class WorldModelAgent(BaseAlgorithm):
             # the updates and their counting-off as one: a Ctrl-C inside lets both finish first,
             # so the save that follows neither keeps half an update nor owes a finished one
             # (a kill -9 inside leaves the last checkpoint, which still owes it)
-            with self.uninterrupted("update"):
+            with uninterrupted("update"):
                 for _ in range(cfg.loop.train_steps):
                     self.train()
                 self._steps_since_train -= cfg.loop.train_every

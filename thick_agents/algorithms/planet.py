@@ -23,6 +23,7 @@ from typing import ClassVar
 import torch
 
 from thick_agents.algorithms.base import WorldModelAgent
+from thick_agents.atomic import uninterrupted
 from thick_agents.config import PlannerConfig
 from thick_agents.data.datasets import open_dataset
 from thick_agents.data.replay import SequenceReplay
@@ -93,7 +94,7 @@ class PlanningAgent(WorldModelAgent):
         callback.on_training_start(locals(), globals())
         self.start_time, self._num_timesteps_at_start = time.time_ns(), self.num_timesteps
         for update in tqdm(range(1, n_updates + 1), desc=f"{type(self).__name__} offline", disable=not progress_bar):
-            with self.uninterrupted("update"):
+            with uninterrupted("update"):
                 self.train()
             callback.update_locals(locals())
             if not callback.on_step():
