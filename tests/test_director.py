@@ -70,6 +70,10 @@ def test_absorbing_termination_hand_computed():
                                 torch.tensor([[0.8, 0.4, 0.0]]), g)
     assert torch.allclose(r, torch.tensor([[1.0, 2.0, 2.0]]))
     assert torch.allclose(d, torch.full((1, 3), g)) and torch.allclose(w, torch.tensor([[0.8, 0.4, 0.2]]))
+    # the rewards keep their graph (dynamics gradients): dE/dr by hand, r_1 counted at t = 1 and 2
+    rew = torch.tensor([[1.0, 2.0, 3.0]], requires_grad=True)
+    absorbing_returns(rew, torch.tensor([[g, 0.0, g]]), torch.ones(1, 3), g)[0].sum().backward()
+    assert torch.allclose(rew.grad, torch.tensor([[1.0, 2.0, 0.0]]))
     # reach the goal (reward 1, terminal) vs circle beside it (0.5 a step); 4 steps, γ 0.9, λ 1
     gamma, zero_v = 0.9, torch.zeros(1, 5)
     reach_r, reach_d = torch.tensor([[1.0, 1.0, 1.0, 1.0]]), torch.tensor([[0.0, 0.0, 0.0, 0.0]])

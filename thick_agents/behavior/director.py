@@ -143,7 +143,6 @@ class GoalAutoencoder(nn.Module):
         return {"goal/rec": rec.detach().mean(), "goal/kl": mean_kl, "goal/kl_scale": self.kl_scale.clone()}
 
 
-@torch.no_grad()
 def absorbing_returns(reward: torch.Tensor, discount: torch.Tensor, weight: torch.Tensor,
                       gamma: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """A worker piece whose predicted terminations make the final state absorbing: the episode
@@ -151,14 +150,16 @@ def absorbing_returns(reward: torch.Tensor, discount: torch.Tensor, weight: torc
     (γ · P(continue after s_t)), ``weight`` ``(N, L)``. Returns the expected reward of each
     step, E_t = P(alive at t) r_t + Σ_{k<t} P(alive at k) P(s_k terminal) r_k, with the
     discount γ throughout and the weights of the piece's start times γ^t (nothing is cut any
-    more). Without it a goal state that ends the episode is worth less than circling near it."""
-    cont = (discount / gamma).clamp(0.0, 1.0)
+    more). Without it a goal state that ends the episode is worth less than circling near it.
+    E_t is linear in the rewards and keeps their graph (the worker's dynamics gradients, continuous
+    actions); the termination probabilities and the weights carry none."""
+    cont = (discount.detach() / gamma).clamp(0.0, 1.0)
     alive = torch.cumprod(torch.cat([torch.ones_like(cont[:, :1]), cont[:, :-1]], 1), 1)     # reached s_t
     ended = alive * (1 - cont) * reward                                                        # stopped in s_t
     absorbed = torch.cumsum(torch.cat([torch.zeros_like(ended[:, :1]), ended[:, :-1]], 1), 1)
     steps = torch.arange(reward.shape[1], device=reward.device, dtype=reward.dtype)
     return (alive * reward + absorbed, torch.full_like(discount, gamma),
-            weight[:, :1] * gamma ** steps)
+            weight[:, :1].detach() * gamma ** steps)
 
 
 def _strip(prefix: str, metrics: dict) -> dict:
@@ -249,7 +250,7 @@ class Hierarchy(nn.Module):
         reward = cosine_max(goal, piece(traj["h"]))                          # worker_rews.goal, cosine_max
         discount, weight = piece(traj["discount"]), piece(traj["weight"])
         if self.cfg.worker_termination == "absorbing":
-            reward, discount, weight = absorbing_returns(reward.detach(), discount.detach(), weight, self.gamma)
+            reward, discount, weight = absorbing_returns(reward, discount, weight, self.gamma)
         return {"feat": self.worker_input(piece(traj["feat"]), goal),
                 "action": torch.cat([traj["action"][:, j * K:(j + 1) * K] for j in range(J)], 0),
                 "reward": reward, "discount": discount, "weight": weight}
