@@ -330,7 +330,8 @@ class ActorCritic(nn.Module):
             dist = self.actor.dist_from(traj["actor_out"])
         else:
             dist = self.actor(feat[:, :-2].detach())
-        # return_norm (beyond DreamerV2): one running scale for both kinds of gradient
+        # return_norm (beyond DreamerV2): the dynamics objective or the REINFORCE advantage; with
+        # actor_grad "both" only the REINFORCE part (its dynamics share stays raw)
         if self.actor_grad == "dynamics":
             objective = self.return_norm(actor_target[:, 1:], actor_target)
         else:

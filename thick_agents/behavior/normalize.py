@@ -60,5 +60,5 @@ class ReturnNorm(nn.Module):
             flat = adv.detach().flatten().float()
             mean, sq = self._ema(torch.stack([flat.mean(), flat.square().mean()]))
             std = (sq - mean.square()).clamp(min=0).sqrt()
-            scale = torch.minimum(1 / (std + 1e-8), torch.tensor(self.max_scale, device=std.device))
+            scale = (1 / (std + 1e-8)).clamp(max=self.max_scale)
         return (adv - mean) * scale
