@@ -517,6 +517,18 @@ def field_docs() -> dict[str, dict[str, str]]:
 CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_target_update=20, actor_ent=0.1,
                   prefill=200, seq_len=16, worker_termination="absorbing")
 
+# Overrides of cpu-small for learning a MiniHack task from a scripted dataset plus online steps on
+# 2 CPU cores (thick bench horizon; docs/results/horizon.md has the runs that chose each one). The
+# corridor recipe's update rate, learning rates, window and slow critic; then, against what the
+# runs measured on KeyRoom: dynamics gradients through the straight-through action instead of
+# REINFORCE (which locks in the early collapse onto one no-op action: unsampled actions get no
+# gradient), gamma 0.95 (the reward head's early hallucinated reward stream, ~0.05 per imagined
+# step, is worth more than the goal under gamma 0.99, so the actor learns to avoid the terminal
+# step), and DreamerV2's small entropy (0.003; 0.03 and 0.1 leave the policy uniform).
+# A CPU-budget recipe, not Table 1.
+MINIHACK_CPU_RECIPE = {**{k: v for k, v in CPU_RECIPE.items() if k != "prefill"},   # a dataset fills the replay
+                       "actor_grad": "dynamics", "discount": 0.95, "actor_ent": 0.003}
+
 # The release's linear context gate (g^p and g^g one linear layer) with the faster dual step that
 # suits it; cpu-small's default gate has a hidden layer instead (presets/cpu-small.yaml says why).
 # The demo's contexts model and the tests recorded with this gate use it.
@@ -598,15 +610,3 @@ def parse_overrides(pairs: list[str] | None, what: str = "override") -> dict:
         except (TypeError, ValueError) as exc:
             raise type(exc)(f"{what} {key}={value!r}: {exc}") from None
     return out
-
-# Overrides of cpu-small for learning a MiniHack task from a scripted dataset plus online steps on
-# 2 CPU cores (thick bench horizon; docs/results/horizon.md has the runs that chose each one). The
-# corridor recipe's update rate, learning rates, window and slow critic; then, against what the
-# runs measured on KeyRoom: dynamics gradients through the straight-through action instead of
-# REINFORCE (which locks in the early collapse onto one no-op action: unsampled actions get no
-# gradient), gamma 0.95 (the reward head's early hallucinated reward stream, ~0.05 per imagined
-# step, is worth more than the goal under gamma 0.99, so the actor learns to avoid the terminal
-# step), and DreamerV2's small entropy (0.003; 0.03 and 0.1 leave the policy uniform).
-# A CPU-budget recipe, not Table 1.
-MINIHACK_CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_target_update=20, seq_len=16,
-                           actor_grad="dynamics", discount=0.95, actor_ent=0.003, worker_termination="absorbing")
