@@ -390,3 +390,91 @@ def test_return_norm_makes_the_actor_see_small_rewards():
     assert raw[1] == pytest.approx(raw[0] / 100, rel=1e-3)
     normed = [_reward_scaled_grad_norm("advantage_std", s) for s in (1.0, 0.01)]
     assert normed[1] == pytest.approx(normed[0], rel=1e-3) and normed[1] > 10 * raw[1]
+
+
+def test_adaptive_entropy_scale_hand_computed():
+    """``actor_ent_target`` (the Director release's ``actent``): per dimension the entropy is
+    normalised to [0, 1] and its scale, starting at 1, moves by 1.1 per update towards the target;
+    ``0`` is DreamerV2's fixed ``actor_ent`` · H, with no state."""
+    from thick_agents.behavior.director import SkillDist
+    from thick_agents.behavior.actor_critic import OneHotDist
+    from thick_agents.behavior.entropy import EntropyBonus
+
+    uniform, peaked = OneHotDist(torch.zeros(5, 6)), OneHotDist(torch.tensor([[20.0, 0, 0, 0, 0, 0]]))
+    fixed = EntropyBonus(0.003)
+    bonus, ent = fixed(uniform)
+    assert torch.allclose(ent, torch.full((5,), math.log(6))) and torch.allclose(bonus, 0.003 * ent)
+    assert not fixed.state_dict()                        # agents saved before the field load unchanged
+    auto = EntropyBonus(0.003, target=0.5)
+    bonus, _ = auto(uniform)                             # normalised entropy 1 > 0.55: scale 1 / 1.1
+    assert torch.allclose(auto.scale, torch.tensor([1 / 1.1])) and torch.allclose(bonus, torch.full((5,), 1 / 1.1))
+    for _ in range(200):
+        auto(uniform)
+    assert auto.scale.item() == pytest.approx(1e-5)      # clipped at the release's min
+    low = EntropyBonus(0.003, target=0.5)
+    low(peaked)                                          # normalised entropy ~0 < 0.5 / 1.1: x 1.1
+    assert torch.allclose(low.scale, torch.tensor([1.1]))
+    # inside the tolerance band [0.5 / 1.1, 0.5 * 1.1] the scale stays; a probability p on one of
+    # two actions has normalised entropy H(p) / log 2 = 0.5 at p ~ 0.110
+    p = 0.110028
+    mid = OneHotDist(torch.tensor([[math.log(p), math.log(1 - p)]]))
+    band = EntropyBonus(0.003, target=0.5)
+    band(mid)
+    assert band.scale.item() == 1.0
+    # Director's skill code: one scale per categorical, each by its own entropy
+    logits = torch.zeros(4, 3, 8)
+    logits[:, 1, 0] = 30.0                               # categorical 1 is (nearly) deterministic
+    skill = EntropyBonus(0.1, target=0.5, dims=3)
+    bonus, ent = skill(SkillDist(logits))
+    assert torch.allclose(skill.scale, torch.tensor([1 / 1.1, 1.1, 1 / 1.1]))
+    assert torch.allclose(bonus, torch.full((4,), 2 / 1.1), atol=1e-5)   # 1 / 1.1 · 1 + 1.1 · ~0 + 1 / 1.1 · 1
+    assert set(skill.state_dict()) == {"scale"}
+    with pytest.raises(ValueError, match="actor_ent_target"):
+        EntropyBonus(0.003, target=1.0)
+
+
+def test_truncated_normal_entropy_bounds():
+    """The continuous actor's normalised entropy is 0 at its smallest std, centred, and tends to 1
+    (the uniform distribution on [-1, 1]) for a wide one."""
+    narrow = TruncNormalDist(torch.zeros(1, 2), torch.full((1, 2), 0.1), min_std=0.1)
+    lo, hi = narrow.entropy_bounds()
+    assert torch.allclose(narrow.entropy_per_dim(), torch.full((1, 2), lo)) and hi == pytest.approx(math.log(2))
+    wide = TruncNormalDist(torch.zeros(1, 2), torch.full((1, 2), 50.0), min_std=0.1)
+    assert torch.allclose((wide.entropy_per_dim() - lo) / (hi - lo), torch.ones(1, 2), atol=1e-3)
+    assert torch.allclose(wide.entropy(), wide.entropy_per_dim().sum(-1))
+
+
+def _bandit_entropy(target: float, steps: int = 1500) -> tuple[float, float]:
+    """A 4-armed bandit whose REINFORCE advantage always favours arm 0 (a pull on it +1, others
+    0, minus their mean), learnt by Adam (lr 0.003) with entropy bonus ``actor_ent`` 0.003 or the
+    adaptive scale aiming at ``target``; returns the normalised entropy's mean and minimum over
+    the last 500 steps (the bang-bang controller oscillates around its target)."""
+    from thick_agents.behavior.actor_critic import OneHotDist
+    from thick_agents.behavior.entropy import EntropyBonus
+
+    torch.manual_seed(0)
+    logits = torch.zeros(4, requires_grad=True)
+    opt = torch.optim.Adam([logits], lr=0.003)
+    bonus_fn = EntropyBonus(0.003, target)
+    trace = []
+    for _ in range(steps):
+        dist = OneHotDist(logits.expand(256, 4))
+        a = dist.sample().detach()
+        r = a[:, 0]
+        bonus, _ = bonus_fn(dist)
+        loss = -(dist.log_prob(a) * (r - r.mean()) + bonus).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        trace.append(float(OneHotDist(logits.detach()).entropy() / math.log(4)))
+    return float(np.mean(trace[-500:])), float(np.min(trace[-500:]))
+
+
+def test_adaptive_entropy_holds_the_target_where_a_fixed_scale_collapses():
+    """Behaviour: against an advantage that always favours one action, DreamerV2's small fixed
+    scale lets the policy collapse towards it; the adaptive scale holds the normalised entropy
+    near its target (measured: 0.13 fixed; 0.51, never below 0.42, adaptive)."""
+    fixed_mean, _ = _bandit_entropy(0.0)
+    auto_mean, auto_min = _bandit_entropy(0.5)
+    assert fixed_mean < 0.2
+    assert 0.4 < auto_mean < 0.6 and auto_min > 0.3

@@ -250,6 +250,10 @@ class BehaviorConfig(Section):
     actor_min_std: float = _f(0.1, "smallest std of the continuous actor (DreamerV2)")
     actor_lr: float = _f(8e-5, "actor learning rate (DreamerV2 actor_opt)", positive=True)
     actor_ent: float = _f(2e-3, "entropy scale (DreamerV2)")
+    actor_ent_target: float = _f(0.0, "beyond DreamerV2: 0 keeps actor_ent fixed (DreamerV2); in (0, 1) the "
+                                      "Director release's adaptive scale, one per action dimension, starting at 1 "
+                                      "and x or / 1.1 per update to hold the entropy normalised to [0, 1] near "
+                                      "this target (actent, behavior/entropy.py)", unit=True)
     actor_grad: str = _f("auto", "'reinforce' | 'dynamics' | 'both'; auto: reinforce if discrete (DreamerV2)",
                          choices=("auto", "reinforce", "dynamics", "both"))
     actor_grad_mix: float = _f(0.1, "dynamics share when actor_grad is 'both' (DreamerV2)", unit=True)
@@ -352,6 +356,10 @@ class DirectorConfig(Section):
     goal_vae_lr: float = _f(1e-4, "goal autoencoder learning rate (encdec_opt.lr)", positive=True)
     goal_kl_target: float = _f(10.0, "encdec_kl: the KL scale adapts (x or / 1.1 per update, in [1e-5, 1]) "
                                      "to this KL")
+    manager_ent_target: float = _f(0.0, "the manager's actor_ent_target (the release's manager_actent: 0.5); "
+                                        "0: behavior.actor_ent fixed", unit=True)
+    worker_ent_target: float = _f(0.0, "the worker's actor_ent_target (the release's actent.target: 0.5); "
+                                       "0: behavior.actor_ent fixed", unit=True)
     worker_termination: str = _f("cut", "the worker's goal returns at a predicted termination: 'cut' them (the "
                                         "release: a goal state that ends the episode is worth less than circling "
                                         "near it) or treat the final state as 'absorbing' (beyond the release: "

@@ -28,6 +28,7 @@ import math
 import torch
 from torch import nn
 
+from thick_agents.behavior.entropy import EntropyBonus
 from thick_agents.behavior.normalize import ReturnNorm
 from thick_agents.behavior.returns import lambda_return, long_horizon_value, mix_values
 from thick_agents.config import BehaviorConfig, DataConfig, OptimConfig
@@ -58,13 +59,22 @@ class OneHotDist:
     def entropy(self) -> torch.Tensor:
         return -(self.logits.exp() * self.logits).sum(-1)
 
+    def entropy_per_dim(self) -> torch.Tensor:
+        """``(..., 1)``: one action dimension (``EntropyBonus``)."""
+        return self.entropy().unsqueeze(-1)
+
+    def entropy_bounds(self) -> tuple[float, float]:
+        """The entropy's range per dimension: 0 (one action) to log A (uniform)."""
+        return 0.0, math.log(self.logits.shape[-1])
+
 
 class TruncNormalDist:
     """Normal(mean, std) truncated to [-1, 1] per action dimension (DreamerV2 ``trunc_normal``),
     reparameterised by the inverse CDF; log-prob and entropy summed over the action dims."""
 
-    def __init__(self, mean: torch.Tensor, std: torch.Tensor, low: float = -1.0, high: float = 1.0):
-        self.mean, self.std, self.low, self.high = mean, std, low, high
+    def __init__(self, mean: torch.Tensor, std: torch.Tensor, low: float = -1.0, high: float = 1.0,
+                 min_std: float = 0.1):
+        self.mean, self.std, self.low, self.high, self.min_std = mean, std, low, high, min_std
         self.alpha = (low - mean) / std
         self.beta = (high - mean) / std
         self.cdf_a = torch.special.ndtr(self.alpha)
@@ -85,10 +95,19 @@ class TruncNormalDist:
         return lp.sum(-1)
 
     def entropy(self) -> torch.Tensor:
+        return self.entropy_per_dim().sum(-1)
+
+    def entropy_per_dim(self) -> torch.Tensor:
+        """``(..., A)``: the entropy of each action dimension."""
         phi = lambda v: torch.exp(-0.5 * v ** 2) / math.sqrt(2 * math.pi)  # noqa: E731
-        h = (0.5 * math.log(2 * math.pi * math.e) + self.std.log() + self.Z.log()
-             + (self.alpha * phi(self.alpha) - self.beta * phi(self.beta)) / (2 * self.Z))
-        return h.sum(-1)
+        return (0.5 * math.log(2 * math.pi * math.e) + self.std.log() + self.Z.log()
+                + (self.alpha * phi(self.alpha) - self.beta * phi(self.beta)) / (2 * self.Z))
+
+    def entropy_bounds(self) -> tuple[float, float]:
+        """The entropy's range per dimension: centred at the smallest std (``min_std``) to the
+        uniform distribution's log(high - low)."""
+        narrow = TruncNormalDist(torch.zeros(()), torch.tensor(float(self.min_std)), self.low, self.high)
+        return float(narrow.entropy_per_dim()), math.log(self.high - self.low)
 
 
 class Actor(nn.Module):
@@ -97,6 +116,7 @@ class Actor(nn.Module):
     def __init__(self, feat_dim: int, action_dim: int, dist: str, layers: int, units: int, min_std: float):
         super().__init__()
         self.dist, self.min_std = dist, min_std
+        self.entropy_dims = 1 if dist == "onehot" else action_dim      # EntropyBonus's scales
         self.net = MLP(feat_dim, action_dim if dist == "onehot" else 2 * action_dim, layers, units)
 
     def forward(self, feat: torch.Tensor):
@@ -107,7 +127,8 @@ class Actor(nn.Module):
         if self.dist == "onehot":
             return OneHotDist(out)
         mean, std = out.chunk(2, -1)
-        return TruncNormalDist(torch.tanh(mean), 2 * torch.sigmoid((std + 2.0) / 2) + self.min_std)  # DreamerV2
+        return TruncNormalDist(torch.tanh(mean), 2 * torch.sigmoid((std + 2.0) / 2) + self.min_std,  # DreamerV2
+                               min_std=self.min_std)
 
 
 def _critic(in_dim: int, layers: int, units: int) -> tuple[nn.Module, nn.Module]:
@@ -167,6 +188,8 @@ class ActorCritic(nn.Module):
             self.long_critic, self.slow_long_critic = _critic(coarse_feat_dim, cfg.lh_critic_layers, cfg.lh_critic_units)
             self.long_critic_opt = opt(self.long_critic.parameters(), cfg.lh_critic_lr)
         self.return_norm = ReturnNorm(cfg.return_norm)      # none (DreamerV2): the identity
+        self.entropy_bonus = EntropyBonus(cfg.actor_ent, cfg.actor_ent_target,   # 0: DreamerV2's fixed scale
+                                          getattr(self.actor, "entropy_dims", 1))
         self.register_buffer("updates", torch.zeros((), dtype=torch.long))
         self._updates_host = None  # (buffer, its _version, its value): ``updates`` known on the host
 
@@ -339,8 +362,8 @@ class ActorCritic(nn.Module):
             objective = dist.log_prob(traj["action"][:, :-1].detach()) * adv
             if self.actor_grad == "both":
                 objective = cfg.actor_grad_mix * actor_target[:, 1:] + (1 - cfg.actor_grad_mix) * objective
-        ent = dist.entropy()
-        actor_loss = -(weight[:, :-2] * (objective + cfg.actor_ent * ent)).mean()
+        bonus, ent = self.entropy_bonus(dist)       # actor_ent · H, or the adaptive scales (entropy.py)
+        actor_loss = -(weight[:, :-2] * (objective + bonus)).mean()
         params = list(self.actor.parameters())
         grads = torch.autograd.grad(actor_loss, params)  # only the actor: no .grad on the world model
         for p, g in zip(params, grads):
@@ -369,6 +392,8 @@ class ActorCritic(nn.Module):
                      "ac/imag_reward": traj["reward"].detach().mean(),
                      "ac/imag_discount": traj["discount"].detach().mean(),
                      "ac/updates": float(updates)})
+        if self.entropy_bonus.adaptive:
+            mets["ac/actor_ent_scale"] = self.entropy_bonus.scale.mean()
         return to_floats(mets)   # one conversion for the whole step
 
     def _regress(self, net, opt, x, target, w, name, mets, extra=None) -> torch.Tensor:

@@ -76,6 +76,13 @@ class SkillDist:
     def entropy(self) -> torch.Tensor:
         return self.groups.entropy().sum(-1)
 
+    def entropy_per_dim(self) -> torch.Tensor:
+        """``(..., G)``: one entropy per categorical (the release's ``actent_perdim``)."""
+        return self.groups.entropy()
+
+    def entropy_bounds(self) -> tuple[float, float]:
+        return self.groups.entropy_bounds()
+
 
 class SkillActor(nn.Module):
     """The manager's policy: features ``(..., F)`` -> ``SkillDist`` over ``G`` x ``C`` skill codes."""
@@ -83,6 +90,7 @@ class SkillActor(nn.Module):
     def __init__(self, feat_dim: int, groups: int, classes: int, layers: int, units: int):
         super().__init__()
         self.shape = (groups, classes)
+        self.entropy_dims = groups                  # EntropyBonus: a scale per categorical (actent_perdim)
         self.net = MLP(feat_dim, groups * classes, layers, units)
 
     def forward(self, feat: torch.Tensor) -> SkillDist:
@@ -180,8 +188,10 @@ class Hierarchy(nn.Module):
         self.skill_dim = G * C
         bcfg = cfg.behavior.replace(imag_horizon=dc.director_horizon)
         shared = dict(optim=opt, max_delta=cfg.data.seq_len)
-        self.worker = ActorCritic(F + D, wm.action_dim, wm.discrete, bcfg, **shared)  # worker_inputs [deter, stoch, goal]
-        mcfg = bcfg.replace(actor_dist="onehot", actor_grad="reinforce")
+        wcfg = bcfg.replace(actor_ent_target=dc.worker_ent_target)               # actent
+        self.worker = ActorCritic(F + D, wm.action_dim, wm.discrete, wcfg, **shared)  # worker_inputs [deter, stoch, goal]
+        mcfg = bcfg.replace(actor_dist="onehot", actor_grad="reinforce",           # manager_actent
+                            actor_ent_target=dc.manager_ent_target)
         self.manager = ActorCritic(F, self.skill_dim, True, mcfg,               # manager_grad: reinforce
                                    actor=SkillActor(F, G, C, bcfg.actor_layers, bcfg.actor_units), **shared)
         self.goal_vae = GoalAutoencoder(D, G, C, dc.goal_vae_layers, dc.goal_vae_units, dc.goal_vae_lr,
