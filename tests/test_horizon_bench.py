@@ -129,3 +129,27 @@ def test_a_run_stopped_before_its_first_checkpoint_starts_again_from_the_dataset
                                   "device": "cpu", "dataset": str(data), "logdir": str(logdir)})
     dreamer = next(r for r in result["runs"] if r["algo"] == "dreamer")
     assert row["dataset_steps"] == dreamer["dataset_steps"] > 0 and row["env_steps"] == 64
+
+
+def test_thick_diagnosis_adds_v_long_and_context_changes(report):
+    """THICK Dreamer's rows add V^long (Eq. 19) and the share of states where the context
+    changed, the latter equal to the contexts benchmark's own count on the same episodes."""
+    from thick_agents import ThickDreamer
+    from thick_agents.benchmarks.contexts_bench import context_changes
+    from thick_agents.benchmarks.learning_diagnosis import STEPS_TO_GO, _solved, diagnose
+
+    out, _ = report
+    data = out / "thick_KeyRoom-Fixed-S5-v0" / "datasets" / "seed0"
+    agent = ThickDreamer(ENV, preset="cpu-small", seed=0, **TINY)
+    d = diagnose(agent, data)
+    episodes = _solved(data, 40)
+    changes = [context_changes(agent.world_model, {k: np.asarray(ep[k]) for k in
+                                                   ("image", "action", "reward", "is_first", "is_terminal")})
+               for ep in episodes]
+    for k in STEPS_TO_GO:
+        row = d["on_path"][str(k)]
+        marks = [float(ch[len(ch) - 1 - k]) if len(ch) - 1 - k > 0 else 0.0 for ch in changes if len(ch) - 1 - k >= 0]
+        if row["n"]:
+            assert row["context_change"] == pytest.approx(float(np.mean(marks)), abs=1e-4)
+            assert np.isfinite(row["v_long"])
+    agent.env.close()

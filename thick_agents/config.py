@@ -358,6 +358,8 @@ class DirectorConfig(Section):
                                      "to this KL")
     manager_ent_target: float = _f(0.0, "the manager's actor_ent_target (the release's manager_actent: 0.5); "
                                         "0: behavior.actor_ent fixed", unit=True)
+    manager_actor_lr: float = _f(0.0, "the manager's actor learning rate; 0: behavior.actor_lr (the release: one "
+                                      "actor_opt for both)")
     worker_ent_target: float = _f(0.0, "the worker's actor_ent_target (the release's actent.target: 0.5); "
                                        "0: behavior.actor_ent fixed", unit=True)
     worker_termination: str = _f("cut", "the worker's goal returns at a predicted termination: 'cut' them (the "

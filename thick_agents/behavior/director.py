@@ -191,7 +191,8 @@ class Hierarchy(nn.Module):
         wcfg = bcfg.replace(actor_ent_target=dc.worker_ent_target)               # actent
         self.worker = ActorCritic(F + D, wm.action_dim, wm.discrete, wcfg, **shared)  # worker_inputs [deter, stoch, goal]
         mcfg = bcfg.replace(actor_dist="onehot", actor_grad="reinforce",           # manager_actent
-                            actor_ent_target=dc.manager_ent_target)
+                            actor_ent_target=dc.manager_ent_target,
+                            actor_lr=dc.manager_actor_lr or bcfg.actor_lr)
         self.manager = ActorCritic(F, self.skill_dim, True, mcfg,               # manager_grad: reinforce
                                    actor=SkillActor(F, G, C, bcfg.actor_layers, bcfg.actor_units), **shared)
         self.goal_vae = GoalAutoencoder(D, G, C, dc.goal_vae_layers, dc.goal_vae_units, dc.goal_vae_lr,

@@ -12,6 +12,13 @@ dataset's solved episodes (``thick bench horizon`` adds it to every world-model 
   reward rate everywhere in imagination makes every imagined step worth it and the episode's end
   a loss.
 
+* THICK Dreamer only (an actor-critic with the long-horizon critic), on the same states:
+  ``v_long``, V^long of Eq. 19 (one temporal abstract prediction with the slow v_χ, as its
+  training uses it), and ``context_change``, the share of those states at which the context
+  changed (deterministic gates). A V^long that rises towards the goal where v_ξ is still flat is
+  the long-horizon signal the paper credits THICK Dreamer with; contexts that change at a fixed
+  distance from the goal mark a subgoal (KeyRoom: the key, ~5-8 steps out).
+
 Plain JSON, nothing trained; ``episodes`` bounds the cost (about a second on a CPU at cpu-small).
 """
 from __future__ import annotations
@@ -38,6 +45,7 @@ def diagnose(agent, dataset, episodes: int = 40) -> dict | None:
     ``dataset``: a dataset folder (or a replay) with solved episodes. None for an agent without
     a discrete actor-critic of its own (PPO, Director's manager and worker, continuous actions)."""
     from thick_agents.behavior.actor_critic import Actor, ActorCritic
+    from thick_agents.world_model.gatel0rd import context_changed
 
     ac = getattr(agent, "actor_critic", None)
     if not (isinstance(ac, ActorCritic) and isinstance(ac.actor, Actor) and ac.discrete):
@@ -46,6 +54,8 @@ def diagnose(agent, dataset, episodes: int = 40) -> dict | None:
     p_next: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
     value: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
     imagined, rewards = [], []
+    long_v: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
+    change: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
     for ep in _solved(dataset, episodes):
         batch = {k: np.asarray(ep[k])[None] for k in KEYS}
         posts, _ = wm.observe(batch, sample=False, noise=False)
@@ -60,12 +70,22 @@ def diagnose(agent, dataset, episodes: int = 40) -> dict | None:
             if t >= 0:
                 p_next[k].append(float(probs[t, actions[t + 1]]))
                 value[k].append(float(v[t]))
+        if ac.thick:
+            last = lambda x: torch.cat([x, x[:, -1:]], 1)  # noqa: E731  (long_value drops the last state)
+            v_long, _ = ac.long_value(wm, {"c": last(posts["c"]), "z": last(posts["z"])})
+            changed = context_changed(posts["gate"])[0]
+            for k in STEPS_TO_GO:
+                t = T - 1 - k
+                if t >= 0:
+                    long_v[k].append(float(v_long[0, t]))
+                    change[k].append(float(changed[t]) if t > 0 else 0.0)
         traj = ac.imagine(wm, posts)
         imagined.append(float(traj["reward"][:, 1:].mean()))
         r = torch.as_tensor(batch["reward"][0], dtype=torch.float32)
         rewards.append(wm.reward_target(r)[1:].mean().item())
     mean = lambda xs: round(float(np.mean(xs)), 4) if xs else None  # noqa: E731
     return {"episodes": len(imagined), "uniform_p": round(1.0 / ac.action_dim, 4),
-            "on_path": {str(k): {"p_next": mean(p_next[k]), "value": mean(value[k]), "n": len(p_next[k])}
+            "on_path": {str(k): {"p_next": mean(p_next[k]), "value": mean(value[k]), "n": len(p_next[k]),
+                                 **({"v_long": mean(long_v[k]), "context_change": mean(change[k])} if ac.thick else {})}
                         for k in STEPS_TO_GO},
             "imagined_reward": mean(imagined), "replay_reward": mean(rewards)}
