@@ -358,6 +358,9 @@ class DirectorConfig(Section):
                                      "to this KL")
     manager_ent_target: float = _f(0.0, "the manager's actor_ent_target (the release's manager_actent: 0.5); "
                                         "0: behavior.actor_ent fixed", unit=True)
+    director_return_norm: str = _f("inherit", "return_norm of the manager and the worker (the release: advnorm "
+                                              "mean_std for both, i.e. 'advantage_std'); 'inherit': behavior.return_norm",
+                                   choices=("inherit", "none", "percentile", "advantage_std"))
     manager_actor_lr: float = _f(0.0, "the manager's actor learning rate; 0: behavior.actor_lr (the release: one "
                                       "actor_opt for both)")
     worker_ent_target: float = _f(0.0, "the worker's actor_ent_target (the release's actent.target: 0.5); "
@@ -521,11 +524,14 @@ def field_docs() -> dict[str, dict[str, str]]:
 # every 2 env steps, learning rates 1e-3, a replay window of 16 (the corridor's episodes are <= 20
 # steps), a faster slow critic, more entropy and a short prefill; for Director, a final state that
 # is absorbing for its worker (the release's cut makes a goal that ends the episode worth less than
-# circling near it: 0.00 on the corridor with the cut, 1.00 without, docs/results/director.md).
+# circling near it: 0.00 on the corridor with the cut, 1.00 without, docs/results/director.md), and
+# a manager that learns within the budget: the release's adaptive entropy (target 0.5) and advantage
+# standardisation, with its own faster actor (1e-3; at cpu-small's 3e-4 it stays uniform).
 # A CPU-budget recipe, not Table 1. Flat keys, as users' overrides merged over it usually are (a
 # later key wins either way).
 CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_target_update=20, actor_ent=0.1,
-                  prefill=200, seq_len=16, worker_termination="absorbing")
+                  prefill=200, seq_len=16, worker_termination="absorbing", manager_ent_target=0.5,
+                  manager_actor_lr=1e-3, director_return_norm="advantage_std")
 
 # Overrides of cpu-small for learning a MiniHack task from a scripted dataset plus online steps on
 # 2 CPU cores (thick bench horizon; docs/results/horizon.md has the runs that chose each one). The

@@ -186,7 +186,8 @@ class Hierarchy(nn.Module):
         F, D = wm.rssm.feat_dim, wm.rssm.H
         G, C = dc.skill_categoricals, dc.skill_classes
         self.skill_dim = G * C
-        bcfg = cfg.behavior.replace(imag_horizon=dc.director_horizon)
+        norm = cfg.behavior.return_norm if dc.director_return_norm == "inherit" else dc.director_return_norm
+        bcfg = cfg.behavior.replace(imag_horizon=dc.director_horizon, return_norm=norm)
         shared = dict(optim=opt, max_delta=cfg.data.seq_len)
         wcfg = bcfg.replace(actor_ent_target=dc.worker_ent_target)               # actent
         self.worker = ActorCritic(F + D, wm.action_dim, wm.discrete, wcfg, **shared)  # worker_inputs [deter, stoch, goal]
