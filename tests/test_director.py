@@ -21,6 +21,26 @@ def tiny_director(env=None, **overrides):
     return Director(env if env is not None else ShownGoalCorridor(), seed=0, device="cpu", **{**TINY, **overrides})
 
 
+def test_the_release_actor_options_reach_manager_and_worker():
+    """``manager_ent_target`` / ``manager_actor_lr`` reach the manager only, ``worker_ent_target``
+    the worker only, ``director_return_norm`` both; defaults: behaviour's fixed scale, lr, norm.
+    The adaptive scale moves during training (it starts at 1)."""
+    plain = tiny_director().hierarchy
+    for ac in (plain.manager, plain.worker):
+        assert not ac.entropy_bonus.adaptive and ac.return_norm.impl == "none"
+    assert plain.manager.cfg.actor_lr == plain.worker.cfg.actor_lr
+    agent = tiny_director(manager_ent_target=0.5, manager_actor_lr=2e-3, director_return_norm="advantage_std")
+    h = agent.hierarchy
+    assert h.manager.entropy_bonus.adaptive and not h.worker.entropy_bonus.adaptive
+    assert h.manager.cfg.actor_lr == 2e-3 and h.worker.cfg.actor_lr == plain.worker.cfg.actor_lr
+    assert h.manager.actor_opt.param_groups[0]["lr"] == 2e-3
+    assert h.manager.return_norm.impl == h.worker.return_norm.impl == "advantage_std"
+    assert h.manager.entropy_bonus.scale.shape == (agent.cfg.skill_categoricals,)   # one per categorical
+    agent.learn(40)
+    assert not torch.equal(h.manager.entropy_bonus.scale, torch.ones(agent.cfg.skill_categoricals))
+    assert tiny_director(worker_ent_target=0.5).hierarchy.worker.entropy_bonus.adaptive
+
+
 # ------------------------------------------------------------------------- (a) worker reward
 def test_cosine_max_on_hand_computed_vectors():
     g = torch.tensor([3.0, 4.0])                               # |g| = 5
