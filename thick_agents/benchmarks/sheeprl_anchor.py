@@ -64,7 +64,8 @@ def bench(rounds: int = 3, updates: int = 5, threads: int = 2, sheeprl_python: s
           progress: bool = True) -> dict:
     if not Path(sheeprl_python).exists():
         raise FileNotFoundError(f"no SheepRL interpreter at {sheeprl_python}: run `make bench-sheeprl` (it builds "
-                                "SheepRL 0.8.4's own virtual environment in .venv-sheeprl), or pass --sheeprl-python")
+                                "SheepRL 0.8.4's own virtual environment in .venv-sheeprl), or give sheeprl_python "
+                                "the Python of an environment that has sheeprl==0.8.4")
     mine = [sys.executable, "-m", "thick_agents.benchmarks.sheeprl_anchor", "--side", "ours",
             "--updates", str(updates), "--threads", str(threads)]
     rows, sizes, version = [], None, None
