@@ -23,6 +23,7 @@ an input it never sees when evaluated (what models saved before the field existe
 from __future__ import annotations
 
 import copy
+import functools
 import math
 
 import torch
@@ -106,8 +107,14 @@ class TruncNormalDist:
     def entropy_bounds(self) -> tuple[float, float]:
         """The entropy's range per dimension: centred at the smallest std (``min_std``) to the
         uniform distribution's log(high - low)."""
-        narrow = TruncNormalDist(torch.zeros(()), torch.tensor(float(self.min_std)), self.low, self.high)
-        return float(narrow.entropy_per_dim()), math.log(self.high - self.low)
+        return _narrowest_entropy(float(self.min_std), self.low, self.high), math.log(self.high - self.low)
+
+
+@functools.lru_cache(maxsize=None)
+def _narrowest_entropy(min_std: float, low: float, high: float) -> float:
+    """The entropy of the centred truncated normal at ``min_std``: computed once per bounds (one
+    host read), not once per actor update."""
+    return float(TruncNormalDist(torch.zeros(()), torch.tensor(min_std), low, high).entropy_per_dim())
 
 
 class Actor(nn.Module):

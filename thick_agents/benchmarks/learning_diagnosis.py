@@ -65,19 +65,17 @@ def diagnose(agent, dataset, episodes: int = 40) -> dict | None:
         act = torch.as_tensor(batch["action"][0])
         actions = act.argmax(-1) if act.ndim == 2 else act.long()          # action[t]: the one that led to t
         T = feat.shape[0]
+        if ac.thick:
+            last = lambda x: torch.cat([x, x[:, -1:]], 1)  # noqa: E731  (long_value drops the last state)
+            v_long = ac.long_value(wm, {"c": last(posts["c"]), "z": last(posts["z"])})[0][0]
+            changed = context_changed(posts["gate"])[0]
         for k in STEPS_TO_GO:                                              # state t = T-1-k, next action a_{t+1}
             t = T - 1 - k
             if t >= 0:
                 p_next[k].append(float(probs[t, actions[t + 1]]))
                 value[k].append(float(v[t]))
-        if ac.thick:
-            last = lambda x: torch.cat([x, x[:, -1:]], 1)  # noqa: E731  (long_value drops the last state)
-            v_long, _ = ac.long_value(wm, {"c": last(posts["c"]), "z": last(posts["z"])})
-            changed = context_changed(posts["gate"])[0]
-            for k in STEPS_TO_GO:
-                t = T - 1 - k
-                if t >= 0:
-                    long_v[k].append(float(v_long[0, t]))
+                if ac.thick:
+                    long_v[k].append(float(v_long[t]))
                     change[k].append(float(changed[t]) if t > 0 else 0.0)
         traj = ac.imagine(wm, posts)
         imagined.append(float(traj["reward"][:, 1:].mean()))
