@@ -431,6 +431,11 @@ def test_adaptive_entropy_scale_hand_computed():
     assert set(skill.state_dict()) == {"scale"}
     with pytest.raises(ValueError, match="actor_ent_target"):
         EntropyBonus(0.003, target=1.0)
+    from thick_agents.config import ThickConfig
+
+    for key in ("actor_ent_target", "manager_ent_target", "worker_ent_target"):   # refused at the config
+        with pytest.raises(ValueError, match=key):
+            ThickConfig(**{key: 1.0})
 
 
 def test_truncated_normal_entropy_bounds():

@@ -278,6 +278,11 @@ class BehaviorConfig(Section):
     slow_target_update: int = _count(100, "updates between copies into the slow critics (Suppl. D.4)")
     slow_target_fraction: float = _f(1.0, "share copied each time (1: hard copy, DreamerV2)", unit=True)
 
+    def validate(self) -> None:
+        if self.actor_ent_target >= 1.0:
+            raise ValueError(f"actor_ent_target must lie in [0, 1) (0: the fixed scale actor_ent; a normalised "
+                             f"entropy of 1 is the uniform policy), got {self.actor_ent_target!r}")
+
 
 @dataclass
 class PlannerConfig(Section):
@@ -372,6 +377,9 @@ class DirectorConfig(Section):
                                  choices=("cut", "absorbing"))
 
     def validate(self) -> None:
+        for name in ("manager_ent_target", "worker_ent_target"):
+            if getattr(self, name) >= 1.0:
+                raise ValueError(f"{name} must lie in [0, 1) (0: behavior.actor_ent fixed), got {getattr(self, name)!r}")
         if self.director_horizon % self.skill_duration:
             raise ValueError(f"director_horizon ({self.director_horizon}) must be a multiple of skill_duration "
                              f"({self.skill_duration}): the manager acts every skill_duration imagined steps")
