@@ -63,7 +63,15 @@ class EnsembleMLP(nn.Module):
 def disagreement(preds: torch.Tensor, stat: str = "std") -> torch.Tensor:
     """``preds (K, ..., D)`` -> ``(...)``: the std (or variance) across the K members, averaged
     over the D target dims (population statistics, ddof 0)."""
-    spread = preds.var(0, unbiased=False)
+    # var over the members as a sum over K contiguous slices: torch's strided reduction over a
+    # leading dim took 0.55 s of a 2.9 s Plan2Explore update at cpu-small (12k imagined states x
+    # 10 members x 256 dims, one thread), the loop 0.07 s; same value up to float rounding.
+    mean = preds.mean(0)
+    spread = torch.zeros_like(mean)
+    for member in preds.unbind(0):
+        diff = member - mean
+        spread = spread.addcmul_(diff, diff)
+    spread = spread / preds.shape[0]
     return (spread.sqrt() if stat == "std" else spread).mean(-1)
 
 
