@@ -483,3 +483,63 @@ def test_adaptive_entropy_holds_the_target_where_a_fixed_scale_collapses():
     auto_mean, auto_min = _bandit_entropy(0.5)
     assert fixed_mean < 0.2
     assert 0.4 < auto_mean < 0.6 and auto_min > 0.3
+
+
+# ---------------------------------------------------------- actor_grad all_actions (beyond DreamerV2)
+def test_lookahead_values_pair_each_state_with_each_action():
+    """``lookahead_values[n, t, a]`` is v_slow one prior step from imagined s_t with action a (checked
+    against a loop over t and a, the prior's mode so both sides draw nothing)."""
+    import functools
+
+    wm, ac, posts = _setup(True, False, actor_grad="all_actions")
+    traj = ac.imagine(wm, posts)
+    step = wm.rssm.img_step
+    wm.rssm.img_step = functools.partial(step, sample=False)
+    try:
+        q = ac.lookahead_values(wm, traj)
+    finally:
+        wm.rssm.img_step = step
+    N, H1, A = traj["feat"].shape[0], traj["feat"].shape[1], ac.action_dim
+    assert q.shape == (N, H1 - 2, A)
+    with torch.no_grad():
+        for t in range(H1 - 2):
+            for a in range(A):
+                state = {k: traj[k][:, t] for k in ("c", "h", "z")}
+                onehot = torch.zeros(N, A)
+                onehot[:, a] = 1
+                nxt = step(state, onehot, sample=False, coarse=False)
+                ref = ac.slow_critic(wm.rssm.features(nxt)).squeeze(-1)
+                torch.testing.assert_close(q[:, t, a], ref, rtol=1e-5, atol=1e-6)
+
+
+def test_all_actions_actor_follows_its_lookahead_values_without_sampling():
+    """With Q fixed so that action 2 is worth 0.1 more everywhere, the all-actions objective moves
+    every state towards it; its loss is Σ_a π_a (Q_a − π·Q) exactly (entropy scale 0), and two
+    updates from the same state give the same actor (no sampled action in the actor's loss)."""
+    def run():
+        wm, ac, posts = _setup(True, True, actor_grad="all_actions", actor_ent=0.0, actor_lr=3e-2)
+        q = torch.zeros(1, 1, ac.action_dim)
+        q[..., 2] = 0.1
+        ac.lookahead_values = lambda wm_, traj: q.expand(traj["feat"].shape[0], traj["feat"].shape[1] - 2, -1)
+        traj = {k: v for k, v in ac.imagine(wm, posts).items() if k != "actor_out"}   # reused below
+        probs0 = ac.actor(traj["feat"][:, :-2]).logits.exp().detach()
+        expect = -(traj["weight"][:, :-2] * (probs0 * (q - (probs0 * q).sum(-1, keepdim=True))).sum(-1)).mean()
+        mets = ac.train_step(wm, posts, traj=traj)
+        assert mets["ac/actor_loss"] == pytest.approx(float(expect), rel=1e-5, abs=1e-8)
+        for _ in range(30):
+            ac.train_step(wm, posts, traj=traj)
+        return ac.actor(traj["feat"][:, :-2]).logits.exp().detach(), probs0
+    probs, probs0 = run()
+    assert (probs[..., 2] > probs0[..., 2] + 0.2).all() and (probs[..., 2] > 0.6).all()
+    again, _ = run()
+    torch.testing.assert_close(probs, again)
+
+
+def test_all_actions_is_refused_where_it_has_no_meaning():
+    with pytest.raises(ValueError, match="discrete action space"):
+        _setup(False, False, actor_grad="all_actions")
+    from thick_agents.behavior.director import Hierarchy
+    cfg = load_preset("cpu-small", use_context=False, actor_grad="all_actions", **TINY)
+    wm = ThickWorldModel(cfg, action_dim=3, discrete=True)
+    with pytest.raises(ValueError, match="Director's worker"):
+        Hierarchy(wm, cfg)

@@ -254,8 +254,11 @@ class BehaviorConfig(Section):
                                       "Director release's adaptive scale, one per action dimension, starting at 1 "
                                       "and x or / 1.1 per update to hold the entropy normalised to [0, 1] near "
                                       "this target (actent, behavior/entropy.py)", unit=True)
-    actor_grad: str = _f("auto", "'reinforce' | 'dynamics' | 'both'; auto: reinforce if discrete (DreamerV2)",
-                         choices=("auto", "reinforce", "dynamics", "both"))
+    actor_grad: str = _f("auto", "'reinforce' | 'dynamics' | 'both'; auto: reinforce if discrete (DreamerV2). "
+                                 "'all_actions' (beyond DreamerV2, discrete only): the exact expectation over "
+                                 "every action of its one-step look-ahead value v_slow(s'_a), no sampled action "
+                                 "(behavior/actor_critic.py)",
+                         choices=("auto", "reinforce", "dynamics", "both", "all_actions"))
     actor_grad_mix: float = _f(0.1, "dynamics share when actor_grad is 'both' (DreamerV2)", unit=True)
     actor_target: str = _f("lambda", "the actor maximises V^λ ('lambda', the authors' code) or Eq. 20's "
                                      "mix ('mixed')", choices=("lambda", "mixed"))

@@ -182,6 +182,9 @@ class ActorCritic(nn.Module):
         self.actor_grad = cfg.actor_grad if cfg.actor_grad != "auto" else ("reinforce" if discrete else "dynamics")
         if discrete and dist != "onehot":
             raise ValueError("a discrete action space needs actor_dist='onehot'")
+        if self.actor_grad == "all_actions" and not discrete:
+            raise ValueError("actor_grad='all_actions' sums over the actions: it needs a discrete action space "
+                             "(continuous actions: 'dynamics')")
         self.actor = actor if actor is not None else Actor(feat_dim, action_dim, dist, cfg.actor_layers,
                                                            cfg.actor_units, cfg.actor_min_std)
         self.critic, self.slow_critic = _critic(feat_dim, cfg.critic_layers, cfg.critic_units)
@@ -257,7 +260,7 @@ class ActorCritic(nn.Module):
                 feats.append(rssm.features(state))
             # s = [c, h, z] of every step, built once; only c and z are needed separately
             feat = torch.stack(feats, 1)
-            seq = {k: torch.stack([s[k] for s in states], 1) for k in ("c", "z")}
+            seq = {k: torch.stack([s[k] for s in states], 1) for k in ("c", "h", "z")}
             out = wm.heads.scalars(feat)                                                  # Eq. 7
             disc = cfg.discount * out["discount"] if "discount" in out else torch.full_like(out["reward"], cfg.discount)
             if term is not None:
@@ -268,7 +271,7 @@ class ActorCritic(nn.Module):
             coarse = seq
             if self.thick and cfg.long_critic_input == "coarse_prior":
                 coarse = {"c": seq["c"], "z": self._coarse_prior_sample(rssm, _start_coarse_logits(start_posts), seq, action)}
-            traj = {"feat": feat, "coarse_feat": rssm.coarse_features(coarse), "c": seq["c"], "z": seq["z"],
+            traj = {"feat": feat, "coarse_feat": rssm.coarse_features(coarse), "c": seq["c"], "h": seq["h"], "z": seq["z"],
                     "action": action, "reward": out["reward"], "discount": disc, "weight": weight}
             if outs:
                 with torch.enable_grad():
@@ -364,6 +367,16 @@ class ActorCritic(nn.Module):
         # actor_grad "both" only the REINFORCE part (its dynamics share stays raw)
         if self.actor_grad == "dynamics":
             objective = self.return_norm(actor_target[:, 1:], actor_target)
+        elif self.actor_grad == "all_actions":
+            # Σ_a π(a|s_t) (Q(s_t, a) − Σ_b π(b|s_t) Q(s_t, b)) with Q(s_t, a) = v_slow(s'_a), s'_a one prior
+            # step from s_t with a: the expectation of REINFORCE's A_t = V(s_{t+1}) − v(s_t) over the
+            # actions (v_ξ regresses V^λ, which includes the reward of arriving in a state), without
+            # its sampling noise ("mean actor-critic", Allen et al. 2017). For THICK v_ξ carries V^long
+            # through its ψ-mixed target (Eq. 21); V^long itself is not looked ahead.
+            probs = dist.logits.exp()
+            q = self.lookahead_values(wm, traj)                                                # (N, H-1, A)
+            adv = self.return_norm(q - (probs.detach() * q).sum(-1, keepdim=True), actor_target)
+            objective = (probs * adv).sum(-1)
         else:
             adv = self.return_norm((actor_target[:, 1:] - v_slow[:, :-2]).detach(), actor_target)
             objective = dist.log_prob(traj["action"][:, :-1].detach()) * adv
@@ -402,6 +415,17 @@ class ActorCritic(nn.Module):
         if self.entropy_bonus.adaptive:
             mets["ac/actor_ent_scale"] = self.entropy_bonus.scale.mean()
         return to_floats(mets)   # one conversion for the whole step
+
+    @torch.no_grad()
+    def lookahead_values(self, wm, traj: dict) -> torch.Tensor:
+        """``(N, H-1, A)``: v_slow of one prior step from each of s_0..s_{H-2} with each of the A
+        one-hot actions (one batched ``img_step``; ẑ sampled as in imagination)."""
+        rssm, A = wm.rssm, self.action_dim
+        N, T = traj["feat"].shape[0], traj["feat"].shape[1] - 2
+        start = {k: traj[k][:, :T].flatten(0, 1).repeat_interleave(A, 0) for k in ("c", "h", "z")}
+        eye = torch.eye(A, device=traj["feat"].device, dtype=traj["feat"].dtype)
+        nxt = rssm.img_step(start, eye.repeat(N * T, 1), coarse=False)
+        return self.slow_critic(rssm.features(nxt)).view(N, T, A)
 
     def _regress(self, net, opt, x, target, w, name, mets, extra=None) -> torch.Tensor:
         v = net(x.detach()).squeeze(-1)

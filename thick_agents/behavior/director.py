@@ -186,6 +186,10 @@ class Hierarchy(nn.Module):
         F, D = wm.rssm.feat_dim, wm.rssm.H
         G, C = dc.skill_categoricals, dc.skill_classes
         self.skill_dim = G * C
+        if cfg.behavior.actor_grad == "all_actions":
+            raise ValueError("Director's worker cannot use actor_grad='all_actions' (its rewards and critic read the "
+                             "manager's goal, which a one-step look-ahead of the flat critic does not): use "
+                             "'reinforce' or 'dynamics'")
         norm = cfg.behavior.return_norm if dc.director_return_norm == "inherit" else dc.director_return_norm
         bcfg = cfg.behavior.replace(imag_horizon=dc.director_horizon, return_norm=norm)
         shared = dict(optim=opt, max_delta=cfg.data.seq_len)
