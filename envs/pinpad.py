@@ -32,7 +32,10 @@ and ``is_success`` (bool, True on the rewarded step), ``sequence`` (tuple of pad
 visited since the last clear), ``tint_steps_left`` (int).
 
 ## Arguments
-``n_pads`` (3, 4 or 5), ``image_size`` (S), ``render_mode`` (``"rgb_array"`` or None).
+``n_pads`` (3, 4 or 5), ``image_size`` (S), ``render_mode`` (``"rgb_array"`` or None),
+``action_repeat`` (R, default 1 as in the paper and Director's PinPad): one agent step repeats
+its action R times (stopping at a success) and returns the sum of their rewards, the last
+frame and the last info; the time limit counts agent steps.
 """
 from __future__ import annotations
 
@@ -135,7 +138,11 @@ class PinPadEnv(gym.Env):
     __doc__ = __doc__
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, n_pads: int = 3, image_size: int = 64, render_mode: str | None = None):
+    def __init__(self, n_pads: int = 3, image_size: int = 64, render_mode: str | None = None,
+                 action_repeat: int = 1):
+        if not isinstance(action_repeat, (int, np.integer)) or isinstance(action_repeat, bool) or action_repeat < 1:
+            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
+        self.action_repeat = int(action_repeat)
         if n_pads not in LAYOUTS:
             raise ValueError(f"n_pads must be one of {sorted(LAYOUTS)}, got {n_pads!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -209,6 +216,16 @@ class PinPadEnv(gym.Env):
 
     def step(self, action):
         action = validate_action(self.action_space, action)
+        reward = 0.0
+        for _ in range(self.action_repeat):
+            r, success = self._move(action)
+            reward += r
+            if success:                      # the tint freezes the agent: the rest would be ignored
+                break
+        return self._obs(), reward, False, False, self._info(success)
+
+    def _move(self, action: int) -> tuple[float, bool]:
+        """One move (or one frozen tint step): ``(reward, success)``."""
         reward, success = 0.0, False
         if self.tint_left > 0:
             self.tint_left -= 1
@@ -224,7 +241,7 @@ class PinPadEnv(gym.Env):
                 if tuple(self.sequence[-self.n_pads :]) == self.target:
                     reward, success = SUCCESS_REWARD, True
                     self.tint_left = TINT_STEPS
-        return self._obs(), reward, False, False, self._info(success)
+        return reward, success
 
     def _info(self, success: bool) -> dict[str, Any]:
         return {"success": success, "is_success": success, "sequence": tuple(self.sequence), "tint_steps_left": self.tint_left}

@@ -128,3 +128,30 @@ def test_truncation_length_is_configurable():
 def test_bad_n_pads_is_a_clear_error():
     with pytest.raises(ValueError, match="n_pads"):
         PinPadEnv(n_pads=7)
+
+
+def test_action_repeat_is_r_single_moves_and_stops_at_a_success():
+    """``action_repeat=R``: one step = R moves of the same action (same cell, sequence and frame as
+    R single steps), rewards summed; a success ends the repeat (the tint would ignore the rest)."""
+    rng = np.random.default_rng(0)
+    single, repeated = PinPadEnv(3, image_size=32), PinPadEnv(3, image_size=32, action_repeat=3)
+    single.reset(seed=4)
+    repeated.reset(seed=4)
+    for a in rng.integers(0, 5, 60):
+        for _ in range(3):
+            obs1, r1, *_ = single.step(int(a))
+        obs3, r3, _, _, info3 = repeated.step(int(a))
+        assert np.array_equal(obs1, obs3) and info3["sequence"] == single.privileged_state()["sequence"]
+        assert r1 == r3 == 0.0
+    # a success on the first of 4 moves: the other 3 are not taken (they would count down the tint)
+    env = PinPadEnv(3, image_size=32, action_repeat=4)
+    env.reset(seed=0)
+    pad3 = {tuple(c) for c in np.argwhere(env.grid == 3)}
+    cell, a = next((np.array(c) - MOVES[a], a) for c in sorted(pad3) for a in range(1, 5)
+                   if env.grid[tuple(np.array(c) - MOVES[a])] == 0)
+    env.agent, env.sequence = cell, [1, 2]
+    _, reward, _, _, info = env.step(a)
+    assert reward == 10.0 and info["success"] and info["tint_steps_left"] == TINT_STEPS
+    with pytest.raises(ValueError, match="action_repeat"):
+        PinPadEnv(3, action_repeat=0)
+    assert gym.make("thick/PinPadThree-v0", action_repeat=2).unwrapped.action_repeat == 2

@@ -339,11 +339,17 @@ def test_coverage_counts_of_the_readme_table():
         door(angle, {"door_angle": angle}, False)
     assert door.max_angle == 0.4 and door.rewarded == 2
     assert set(door.row("thick/Door-v0", "x", 1.0)) >= {"max_door_angle", "rewarded_steps"}
+    # an agent step with action repeat may hold two presses; env steps = agent steps x R
+    rep = Coverage()
+    for info in ({"sequence": ()}, {"sequence": (1, 2)}, {"sequence": (1, 2, 3)}):
+        rep(0.0, info, False)
+    assert rep.presses == 3 and rep.row("thick/PinPadThree-v0", "x", 1.0, action_repeat=4)["steps"] == 12
 
 
 def test_thick_bench_coverage_runs_both_explorers_for_the_same_steps(capsys):
     """`thick bench coverage`: one row per (task, explorer), each over exactly --steps env steps
     (40 steps stay inside Plan2Explore's random prefill, so this checks the wiring, not learning)."""
+    from thick_agents.benchmarks.coverage_bench import bench
     from thick_agents.cli import main
 
     assert main(["bench", "coverage", "--env", "thick/PinPadThree-v0", "--steps", "40", "--seed", "1",
@@ -354,6 +360,11 @@ def test_thick_bench_coverage_runs_both_explorers_for_the_same_steps(capsys):
     assert {r["task"] for r in result["rows"]} == {"thick/PinPadThree-v0"}
     for row in result["rows"]:
         assert row["steps"] == 40 and "puck_moved_steps" not in row
+    repeated = bench(["thick/PinPadThree-v0"], 40, seed=1, action_repeat=4)
+    assert [r["steps"] for r in repeated["rows"]] == [40, 40, 40] and repeated["rows"][2]["action_repeat"] == 4
+    assert repeated["rows"][:2] == [{**r, "seconds": repeated["rows"][i]["seconds"]} for i, r in enumerate(result["rows"][:2])]
+    with pytest.raises(ValueError, match="PinPad setting"):
+        bench(["thick/Door-v0"], 40, action_repeat=2)
     # the random explorers' presses, counted here from the same explorer and seed: each step on which
     # the env's pad sequence grows by one (it restarts empty with each episode)
     from thick_agents.data.datasets import StickyRandomPolicy

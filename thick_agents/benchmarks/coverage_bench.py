@@ -11,6 +11,11 @@ counts come from each step's reward and ``info``:
 - Pusher: steps with the puck moved, i.e. its goal distance more than 1 cm off the initial one;
 - Door: the largest door angle reached (radians; 1.0 is success).
 
+``--action-repeat R`` (PinPad only; Sawyer tasks have the paper's own inside the env):
+Plan2Explore acts every R env steps (``PinPadEnv(action_repeat=R)``) for ``steps // R`` agent
+steps, so every explorer gets the same env steps; the random explorers stay at one env step
+per action (sticky-random is the reference). Counts are of env steps.
+
 Run: ``thick bench coverage [--steps 10000] [--env TASK ...] [--set k=v ...] --json`` (or
 ``python -m thick_agents.benchmarks.coverage_bench 10000 [TASK ...] [--set k=v ...]``); one JSON
 object (``rows``: one per task and explorer).
@@ -36,16 +41,18 @@ class Coverage:
         self.steps += 1
         self.rewarded += int(reward > 0)
         sequence = tuple(info.get("sequence", ()))
-        self.presses += int(len(sequence) == len(self._sequence) + 1)
+        self.presses += max(0, len(sequence) - len(self._sequence))   # an agent step may hold R moves
         self._sequence = () if done else sequence
         if "initial_distance" in info:
             self.moved += int(abs(info["distance"] - info["initial_distance"]) > 0.01)
         if "door_angle" in info:
             self.max_angle = max(self.max_angle, float(info["door_angle"]))
 
-    def row(self, task: str, explorer: str, seconds: float) -> dict:
-        out = {"task": task, "explorer": explorer, "steps": self.steps, "rewarded_steps": self.rewarded,
+    def row(self, task: str, explorer: str, seconds: float, action_repeat: int = 1) -> dict:
+        out = {"task": task, "explorer": explorer, "steps": self.steps * action_repeat, "rewarded_steps": self.rewarded,
                "seconds": round(seconds, 1)}
+        if action_repeat != 1:
+            out["action_repeat"] = action_repeat
         if "PinPad" in task:
             out["pad_presses"] = self.presses
         if "Pusher" in task:
@@ -76,7 +83,9 @@ def sticky_random(task: str, steps: int, seed: int = 0, image_size: int = 32, re
     return cov
 
 
-def plan2explore(task: str, steps: int, seed: int = 0, overrides: dict | None = None, device: str = "cpu") -> Coverage:
+def plan2explore(task: str, steps: int, seed: int = 0, overrides: dict | None = None, device: str = "cpu",
+                 action_repeat: int = 1) -> Coverage:
+    """Plan2Explore learning online for ``steps`` env steps, ``steps // action_repeat`` agent steps."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     from thick_agents.algorithms.plan2explore import Plan2Explore
@@ -89,8 +98,9 @@ def plan2explore(task: str, steps: int, seed: int = 0, overrides: dict | None = 
                 cov(float(reward), info, bool(done))
             return True
 
-    agent = Plan2Explore(task, preset="cpu-small", seed=seed, device=device, **(overrides or {}))
-    agent.learn(steps, callback=Count())
+    env_kwargs = {"action_repeat": action_repeat} if action_repeat != 1 else None
+    agent = Plan2Explore(task, preset="cpu-small", seed=seed, device=device, env_kwargs=env_kwargs, **(overrides or {}))
+    agent.learn(steps // action_repeat, callback=Count())
     return cov
 
 
@@ -104,17 +114,25 @@ def main(argv: list[str] | None = None) -> dict:
     return bench(tasks, steps, overrides=parse_overrides(sets))
 
 
-def bench(tasks: list[str], steps: int, seed: int = 0, device: str = "cpu", overrides: dict | None = None) -> dict:
-    """Both explorers on every task: ``{"benchmark", "steps", "seed", "overrides", "rows"}``."""
+def bench(tasks: list[str], steps: int, seed: int = 0, device: str = "cpu", overrides: dict | None = None,
+          action_repeat: int = 1) -> dict:
+    """Both explorers on every task: ``{"benchmark", "steps", "seed", "overrides", "action_repeat", "rows"}``."""
     overrides = overrides or {}
+    if action_repeat < 1:
+        raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
+    if action_repeat != 1 and any("PinPad" not in t for t in tasks):
+        raise ValueError("action_repeat is a PinPad setting here (the Sawyer tasks repeat inside the env as the paper "
+                         f"does): leave it at 1 for {[t for t in tasks if 'PinPad' not in t]}")
     rows = []
     for task in tasks:
         for name, run in (("sticky-random", lambda t: sticky_random(t, steps, seed)),
                           ("uniform-random", lambda t: sticky_random(t, steps, seed, repeat_prob=0.0)),
-                          ("plan2explore", lambda t: plan2explore(t, steps, seed, overrides, device))):
+                          ("plan2explore", lambda t: plan2explore(t, steps, seed, overrides, device, action_repeat))):
             start = time.time()
-            rows.append(run(task).row(task, name, time.time() - start))
-    return {"benchmark": "coverage", "steps": steps, "seed": seed, "overrides": overrides, "rows": rows}
+            repeat = action_repeat if name == "plan2explore" else 1
+            rows.append(run(task).row(task, name, time.time() - start, repeat))
+    return {"benchmark": "coverage", "steps": steps, "seed": seed, "overrides": overrides,
+            "action_repeat": action_repeat, "rows": rows}
 
 
 if __name__ == "__main__":

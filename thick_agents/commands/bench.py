@@ -90,6 +90,8 @@ def register(sub) -> None:
     bcov.add_argument("--env", action="append", dest="env_ids", metavar="ID",
                       help="task (repeatable; default PinPadThree, Pusher-Sparse, Door)")
     bcov.add_argument("--steps", type=count_arg, default=10_000, help="env steps per explorer per task (default 10000)")
+    bcov.add_argument("--action-repeat", type=count_arg, default=1, dest="action_repeat",
+                      help="Plan2Explore acts every R env steps (PinPad only; default 1)")
     add_run_options(bcov)
     bdg = bench_sub.add_parser("director-goal", help="Director's worker reaching a shown goal vs a random walk")
     bdg.add_argument("--updates", type=count_arg, default=300, help="Director updates on random data (default 300)")
@@ -239,7 +241,8 @@ def bench_zero_shot(args) -> int:
 def bench_coverage(args) -> int:
     from thick_agents.benchmarks.coverage_bench import TASKS, bench
 
-    result = bench(args.env_ids or list(TASKS), args.steps, args.seed, args.device, parse_set(args.overrides))
+    result = bench(args.env_ids or list(TASKS), args.steps, args.seed, args.device, parse_set(args.overrides),
+                   args.action_repeat)
     return emit(args, result, "rows", lambda r: f"{r['task']:24s} {r['explorer']:13s} "
                                                  + "  ".join(f"{k} {v}" for k, v in r.items()
                                                              if k not in ("task", "explorer")))
