@@ -361,7 +361,10 @@ def test_thick_bench_coverage_runs_both_explorers_for_the_same_steps(capsys):
     for row in result["rows"]:
         assert row["steps"] == 40 and "puck_moved_steps" not in row
     repeated = bench(["thick/PinPadThree-v0"], 40, seed=1, action_repeat=4)
-    assert [r["steps"] for r in repeated["rows"]] == [40, 40, 40] and repeated["rows"][2]["action_repeat"] == 4
+    assert [r["explorer"] for r in repeated["rows"]] == ["sticky-random", "uniform-random", "uniform-random-repeat",
+                                                        "plan2explore"]
+    assert [r["steps"] for r in repeated["rows"]] == [40] * 4
+    assert [r.get("action_repeat", 1) for r in repeated["rows"]] == [1, 1, 4, 4]
     assert repeated["rows"][:2] == [{**r, "seconds": repeated["rows"][i]["seconds"]} for i, r in enumerate(result["rows"][:2])]
     with pytest.raises(ValueError, match="PinPad setting"):
         bench(["thick/Door-v0"], 40, action_repeat=2)

@@ -13,8 +13,10 @@ counts come from each step's reward and ``info``:
 
 ``--action-repeat R`` (PinPad only; Sawyer tasks have the paper's own inside the env):
 Plan2Explore acts every R env steps (``PinPadEnv(action_repeat=R)``) for ``steps // R`` agent
-steps, so every explorer gets the same env steps; the random explorers stay at one env step
-per action (sticky-random is the reference). Counts are of env steps.
+steps, so every explorer gets the same env steps; sticky-random and uniform-random stay at one
+env step per action (sticky-random is the reference), and a ``uniform-random-repeat`` row (i.i.d.
+uniform actions, each repeated R times) shows how much the repeat alone gives. Counts are of
+env steps.
 
 Run: ``thick bench coverage [--steps 10000] [--env TASK ...] [--set k=v ...] --json`` (or
 ``python -m thick_agents.benchmarks.coverage_bench 10000 [TASK ...] [--set k=v ...]``); one JSON
@@ -62,19 +64,21 @@ class Coverage:
         return out
 
 
-def sticky_random(task: str, steps: int, seed: int = 0, image_size: int = 32, repeat_prob: float = 0.8) -> Coverage:
-    """``steps`` of the datasets' sticky-random explorer (``repeat_prob`` 0: i.i.d. uniform actions,
-    which is what Plan2Explore's random prefill is)."""
+def sticky_random(task: str, steps: int, seed: int = 0, image_size: int = 32, repeat_prob: float = 0.8,
+                  action_repeat: int = 1) -> Coverage:
+    """``steps`` env steps of the datasets' sticky-random explorer (``repeat_prob`` 0: i.i.d. uniform
+    actions, which is what Plan2Explore's random prefill is), one action per ``action_repeat`` env
+    steps (PinPad's own repeat)."""
     import gymnasium as gym
 
     import thick_envs  # noqa: F401
     from thick_agents.data.datasets import StickyRandomPolicy
 
-    env = gym.make(task, image_size=image_size)
+    env = gym.make(task, image_size=image_size, **({"action_repeat": action_repeat} if action_repeat != 1 else {}))
     policy, cov = StickyRandomPolicy(repeat_prob, seed), Coverage()
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
-    for _ in range(steps):
+    for _ in range(steps // action_repeat):
         obs, reward, terminated, truncated, info = env.step(policy(obs, env))
         cov(float(reward), info, terminated or truncated)
         if terminated or truncated:
@@ -124,12 +128,16 @@ def bench(tasks: list[str], steps: int, seed: int = 0, device: str = "cpu", over
         raise ValueError("action_repeat is a PinPad setting here (the Sawyer tasks repeat inside the env as the paper "
                          f"does): leave it at 1 for {[t for t in tasks if 'PinPad' not in t]}")
     rows = []
+    explorers = [("sticky-random", 1, lambda t: sticky_random(t, steps, seed)),
+                 ("uniform-random", 1, lambda t: sticky_random(t, steps, seed, repeat_prob=0.0))]
+    if action_repeat != 1:   # the ablation: how much of Plan2Explore's coverage the repeat alone gives
+        explorers.append(("uniform-random-repeat", action_repeat,
+                          lambda t: sticky_random(t, steps, seed, repeat_prob=0.0, action_repeat=action_repeat)))
+    explorers.append(("plan2explore", action_repeat, lambda t: plan2explore(t, steps, seed, overrides, device,
+                                                                             action_repeat)))
     for task in tasks:
-        for name, run in (("sticky-random", lambda t: sticky_random(t, steps, seed)),
-                          ("uniform-random", lambda t: sticky_random(t, steps, seed, repeat_prob=0.0)),
-                          ("plan2explore", lambda t: plan2explore(t, steps, seed, overrides, device, action_repeat))):
+        for name, repeat, run in explorers:
             start = time.time()
-            repeat = action_repeat if name == "plan2explore" else 1
             rows.append(run(task).row(task, name, time.time() - start, repeat))
     return {"benchmark": "coverage", "steps": steps, "seed": seed, "overrides": overrides,
             "action_repeat": action_repeat, "rows": rows}
