@@ -504,7 +504,9 @@ def test_lookahead_values_pair_each_state_with_each_action():
     with torch.no_grad():
         for t in range(H1 - 2):
             for a in range(A):
-                state = {k: traj[k][:, t] for k in ("c", "h", "z")}
+                C, H = wm.rssm.C, wm.rssm.H
+                state = {"c": traj["c"][:, t], "h": traj["feat"][:, t, C:C + H], "z": traj["z"][:, t]}
+                assert torch.equal(wm.rssm.features(state), traj["feat"][:, t])     # h is that slice of s
                 onehot = torch.zeros(N, A)
                 onehot[:, a] = 1
                 nxt = step(state, onehot, sample=False, coarse=False)

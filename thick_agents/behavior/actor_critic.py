@@ -260,7 +260,7 @@ class ActorCritic(nn.Module):
                 feats.append(rssm.features(state))
             # s = [c, h, z] of every step, built once; only c and z are needed separately
             feat = torch.stack(feats, 1)
-            seq = {k: torch.stack([s[k] for s in states], 1) for k in ("c", "h", "z")}
+            seq = {k: torch.stack([s[k] for s in states], 1) for k in ("c", "z")}
             out = wm.heads.scalars(feat)                                                  # Eq. 7
             disc = cfg.discount * out["discount"] if "discount" in out else torch.full_like(out["reward"], cfg.discount)
             if term is not None:
@@ -271,7 +271,7 @@ class ActorCritic(nn.Module):
             coarse = seq
             if self.thick and cfg.long_critic_input == "coarse_prior":
                 coarse = {"c": seq["c"], "z": self._coarse_prior_sample(rssm, _start_coarse_logits(start_posts), seq, action)}
-            traj = {"feat": feat, "coarse_feat": rssm.coarse_features(coarse), "c": seq["c"], "h": seq["h"], "z": seq["z"],
+            traj = {"feat": feat, "coarse_feat": rssm.coarse_features(coarse), "c": seq["c"], "z": seq["z"],
                     "action": action, "reward": out["reward"], "discount": disc, "weight": weight}
             if outs:
                 with torch.enable_grad():
@@ -422,7 +422,8 @@ class ActorCritic(nn.Module):
         one-hot actions (one batched ``img_step``; ẑ sampled as in imagination)."""
         rssm, A = wm.rssm, self.action_dim
         N, T = traj["feat"].shape[0], traj["feat"].shape[1] - 2
-        start = {k: traj[k][:, :T].flatten(0, 1).repeat_interleave(A, 0) for k in ("c", "h", "z")}
+        states = {"c": traj["c"], "h": traj["feat"][..., rssm.C:rssm.C + rssm.H], "z": traj["z"]}   # feat = [c, h, z]
+        start = {k: v[:, :T].flatten(0, 1).repeat_interleave(A, 0) for k, v in states.items()}
         eye = torch.eye(A, device=traj["feat"].device, dtype=traj["feat"].dtype)
         nxt = rssm.img_step(start, eye.repeat(N * T, 1), coarse=False)
         return self.slow_critic(rssm.features(nxt)).view(N, T, A)
