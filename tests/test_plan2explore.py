@@ -344,6 +344,12 @@ def test_coverage_counts_of_the_readme_table():
     for info in ({"sequence": ()}, {"sequence": (1, 2)}, {"sequence": (1, 2, 3)}):
         rep(0.0, info, False)
     assert rep.presses == 3 and rep.row("thick/PinPadThree-v0", "x", 1.0, action_repeat=4)["steps"] == 12
+    # ActionRepeat's outer steps: each inner step counted, the last with the outer info and done
+    sub = Coverage()
+    sub(0.5, {"door_angle": 0.2, "substeps": [(0.0, {"door_angle": 0.0}), (0.3, {"door_angle": 0.3}),
+                                              (0.2, {"door_angle": 0.2})]}, True)
+    assert (sub.steps, sub.rewarded, sub.max_angle) == (3, 2, 0.3)
+    assert sub.row("thick/Door-v0", "x", 1.0, action_repeat=3)["steps"] == 3
 
 
 def test_thick_bench_coverage_runs_both_explorers_for_the_same_steps(capsys):
@@ -366,8 +372,12 @@ def test_thick_bench_coverage_runs_both_explorers_for_the_same_steps(capsys):
     assert [r["steps"] for r in repeated["rows"]] == [40] * 4
     assert [r.get("action_repeat", 1) for r in repeated["rows"]] == [1, 1, 4, 4]
     assert repeated["rows"][:2] == [{**r, "seconds": repeated["rows"][i]["seconds"]} for i, r in enumerate(result["rows"][:2])]
-    with pytest.raises(ValueError, match="PinPad setting"):
-        bench(["thick/Door-v0"], 40, action_repeat=2)
+    # a Sawyer task acts every R of its env steps through ActionRepeat; its rows still count env
+    # steps, and inside the prefill Plan2Explore's repeated random actions are the ablation row's
+    door = bench(["thick/Door-v0"], 40, seed=1, action_repeat=5)
+    assert [r["steps"] for r in door["rows"]] == [40] * 4
+    ablation, p2e = door["rows"][2:]
+    assert (ablation["rewarded_steps"], ablation["max_door_angle"]) == (p2e["rewarded_steps"], p2e["max_door_angle"])
     # the random explorers' presses, counted here from the same explorer and seed: each step on which
     # the env's pad sequence grows by one (it restarts empty with each episode)
     from thick_agents.data.datasets import StickyRandomPolicy

@@ -11,9 +11,10 @@ counts come from each step's reward and ``info``:
 - Pusher: steps with the puck moved, i.e. its goal distance more than 1 cm off the initial one;
 - Door: the largest door angle reached (radians; 1.0 is success).
 
-``--action-repeat R`` (PinPad only; Sawyer tasks have the paper's own inside the env):
-Plan2Explore acts every R env steps (``PinPadEnv(action_repeat=R)``) for ``steps // R`` agent
-steps, so every explorer gets the same env steps; sticky-random and uniform-random stay at one
+``--action-repeat R``: Plan2Explore acts every R env steps for ``steps // R`` agent steps, so every
+explorer gets the same env steps (PinPad: ``PinPadEnv(action_repeat=R)``; the Sawyer tasks, whose
+env step is already the paper's 2 Meta-World steps: ``thick_envs.wrappers.ActionRepeat`` around
+the registered env, its ``info["substeps"]`` counted one by one); sticky-random and uniform-random stay at one
 env step per action (sticky-random is the reference), and a ``uniform-random-repeat`` row (i.i.d.
 uniform actions, each repeated R times) shows how much the repeat alone gives. Counts are of
 env steps.
@@ -35,11 +36,22 @@ class Coverage:
     """Counts over a stream of ``(reward, info, episode_done)`` steps (module docstring)."""
 
     def __init__(self):
-        self.steps = self.rewarded = self.presses = self.moved = 0
+        self.steps = self.outer_steps = self.rewarded = self.presses = self.moved = 0
         self.max_angle = 0.0
         self._sequence: tuple = ()
 
     def __call__(self, reward: float, info: dict, done: bool) -> None:
+        if "substeps" in info:                       # ActionRepeat: count its env steps one by one
+            *inner, last = info["substeps"]
+            for r, step_info in inner:
+                self._count(r, step_info, False)
+            self._count(last[0], info, done)
+            self.outer_steps += 1
+            return
+        self.outer_steps += 1
+        self._count(reward, info, done)
+
+    def _count(self, reward: float, info: dict, done: bool) -> None:
         self.steps += 1
         self.rewarded += int(reward > 0)
         sequence = tuple(info.get("sequence", ()))
@@ -51,7 +63,8 @@ class Coverage:
             self.max_angle = max(self.max_angle, float(info["door_angle"]))
 
     def row(self, task: str, explorer: str, seconds: float, action_repeat: int = 1) -> dict:
-        out = {"task": task, "explorer": explorer, "steps": self.steps * action_repeat, "rewarded_steps": self.rewarded,
+        steps = self.steps if self.steps != self.outer_steps else self.steps * action_repeat   # PinPad's own repeat
+        out = {"task": task, "explorer": explorer, "steps": steps, "rewarded_steps": self.rewarded,
                "seconds": round(seconds, 1)}
         if action_repeat != 1:
             out["action_repeat"] = action_repeat
@@ -64,17 +77,28 @@ class Coverage:
         return out
 
 
+def make_repeated(task: str, action_repeat: int = 1, **env_kwargs):
+    """``gym.make(task)`` acting every ``action_repeat`` env steps (module docstring)."""
+    import gymnasium as gym
+
+    import thick_envs  # noqa: F401
+    from thick_envs.wrappers import ActionRepeat
+
+    if action_repeat == 1:
+        return gym.make(task, **env_kwargs)
+    if "PinPad" in task:
+        return gym.make(task, action_repeat=action_repeat, **env_kwargs)
+    return ActionRepeat(gym.make(task, **env_kwargs), action_repeat)
+
+
 def sticky_random(task: str, steps: int, seed: int = 0, image_size: int = 32, repeat_prob: float = 0.8,
                   action_repeat: int = 1) -> Coverage:
     """``steps`` env steps of the datasets' sticky-random explorer (``repeat_prob`` 0: i.i.d. uniform
     actions, which is what Plan2Explore's random prefill is), one action per ``action_repeat`` env
     steps (PinPad's own repeat)."""
-    import gymnasium as gym
-
-    import thick_envs  # noqa: F401
     from thick_agents.data.datasets import StickyRandomPolicy
 
-    env = gym.make(task, image_size=image_size, **({"action_repeat": action_repeat} if action_repeat != 1 else {}))
+    env = make_repeated(task, action_repeat, image_size=image_size)
     policy, cov = StickyRandomPolicy(repeat_prob, seed), Coverage()
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
@@ -102,8 +126,12 @@ def plan2explore(task: str, steps: int, seed: int = 0, overrides: dict | None = 
                 cov(float(reward), info, bool(done))
             return True
 
-    env_kwargs = {"action_repeat": action_repeat} if action_repeat != 1 else None
-    agent = Plan2Explore(task, preset="cpu-small", seed=seed, device=device, env_kwargs=env_kwargs, **(overrides or {}))
+    from thick_agents.config import load_preset
+
+    image_size = load_preset("cpu-small", **(overrides or {})).data.image_size
+    env = make_repeated(task, action_repeat, image_size=image_size)
+    env.reset(seed=seed)
+    agent = Plan2Explore(env, preset="cpu-small", seed=seed, device=device, **(overrides or {}))
     agent.learn(steps // action_repeat, callback=Count())
     return cov
 
@@ -124,9 +152,6 @@ def bench(tasks: list[str], steps: int, seed: int = 0, device: str = "cpu", over
     overrides = overrides or {}
     if action_repeat < 1:
         raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
-    if action_repeat != 1 and any("PinPad" not in t for t in tasks):
-        raise ValueError("action_repeat is a PinPad setting here (the Sawyer tasks repeat inside the env as the paper "
-                         f"does): leave it at 1 for {[t for t in tasks if 'PinPad' not in t]}")
     rows = []
     explorers = [("sticky-random", 1, lambda t: sticky_random(t, steps, seed)),
                  ("uniform-random", 1, lambda t: sticky_random(t, steps, seed, repeat_prob=0.0))]

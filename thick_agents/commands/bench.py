@@ -91,7 +91,7 @@ def register(sub) -> None:
                       help="task (repeatable; default PinPadThree, Pusher-Sparse, Door)")
     bcov.add_argument("--steps", type=count_arg, default=10_000, help="env steps per explorer per task (default 10000)")
     bcov.add_argument("--action-repeat", type=count_arg, default=1, dest="action_repeat",
-                      help="Plan2Explore acts every R env steps (PinPad only; default 1)")
+                      help="Plan2Explore acts every R env steps (default 1)")
     add_run_options(bcov)
     bdg = bench_sub.add_parser("director-goal", help="Director's worker reaching a shown goal vs a random walk")
     bdg.add_argument("--updates", type=count_arg, default=300, help="Director updates on random data (default 300)")
