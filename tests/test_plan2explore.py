@@ -411,3 +411,46 @@ def test_collect_dataset_takes_a_policy_object_and_refuses_the_learning_explorer
     assert all((e["action"][1:, 0] == 1).all() for e in episodes)     # one-hot action 0 at every step
     with pytest.raises(ValueError, match="Plan2ExploreExplorer"):
         collect_dataset("thick/Corridor-v0", 12, tmp_path / "p2e", "plan2explore", image_size=32, progress=False)
+
+
+def test_plan2explore_with_action_repeat_writes_every_env_step_and_resumes(tmp_path):
+    """Acting every 4 env steps: its own replay holds 4-step transitions (out/.agent-replay), the
+    dataset one transition per env step, each action held for 4 steps (fewer where an episode ends)."""
+    from thick_agents.algorithms.plan2explore import Plan2ExploreExplorer
+    from thick_agents.data.datasets import collect_dataset
+    from thick_agents.data.replay import SequenceReplay
+
+    out = tmp_path / "p2e"
+    over = {k: v for k, v in TINY.items() if k != "image_size"} | {"prefill": 6}
+    explorer = Plan2ExploreExplorer(overrides=over, device="cpu", action_repeat=4)
+    r1 = collect_dataset("thick/Corridor-v0", 40, out, explorer, image_size=32, seed=0, progress=False)
+    assert r1["agent_steps"] == 10 and r1["action_repeat"] == 4
+    data = SequenceReplay().load(out).all_episodes()
+    own = SequenceReplay().load(out / ".agent-replay").all_episodes()
+    assert sum(len(e["image"]) - 1 for e in own) == 10
+    n_data = sum(len(e["image"]) - 1 for e in data)
+    assert 10 < n_data <= 40
+    for ep, mine in zip(data, own):                       # episode by episode, the same start frame
+        np.testing.assert_array_equal(ep["image"][0], mine["image"][0])
+        actions = ep["action"][1:].argmax(-1)
+        blocks = [actions[i:i + 4] for i in range(0, len(actions), 4)]
+        assert all((b == b[0]).all() for b in blocks)
+        np.testing.assert_array_equal([b[0] for b in blocks], mine["action"][1:].argmax(-1))
+    assert json.loads((out / "dataset.json").read_text())["steps"] == sum(len(e["image"]) - 1 for e in
+                                                                           SequenceReplay().load(out).episodes)
+    r2 = collect_dataset("thick/Corridor-v0", 24, out, explorer, image_size=32, seed=0, progress=False)
+    assert r2["agent_steps"] == 16 and r2["agent_updates"] > r1["agent_updates"]
+    assert sum(len(e["image"]) - 1 for e in SequenceReplay().load(out / ".agent-replay").all_episodes()) == 16
+    assert sum(len(e["image"]) - 1 for e in SequenceReplay().load(out).all_episodes()) > n_data
+    with pytest.raises(ValueError, match="npz datasets only"):
+        collect_dataset("thick/Corridor-v0", 8, tmp_path / "m", explorer, image_size=32, format="minari")
+    with pytest.raises(ValueError, match="action_repeat must be an integer"):
+        Plan2ExploreExplorer(action_repeat=0)
+
+
+def test_thick_collect_refuses_an_action_repeat_for_a_fixed_policy(tmp_path, capsys):
+    from thick_agents.cli import main
+
+    assert main(["collect", "--env", "thick/Corridor-v0", "--steps", "4", "--out", str(tmp_path / "d"),
+                 "--action-repeat", "2"]) == 2
+    assert "plan2explore explorer's setting" in capsys.readouterr().err and not (tmp_path / "d").exists()

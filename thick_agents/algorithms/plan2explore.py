@@ -69,7 +69,8 @@ class Plan2Explore(WorldModelAgent):
 class Plan2ExploreExplorer(LearningExplorer):
     """The paper's dataset explorer: a ``Plan2Explore`` agent (``preset``, fields by
     ``overrides``, on ``device``) that learns while ``collect_dataset`` collects, saved every
-    ``checkpoint_every`` env steps and continued by the next collection into the same folder.
+    ``checkpoint_every`` env steps and continued by the next collection into the same folder;
+    acting every ``action_repeat`` env steps, its dataset still one transition per env step.
     The model's image size is the dataset's, whatever ``overrides`` say::
 
         collect_dataset("thick/Door-v0", 5000, "data/door", Plan2ExploreExplorer(device="cpu"), image_size=32)
@@ -78,9 +79,11 @@ class Plan2ExploreExplorer(LearningExplorer):
     name = "plan2explore"
 
     def __init__(self, preset: str = "cpu-small", overrides: dict | None = None, device: str = "auto",
-                 checkpoint_every: int = 5000):
+                 checkpoint_every: int = 5000, action_repeat: int = 1):
+        if not isinstance(action_repeat, int) or isinstance(action_repeat, bool) or action_repeat < 1:
+            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
         self.preset, self.overrides, self.device = preset, dict(overrides or {}), device
-        self.checkpoint_every = checkpoint_every
+        self.checkpoint_every, self.action_repeat = checkpoint_every, action_repeat
 
     def new_agent(self, env, env_id: str, seed: int, image_size: int) -> Plan2Explore:
         agent = Plan2Explore(env, preset=self.preset, seed=seed, device=self.device,

@@ -10,7 +10,7 @@ under ``out/<task>/`` and reused when the command is run again (delete a folder 
 
 Output: ``{"results": [{"env", "algo", "mean_return", "stderr", "success_rate", "s_per_action",
 "noop_fraction", "high_level_plans_per_episode"}, ...], "ratio": {env: thick / flat mean return}, "datasets": {env:
-{"episodes", "steps", "mean_return", "rewarded_steps", "explorer", "noise", "detour_fraction"}}, "setup": {...}}``: what the planners
+{"episodes", "steps", "mean_return", "rewarded_steps", "explorer", "noise", "detour_fraction", "action_repeat"}}, "setup": {...}}``: what the planners
 learnt from (a dataset without a rewarded step cannot teach a reward head anything), and
 ``"seconds": {env: {"<algo>_train", "<algo>_eval"}}`` (training only where it ran this time).
 """
@@ -37,10 +37,11 @@ SCRIPTED_DETOUR_FRACTION = 0.5
 def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int | None = None, updates: int = 2000,
           episodes: int = 20, preset: str = "cpu-small", seed: int = 0, out: str = "runs/zero_shot",
           planner: dict | None = None, overrides: dict | None = None, device: str = "auto",
-          progress: bool = True, explorer: str = "sticky-random") -> dict:
+          progress: bool = True, explorer: str = "sticky-random", action_repeat: int = 1) -> dict:
     """``steps``: dataset env steps per task; None = 5000, or 3000 with the ``scripted`` explorer
     (the contexts benchmark's mix: noise 0.2, the detour in half the episodes). ``planner``:
-    settings over :data:`BENCH_PLANNER`. The agents that are not trained yet are trained side by
+    settings over :data:`BENCH_PLANNER`. ``action_repeat``: the ``plan2explore`` explorer's agent acts every
+    R env steps (its dataset still one transition per env step). The agents that are not trained yet are trained side by
     side, one process and one thread each (:func:`train_side_by_side`)."""
     from thick_agents.algorithms.plan2explore import Plan2ExploreExplorer
     from thick_agents.config import load_preset
@@ -54,7 +55,10 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int | None
         steps = SCRIPTED_STEPS if scripted else 5000
     mix = {"noise": SCRIPTED_NOISE, "detour_fraction": SCRIPTED_DETOUR_FRACTION} if scripted else {}
     planner = {**BENCH_PLANNER, **(planner or {})}
-    dataset_explorer = (Plan2ExploreExplorer(preset, overrides, device) if explorer == "plan2explore" else explorer)
+    if action_repeat != 1 and explorer != "plan2explore":
+        raise ValueError(f"action_repeat is the plan2explore explorer's setting, not {explorer!r}'s: leave it at 1")
+    dataset_explorer = (Plan2ExploreExplorer(preset, overrides, device, action_repeat=action_repeat)
+                        if explorer == "plan2explore" else explorer)
     train_s: dict = {}
     rows, ratio, datasets = [], {}, {}
     for env_id in env_ids:
@@ -64,7 +68,7 @@ def bench(env_ids=("thick/Door-v0", "thick/Pusher-Sparse-v0"), steps: int | None
             collect_dataset(env_id, steps, data, dataset_explorer, image_size=image_size, seed=seed,
                             progress=progress, **mix)
         meta = read_metadata(data)
-        datasets[env_id] = {**dataset_summary(data), **{k: meta.get(k) for k in ("explorer", "noise", "detour_fraction")}}
+        datasets[env_id] = {**dataset_summary(data), **{k: meta.get(k) for k in ("explorer", "noise", "detour_fraction", "action_repeat")}}
         by_algo = {}
         jobs = [dict(algo=algo, env_id=env_id, dataset=str(data), preset=preset, updates=updates, seed=seed,
                      logdir=str(folder / algo), device=device, overrides=overrides,

@@ -83,6 +83,8 @@ def register(sub) -> None:
     bzs.add_argument("--explorer", default="sticky-random", choices=EXPLORERS,
                      help="dataset explorer (default sticky-random; plan2explore: the paper's, learns while it "
                           "collects, with --preset and --set)")
+    bzs.add_argument("--action-repeat", type=count_arg, default=1, dest="action_repeat",
+                     help="plan2explore: its agent acts every R env steps; the dataset keeps every env step (default 1)")
     bzs.add_argument("--planner", action="append", dest="planner", metavar="KEY=VALUE",
                      help="planner setting for both agents, e.g. cem_candidates=200 (default: the preset's)")
     add_run_options(bzs, "print one JSON object (no progress bars)")
@@ -232,7 +234,8 @@ def bench_zero_shot(args) -> int:
     kwargs = {"env_ids": args.env_ids} if args.env_ids else {}
     result = bench(steps=args.steps, updates=args.updates, episodes=args.episodes, preset=args.preset, seed=args.seed,
                    out=args.out, planner=parse_set(args.planner, "--planner"), overrides=parse_set(args.overrides),
-                   device=args.device, progress=not args.json, explorer=args.explorer, **kwargs)
+                   device=args.device, progress=not args.json, explorer=args.explorer,
+                   action_repeat=args.action_repeat, **kwargs)
     return emit(args, result, "results", lambda r: f"{r['env']:24s} {r['algo']:13s} return {r['mean_return']:.3f} "
                                                     f"± {r['stderr']:.3f}, success {r['success_rate']:.2f}, "
                                                     f"{r['s_per_action']:.2f} s/action")

@@ -18,6 +18,8 @@ def register(sub) -> None:
                          "from DIR/explorer-agent.zip)")
     co.add_argument("--image-size", type=count_arg, default=64, help="stored image size; match the preset's (cpu-small: 32)")
     co.add_argument("--repeat-prob", type=fraction_arg, default=0.8, help="sticky-random: probability to keep the last action")
+    co.add_argument("--action-repeat", type=count_arg, default=1, dest="action_repeat",
+                    help="plan2explore: its agent acts every R env steps; the dataset keeps every env step (default 1)")
     co.add_argument("--noise", type=fraction_arg, default=0.2, help="scripted: random-action probability")
     co.add_argument("--format", default="npz", choices=FORMATS,
                     help="npz (default: .npz episodes + dataset.json) or minari (a Minari dataset; DIR becomes its "
@@ -36,7 +38,10 @@ def run(args) -> int:
     if explorer == "plan2explore":     # the learning explorer: --preset, --set and --device are its agent's
         from thick_agents.algorithms.plan2explore import Plan2ExploreExplorer
 
-        explorer = Plan2ExploreExplorer(args.preset, overrides, args.device)
+        explorer = Plan2ExploreExplorer(args.preset, overrides, args.device, action_repeat=args.action_repeat)
+    elif args.action_repeat != 1:
+        raise ValueError(f"an action repeat is the plan2explore explorer's setting, not {explorer!r}'s: "
+                         f"leave it at 1, or collect with the plan2explore explorer")
     r = collect_dataset(args.env, args.steps, args.out, explorer, args.image_size, args.seed,
                         args.repeat_prob, args.noise, format=args.format)
     if r["format"] == "minari":

@@ -17,6 +17,14 @@ episode in the folder into its replay (those written after its last checkpoint t
 saw, so nothing is thrown away) and learns ``steps`` more env steps. A folder of another
 explorer's episodes is appended to by a fresh agent whose replay starts with them (they count
 toward its random prefill).
+
+Action repeat (``action_repeat`` R > 1, npz only): the agent acts every R env steps through
+``thick_envs.wrappers.ActionRepeat``, so its own replay holds R-step transitions; those live in
+``out/.agent-replay/``, while the dataset in ``out`` is recorded below the repeat
+(``thick_agents.data.collect.RecordSteps``) one env step per transition, as every other
+explorer's: a dataset any agent of the task can start from. ``steps`` env steps are ``steps // R``
+agent steps. A fresh agent appending to another explorer's folder starts with an empty replay
+(those data have another step size).
 """
 from __future__ import annotations
 
@@ -35,6 +43,7 @@ from thick_agents.data.datasets import FORMATS, check_appendable, check_not_mina
 from thick_agents.data.minari_format import MinariCollection
 
 AGENT_FILE = "explorer-agent.zip"
+AGENT_REPLAY = ".agent-replay"          # the repeating agent's own replay (module docstring)
 
 
 class LearningExplorer(ABC):
@@ -48,6 +57,7 @@ class LearningExplorer(ABC):
 
     name = "learning-explorer"
     checkpoint_every = 5000
+    action_repeat = 1               # the agent acts every ``action_repeat`` env steps (module docstring)
 
     @abstractmethod
     def new_agent(self, env, env_id: str, seed: int, image_size: int):
@@ -74,6 +84,11 @@ def _collect_learning(explorer: LearningExplorer, env_id: str, steps: int, out: 
         raise ValueError(f"unknown dataset format {format!r}; choose one of {', '.join(FORMATS)}")
     check_env_id(env_id)
     out = Path(out)
+    if explorer.action_repeat != 1:
+        if format != "npz":
+            raise ValueError(f"an explorer with action_repeat {explorer.action_repeat} writes npz datasets only; "
+                             f"collect with format 'npz', or with action_repeat 1 for {format!r}")
+        return _collect_repeated(explorer, env_id, steps, out, image_size, seed, progress)
     minari_out = spec_env = None
     if format == "minari":
         spec_env = gym.make(env_id, image_size=image_size)   # its spec and spaces (Minari records them)
@@ -142,19 +157,83 @@ def _collect_learning(explorer: LearningExplorer, env_id: str, steps: int, out: 
         env.close()
         if spec_env is not None:
             spec_env.close()
-    replay = agent.replay
+    meta = _metadata(explorer, env_id, image_size, seed, agent.replay, before, interrupted, format, agent, written)
+    old = read_metadata(out) if minari_out is None else minari_out.info
+    return _write_metadata(meta, old, out / "dataset.json" if minari_out is None else minari_out.work / "collection.json",
+                           out)
+
+
+def _write_metadata(meta: dict, old: dict, path: Path, out: Path) -> dict:
+    if old.get("explorer") and meta["explorer"] not in old["explorer"]:
+        meta["explorer"] = f"{old['explorer']}+{meta['explorer']}"   # appended to another explorer's data
+    write_json(path, meta)
+    return {**meta, "path": str(out)}
+
+
+def _metadata(explorer, env_id, image_size, seed, replay, before, interrupted, format, agent, written=None) -> dict:
     new = replay.episodes[before:]
     returns = [float(e["reward"].sum()) for e in new]
-    old = read_metadata(out) if minari_out is None else minari_out.info
-    meta = {"env_id": env_id, "explorer": explorer.name, "image_size": image_size, "seed": seed,
+    return {"env_id": env_id, "explorer": explorer.name, "image_size": image_size, "seed": seed,
             "repeat_prob": None, "noise": None,
             "episodes": replay.num_episodes, "frames": replay.num_steps,
             "steps": replay.num_steps - replay.num_episodes,
             "new_episodes": len(new), "mean_return": float(np.mean(returns)) if returns else None,
-            "interrupted": interrupted, "format": format,
+            "interrupted": interrupted, "format": format, "action_repeat": explorer.action_repeat,
             "preset": agent.preset, "agent": AGENT_FILE, "agent_steps": int(agent.num_timesteps),
-            "agent_updates": int(agent._n_updates), **written}
-    if old.get("explorer") and explorer.name not in old["explorer"]:
-        meta["explorer"] = f"{old['explorer']}+{explorer.name}"   # appended to another explorer's data
-    write_json(out / "dataset.json" if minari_out is None else minari_out.work / "collection.json", meta)
-    return {**meta, "path": str(out)}
+            "agent_updates": int(agent._n_updates), **(written or {})}
+
+
+def _collect_repeated(explorer: LearningExplorer, env_id: str, steps: int, out: Path, image_size: int, seed: int,
+                      progress: bool) -> dict:
+    """The npz collection with ``explorer.action_repeat`` R > 1 (module docstring)."""
+    from thick_envs.wrappers import ActionRepeat
+
+    from thick_agents.data.collect import RecordSteps
+    from thick_agents.data.replay import SequenceReplay
+
+    check_not_minari(out)
+    repeat = explorer.action_repeat
+    dataset = SequenceReplay(capacity=10 ** 12, seed=seed)
+    has_episodes = out.is_dir() and any(out.glob("*.npz"))
+    env = make_vec_env(env_id, n_envs=1, seed=seed, env_kwargs={"image_size": image_size},
+                       wrapper_class=lambda e: ActionRepeat(RecordSteps(e, dataset), repeat))
+    agent_path, agent_replay = out / AGENT_FILE, out / AGENT_REPLAY
+    try:
+        if has_episodes:
+            check_appendable(out, env_id, image_size, action_dim(env.action_space))
+            dataset.load(out)
+        before = dataset.num_episodes
+        dataset.attach(out)                               # each finished episode written at once
+        resumed = agent_path.is_file()
+        if resumed:
+            agent = explorer.load_agent(agent_path, env)
+            if agent_replay.is_dir():
+                agent.load_replay_buffer(agent_replay, attach=True)
+            else:
+                agent.replay.attach(agent_replay)
+        else:
+            agent = explorer.new_agent(env, env_id, seed, image_size)
+            agent.replay.attach(agent_replay)
+    except BaseException:
+        env.close()
+        raise
+
+    class Checkpoint(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.n_calls % max(explorer.checkpoint_every // repeat, 1) == 0:
+                self.model.save(agent_path)
+            return True
+
+    interrupted = False
+    try:
+        agent.learn(max(steps // repeat, 1), callback=Checkpoint(), progress_bar=progress,
+                    reset_num_timesteps=not resumed, log_interval=0)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        dataset.save(out)                                 # the unfinished episode too (ongoing-0.npz)
+        agent.replay.save(agent_replay)
+        agent.save(agent_path)
+        env.close()
+    meta = _metadata(explorer, env_id, image_size, seed, dataset, before, interrupted, "npz", agent)
+    return _write_metadata(meta, read_metadata(out), out / "dataset.json", out)
