@@ -154,3 +154,26 @@ def test_short_episodes_are_kept_and_their_last_step_is_sampled():
     b, i = t[0]
     np.testing.assert_array_equal(batch["reward"][b, i - 6 : i + 1] if i >= 6 else batch["reward"][b, : i + 1],
                                   np.arange(7, dtype=np.float32)[-min(i + 1, 7):])
+
+
+def test_sample_by_step_weights_episodes_by_their_length():
+    """A dataset-like replay: 9 short episodes (rewards 1000+) and one long one (rewards 0..89).
+    By episode the long one starts 1 window in 10; by step 90 / (90 + 9 * 10) = 1 in 2."""
+    shares = {}
+    for by in ("episode", "step"):
+        replay = SequenceReplay(seq_len=1, batch_size=4000, seed=0, sample_by=by)
+        replay.add_episode(make_episode(90))
+        for k in range(9):
+            replay.add_episode(make_episode(10, start_value=1000 + 10 * k))
+        shares[by] = float((replay.sample()["reward"] < 1000).mean())
+    assert abs(shares["episode"] - 0.1) < 0.02 and abs(shares["step"] - 0.5) < 0.03, shares
+    with pytest.raises(ValueError, match="sample_by must be one of episode, step"):
+        SequenceReplay(sample_by="uniform")
+
+
+def test_replay_sampling_reaches_the_agents_replay():
+    from thick_agents.algorithms.dreamer import DreamerV2
+
+    agent = DreamerV2("thick/Corridor-v0", seed=0, device="cpu", replay_sampling="step")
+    assert agent.replay.sample_by == "step"
+    assert DreamerV2("thick/Corridor-v0", seed=0, device="cpu").replay.sample_by == "episode"

@@ -133,11 +133,14 @@ class DataConfig(Section):
     seq_len: int = _count(50, "steps per replay window (also bounds the high level's Δτ)")
     prioritize_ends: bool = _f(False, "windows that end at an episode's end are drawn more often (DreamerV2)")
     replay_capacity: int = _count(2_000_000, "env steps the replay keeps")
+    # beyond DreamerV2, whose replay draws episodes uniformly: "step" weights an episode by its length
+    replay_sampling: str = _f("episode", "a window's episode: uniform over 'episode's (DreamerV2) or over 'step's",
+                              choices=("episode", "step"))
 
     def replay_kwargs(self) -> dict:
         """What a ``SequenceReplay`` (or ``open_dataset``) is built with."""
         return dict(capacity=self.replay_capacity, seq_len=self.seq_len, batch_size=self.batch_size,
-                    prioritize_ends=self.prioritize_ends)
+                    prioritize_ends=self.prioritize_ends, sample_by=self.replay_sampling)
 
 
 @dataclass

@@ -8,7 +8,10 @@ termination at this step, not by truncation).
 Windows of ``seq_len`` steps start at a random step of a random episode and, where they
 run past its end, continue at the start of another random episode — ``is_first`` marks
 the boundary, and the world model resets its state there (Dreamer's way of sampling
-across episode boundaries). With ``prioritize_ends`` the start is drawn as in DreamerV2,
+across episode boundaries). The random episode is uniform over episodes (``sample_by="episode"``,
+DreamerV2's replay) or over steps (``"step"``: an episode's chance is its length, so a replay
+that a dataset of short solved episodes started gives the agent's own long episodes their
+share of steps; beyond DreamerV2). With ``prioritize_ends`` the start is drawn as in DreamerV2,
 ``min(randint(len + seq_len), len - seq_len)``, which over-samples episode ends (Table 1:
 on for MiniHack, whose rewards come at the end).
 
@@ -40,6 +43,7 @@ from thick_agents.atomic import is_temporary, remove_stale_temporaries, save_npz
 _EPISODE_NAME = re.compile(r"(?P<index>\d+)-(?P<length>\d+)\.npz")
 KEYS = ("image", "action", "reward", "is_first", "is_terminal")
 DTYPES = {"image": np.uint8, "action": np.float32, "reward": np.float32, "is_first": bool, "is_terminal": bool}
+SAMPLE_BY = ("episode", "step")     # how a window's episode is drawn (module docstring)
 
 
 def _as_episode(episode: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -82,9 +86,12 @@ class SequenceReplay:
     """Episode store with Dreamer-style window sampling. See the module docstring."""
 
     def __init__(self, capacity: int = 1_000_000, seq_len: int = 50, batch_size: int = 16,
-                 prioritize_ends: bool = False, seed: int | None = None):
+                 prioritize_ends: bool = False, seed: int | None = None, sample_by: str = "episode"):
         if seq_len < 1 or batch_size < 1 or capacity < 1:
             raise ValueError("capacity, seq_len and batch_size must be positive")
+        if sample_by not in SAMPLE_BY:
+            raise ValueError(f"sample_by must be one of {', '.join(SAMPLE_BY)}, got {sample_by!r}")
+        self.sample_by = sample_by
         self.capacity = int(capacity)
         self.seq_len = int(seq_len)
         self.batch_size = int(batch_size)
@@ -181,28 +188,41 @@ class SequenceReplay:
             return int(min(self.rng.integers(length + self.seq_len), max(length - self.seq_len, 0)))
         return int(self.rng.integers(length))
 
-    def sample_window(self, pool: list[dict[str, np.ndarray]] | None = None) -> dict[str, np.ndarray]:
+    def _pick(self, pool: list[dict[str, np.ndarray]], ends: np.ndarray | None) -> dict[str, np.ndarray]:
+        """A random episode of ``pool``: uniform (``sample_by`` episode), or with probability
+        proportional to its length (step; ``ends``: the cumulative lengths)."""
+        if ends is None:
+            return pool[self.rng.integers(len(pool))]
+        return pool[int(np.searchsorted(ends, self.rng.integers(ends[-1]), side="right"))]
+
+    def _ends(self, pool: list[dict[str, np.ndarray]]) -> np.ndarray | None:
+        return np.cumsum([len(ep["image"]) for ep in pool]) if self.sample_by == "step" else None
+
+    def sample_window(self, pool: list[dict[str, np.ndarray]] | None = None,
+                      _ends: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """One ``seq_len`` window, ``{key: (T, ...)}``, crossing episodes where needed."""
         pool = pool if pool is not None else self.episodes + self._ongoing_episodes()
         if not pool:
             raise ValueError("the replay is empty: add episodes (or steps) before sampling")
+        ends = _ends if _ends is not None else self._ends(pool)
         pieces = {k: [] for k in KEYS}
         need = self.seq_len
-        ep = pool[self.rng.integers(len(pool))]
+        ep = self._pick(pool, ends)
         start = self._start(len(ep["image"]))
         while need > 0:
             stop = min(len(ep["image"]), start + need)
             for k in KEYS:
                 pieces[k].append(ep[k][start:stop])
             need -= stop - start
-            ep, start = pool[self.rng.integers(len(pool))], 0
+            ep, start = self._pick(pool, ends), 0
         return {k: np.concatenate(v) for k, v in pieces.items()}
 
     def sample(self, batch_size: int | None = None) -> dict[str, np.ndarray]:
         """A batch ``{key: (B, T, ...)}``: image uint8 (B,T,H,W,3), action (B,T,A),
         reward (B,T), is_first (B,T), is_terminal (B,T)."""
         pool = self.episodes + self._ongoing_episodes()
-        windows = [self.sample_window(pool) for _ in range(batch_size or self.batch_size)]
+        ends = self._ends(pool) if pool else None
+        windows = [self.sample_window(pool, ends) for _ in range(batch_size or self.batch_size)]
         return {k: np.stack([w[k] for w in windows]) for k in KEYS}
 
     # ---- disk ------------------------------------------------------------------------
