@@ -101,8 +101,9 @@ def test_resume_continues_from_the_checkpoint_keeps_history_and_ends_at_the_step
         f"thick-dreamer_{k}_steps.zip" for k in (10, 20, 30, 40)]
     capsys.readouterr()
     assert main(_train_args(logdir, 60, "--resume")) == 0
-    out = capsys.readouterr().out
-    assert "from its checkpoint at step 40" in out
+    captured = capsys.readouterr()
+    out = captured.err                 # status lines go to stderr, so a bench's --json stdout stays JSON
+    assert "from its checkpoint at step 40" in out and "from its checkpoint" not in captured.out
     manifest = json.loads((logdir / "run.json").read_text())
     assert manifest["checkpoint"]["step"] == 60
     assert _transitions(logdir / "replay", manifest["checkpoint"]["replay"]) == 60

@@ -15,6 +15,7 @@ Ctrl-C saves the agent and its replay before stopping; ``--resume`` continues a 
 from __future__ import annotations
 
 import json
+import sys
 import zipfile
 from pathlib import Path
 
@@ -25,6 +26,12 @@ from thick_agents.atomic import deferred_interrupt, save_figure, write_json
 from thick_agents.config import load_preset
 from thick_agents.data.datasets import read_metadata
 from thick_agents.registry import ALGORITHMS, algo_class, class_by_name, spec  # noqa: F401 (algo_class re-exported)
+
+
+def status(message: str) -> None:
+    """A line about the run (resumed, replay initialised, interrupted) on stderr, so that a
+    command's --json output on stdout stays one JSON object."""
+    print(message, file=sys.stderr)
 from thick_agents.runs import RUN_FORMAT, RUN_VERSION, ResumableEvalCallback, RunCheckpoint, RunDir, warn
 
 ALGOS = {name: s.class_name for name, s in ALGORITHMS.items()}  # kept for scripts that read it
@@ -115,12 +122,12 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
             agent, checkpoint, dropped = run.restore(
                 cls, manifest, lambda: _make_train_env(env_id, image_size, n_envs, seed), device)
             if agent is None:
-                print(f"resume: {logdir} has no checkpoint yet; starting its run again from step 0")
+                status(f"resume: {logdir} has no checkpoint yet; starting its run again from step 0")
                 preset, overrides, seed = manifest["preset"], manifest["overrides"], manifest["seed"]
                 run.start({**settings, "preset": preset, "overrides": overrides, "seed": seed}, overwrite=True)
             else:
                 lost = f"; dropped {dropped['steps']} steps recorded after it" if dropped["steps"] else ""
-                print(f"resume: continuing {logdir} from its checkpoint at step {checkpoint['step']} "
+                status(f"resume: continuing {logdir} from its checkpoint at step {checkpoint['step']} "
                       f"({checkpoint['model']}){lost}")
     else:
         run.start(settings, overwrite=overwrite)
@@ -129,16 +136,16 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
                     verbose=verbose, **(overrides or {}))
         if dataset is not None:      # read the dataset (never attached), then copy it into the run's replay/
             agent.load_replay_buffer(dataset, attach=False)
-            print(f"replay initialised from {dataset}: {agent.replay.num_episodes} episodes, "
+            status(f"replay initialised from {dataset}: {agent.replay.num_episodes} episodes, "
                   f"{agent.dataset_steps} transitions")
         agent.replay.attach(run.replay_dir)
     else:
         agent.tensorboard_log, agent.verbose = str(logdir), verbose
         if dataset is not None:
-            print(f"resume: the run's replay/ already holds the dataset it started from; dataset={dataset} is not "
+            status(f"resume: the run's replay/ already holds the dataset it started from; dataset={dataset} is not "
                   f"read again")
     if agent.num_timesteps >= steps:
-        print(f"the run already has {agent.num_timesteps} of the {steps} steps asked for; nothing to do")
+        status(f"the run already has {agent.num_timesteps} of the {steps} steps asked for; nothing to do")
     remaining = max(steps - agent.num_timesteps, 0)
     eval_env = Monitor(gym.make(env_id, image_size=agent.cfg.data.image_size))
     callbacks = CallbackList([
@@ -154,7 +161,7 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
                         tb_log_name=algo)
     except KeyboardInterrupt:
         interrupted = True
-        print(f"\ninterrupted at {agent.num_timesteps} steps: saving the agent and its replay")
+        status(f"\ninterrupted at {agent.num_timesteps} steps: saving the agent and its replay")
     finally:
         with deferred_interrupt() as pending:       # a second Ctrl-C must not cut the final save short
             run.save_checkpoint(agent, run.model_path)
@@ -244,7 +251,7 @@ def train_offline(algo: str, env_id: str, dataset: str, preset: str = "cpu-small
                             tb_log_name=f"{algo}_offline", progress_bar=progress_bar)
     except KeyboardInterrupt:
         interrupted = True
-        print(f"\ninterrupted after {agent._n_updates} updates: saving the agent")
+        status(f"\ninterrupted after {agent._n_updates} updates: saving the agent")
     finally:
         agent.save(model_path)
     return {"model": str(model_path), "updates": agent._n_updates, "dataset": str(dataset),
