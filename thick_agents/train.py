@@ -26,15 +26,15 @@ from thick_agents.atomic import deferred_interrupt, save_figure, write_json
 from thick_agents.config import load_preset
 from thick_agents.data.datasets import read_metadata
 from thick_agents.registry import ALGORITHMS, algo_class, class_by_name, spec  # noqa: F401 (algo_class re-exported)
+from thick_agents.runs import RUN_FORMAT, RUN_VERSION, ResumableEvalCallback, RunCheckpoint, RunDir, warn
+
+ALGOS = {name: s.class_name for name, s in ALGORITHMS.items()}  # kept for scripts that read it
 
 
 def status(message: str) -> None:
     """A line about the run (resumed, replay initialised, interrupted) on stderr, so that a
     command's --json output on stdout stays one JSON object."""
     print(message, file=sys.stderr)
-from thick_agents.runs import RUN_FORMAT, RUN_VERSION, ResumableEvalCallback, RunCheckpoint, RunDir, warn
-
-ALGOS = {name: s.class_name for name, s in ALGORITHMS.items()}  # kept for scripts that read it
 
 
 def load_agent(path: str | Path, env=None, device: str = "auto"):
