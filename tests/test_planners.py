@@ -109,10 +109,13 @@ def _own_episode(agent, steps: int):
 
 def test_thick_planet_passes_its_subgoal_by_taking_the_predicted_action(thick_planet):
     """With ``subgoal_completion: gate`` the agent walks to the switch and presses it itself
-    within 6 steps (a flip), then plans a new subgoal at the very next step; under the paper's
-    rule (Eq. 23 alone) the same agent, from the same start, never presses in those steps. The
-    no-op memory is off in both: with it a move into the wall is ruled out at the switch, and
-    pressing becomes one of the two actions left, whichever rule passes the subgoal."""
+    within 6 steps (a flip) and plans a new subgoal at that very step; under the paper's rule
+    (Eq. 23 alone) the same agent, from the same start, does not replan at a press: on one machine
+    it never presses in those steps, on another it presses and replans only a step later (the tiny
+    model's choice between pressing and waiting at the switch is that close), so the baseline is
+    checked on what defines it, not on whether it presses. The no-op memory is off in both: with
+    it a move into the wall is ruled out at the switch, and pressing becomes one of the two
+    actions left, whichever rule passes the subgoal."""
     agent = thick_planet
     try:
         agent.set_planner(subgoal_completion="gate", noop_tabu=False)
@@ -126,7 +129,8 @@ def test_thick_planet_passes_its_subgoal_by_taking_the_predicted_action(thick_pl
     assert flips, f"the agent never pressed its switch: (pos, flip, replanned) = {gate}"
     assert gate[flips[0]][0] in (0, sw.N_CELLS - 1), f"a press off a switch: {gate}"
     assert gate[flips[0]][2], f"no new subgoal right after the completing press: {gate}"
-    assert not any(flip for _, flip, _ in paper), f"the paper's rule pressed too (no baseline): {paper}"
+    paper_flips = [i for i, (_, flip, _) in enumerate(paper) if flip]
+    assert not paper_flips or not paper[paper_flips[0]][2], f"the paper's rule replanned at its press: {paper}"
 
 
 def _subgoal_cell(agent, event) -> int:
