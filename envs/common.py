@@ -47,6 +47,13 @@ def require(module: str, extra: str, what: str = "This environment") -> ModuleTy
         raise MissingExtra(f"{install_hint(extra, what)}; '{module}' could not be imported ({exc})") from exc
 
 
+def repeat_count(value: Any, name: str = "action_repeat") -> int:
+    """An action repeat as an ``int`` (Python or NumPy integer >= 1, not a bool), else a ValueError."""
+    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
 def validate_action(space: spaces.Space, action: Any) -> Any:
     """Return ``action`` in the space's canonical form, or raise ValueError naming the space.
 

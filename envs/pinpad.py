@@ -45,7 +45,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .common import image_space, resize_frame, validate_action
+from .common import image_space, repeat_count, resize_frame, validate_action
 
 # '#' wall, ' ' floor, digit = pad number. Rows are y (top first), columns x.
 LAYOUTS: dict[int, str] = {
@@ -140,9 +140,7 @@ class PinPadEnv(gym.Env):
 
     def __init__(self, n_pads: int = 3, image_size: int = 64, render_mode: str | None = None,
                  action_repeat: int = 1):
-        if not isinstance(action_repeat, (int, np.integer)) or isinstance(action_repeat, bool) or action_repeat < 1:
-            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
-        self.action_repeat = int(action_repeat)
+        self.action_repeat = repeat_count(action_repeat)
         if n_pads not in LAYOUTS:
             raise ValueError(f"n_pads must be one of {sorted(LAYOUTS)}, got {n_pads!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:

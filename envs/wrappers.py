@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import gymnasium as gym
 
+from .common import repeat_count
+
 
 class ActionRepeat(gym.Wrapper):
     """Repeat each action ``repeat`` times (module docstring)."""
 
     def __init__(self, env: gym.Env, repeat: int):
-        if not isinstance(repeat, int) or isinstance(repeat, bool) or repeat < 1:
-            raise ValueError(f"repeat must be an integer >= 1, got {repeat!r}")
+        repeat = repeat_count(repeat, "repeat")
         super().__init__(env)
         self.repeat = repeat
 

@@ -21,6 +21,8 @@ import torch
 
 from pathlib import Path
 
+from thick_envs.common import repeat_count
+
 from thick_agents.algorithms.base import WorldModelAgent
 from thick_agents.behavior.disagreement import Disagreement
 from thick_agents.data.learned_explorer import LearningExplorer
@@ -80,8 +82,7 @@ class Plan2ExploreExplorer(LearningExplorer):
 
     def __init__(self, preset: str = "cpu-small", overrides: dict | None = None, device: str = "auto",
                  checkpoint_every: int = 5000, action_repeat: int = 1):
-        if not isinstance(action_repeat, int) or isinstance(action_repeat, bool) or action_repeat < 1:
-            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
+        action_repeat = repeat_count(action_repeat)
         self.preset, self.overrides, self.device = preset, dict(overrides or {}), device
         self.checkpoint_every, self.action_repeat = checkpoint_every, action_repeat
 
