@@ -10,6 +10,7 @@ from thick_agents.benchmarks.contexts_bench import RecordEvents, run, score, sco
 from thick_envs.minihack.scripted import make_scripted_policy
 
 KEYROOM, ESCAPE, WATER = "thick/KeyRoom-Fixed-S5-v0", "thick/EscapeRoom-v0", "thick/WaterCrossing-Ring-v0"
+WAND = "thick/WandOfDeath-Advanced-v0"
 
 
 def _masks(length: int, *steps: int) -> np.ndarray:
@@ -66,6 +67,14 @@ def test_where_changes_by_hand():
     assert w["after_action"] == {"PICKUP": 3, "E": 2}
     assert w["steps_after_event"] == {"0": 0, "1": 1, "2-4": 1, "5-9": 0, "10+": 1, "before": 2}
     assert where_changes(ch, acts, mk)["after_action"] == {"2": 3, "1": 2}     # no names: indices
+    other = [np.array([0] * 5 + [1] + [0] * 8, bool), np.array([0, 1, 0], bool)]
+    cells = [np.array([[0, 0], [1, 0], [1, 0], [2, 0], [2, 0], [2, 0], [3, 0]] + [[3, 1]] * 7), np.array([[0, 0], [1, 0], [2, 0]])]
+    w = where_changes(ch, acts, mk, events={"pickup": mk, "other": other}, cells=cells, top_cells=2)
+    assert w["steps_after"]["pickup"] == w["steps_after_event"]
+    # "other" at t = 5 (episode 1) and t = 1 (episode 2): changes 1, 3 before; 6 one after; 13 eight after; 2 one after
+    assert w["steps_after"]["other"] == {"0": 0, "1": 2, "2-4": 0, "5-9": 1, "10+": 0, "before": 2}
+    # changed steps' cells: (1,0) t=1, (2,0) t=3, (3,0) t=6, (3,1) t=13, (2,0) t=2 of episode 2
+    assert w["at_cell"] == {"2,0": {"changes": 2, "steps": 4}, "1,0": {"changes": 1, "steps": 3}}
 
 
 def test_score_rejects_misaligned_episodes():
@@ -139,6 +148,18 @@ def test_escape_room_boulder_event_precedes_the_push():
                                                                  if i["item_picked_up"]]
 
 
+def test_wand_of_death_marks_the_kill_at_the_move_answering_the_zap():
+    env, actions, infos, states = _episode(WAND)
+    assert env.solved == [True]
+    kill = np.flatnonzero(env.events[0]["kill"]).tolist()
+    assert len(kill) == 1 and actions[kill[0] - 1] == "ZAP" and actions[kill[0]] in "NESW"
+    assert any("minotaur" in m for m, _ in states[kill[0] - 1]["monsters"])       # alive before it
+    assert not any("minotaur" in m for m, _ in states[kill[0]]["monsters"])
+    pickup = np.flatnonzero(env.events[0]["pickup"]).tolist()
+    assert len(pickup) == 1 and pickup[0] < kill[0]
+    assert [tuple(c) for c in env.cells[0]] == [tuple(ps["agent"]) for ps in states]
+
+
 OLD_KEYS = {"env": str, "pickup_change_pct": float, "pickups": int, "change_rate": float, "updates": int,
             "dataset_steps": int, "episodes": int, "noise": float, "preset": str, "seconds": float}
 NEW_KEYS = {"chance_pct": float, "pickup_chance_pct": float, "table2_event": str, "table2_pct": float,
@@ -155,7 +176,7 @@ def test_run_json_contract():
     assert result["table2_event"] == "boulder"
     assert (result["table2_pct"], result["chance_pct"]) == (result["boulder_change_pct"],
                                                             result["boulder_chance_pct"])
-    assert set(result["events"]) == {"pickup", "boulder"}
+    assert set(result["events"]) == {"pickup", "boulder", "door"}
     for kind, e in result["events"].items():
         assert isinstance(e["what"], str) and e["what"]
         assert e["count"] == result[f"{kind}s"] and e["change_pct"] == result[f"{kind}_change_pct"]
@@ -168,6 +189,8 @@ def test_run_json_contract():
     where = result["where"]                                   # where the changes are, by action and offset
     assert sum(where["after_action"].values()) == where["changes"] == sum(where["steps_after_event"].values())
     assert set(where["after_action"]) <= {"N", "E", "S", "W", "PICKUP", "APPLY"}
+    assert set(where["steps_after"]) == {"pickup", "boulder", "door"}
+    assert sum(c["changes"] for c in where["at_cell"].values()) <= where["changes"]
 
 
 def test_cli_parses_detour_fraction():

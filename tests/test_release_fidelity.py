@@ -94,6 +94,20 @@ def test_adaptive_beta_dual_steps_by_hand():
         AdaptiveSparsity(target=0.0, init=1.0, lr=0.003)
 
 
+def test_adaptive_beta_proportional_term_by_hand():
+    """sparsity_kp > 0: p = kp · min(ē, 0) with ē the average error; β = e^(I⁺ + p) - e^(I⁻ - p)."""
+    s = AdaptiveSparsity(target=0.1, init=2.0, lr=0.05, kp=2.0, ema=0.5)
+    s.update(torch.tensor(0.3))                     # e = +1: integral +0.05, ē = 0.5, no shift above
+    assert s.beta.item() == pytest.approx(2.0 * (math.exp(0.05) - math.exp(-0.05)), rel=1e-5)
+    s.update(torch.tensor(0.05))                    # e = -0.5: integral 0.025, ē = 0.5 + 0.5 (-1) = 0
+    assert s.beta.item() == pytest.approx(2.0 * (math.exp(0.025) - math.exp(-0.025)), rel=1e-5)
+    s.update(torch.tensor(0.05))                    # integral 0.0, ē = -0.25, p = -0.5
+    assert s.beta.item() == pytest.approx(2.0 * (math.exp(-0.5) - math.exp(0.5)), rel=1e-5)
+    assert AdaptiveSparsity(target=0.1, init=1.0, lr=0.003).state_dict().keys() == {"log_beta"}
+    with pytest.raises(ValueError, match="sparsity_kp"):
+        AdaptiveSparsity(target=0.1, init=1.0, lr=0.003, kp=-1.0)
+
+
 def test_change_rate_leaves_out_episode_starts():
     gate = torch.zeros(2, 4, 3)
     gate[:, 0] = 1.0                                # every start "changes" (initialisation)

@@ -176,6 +176,10 @@ class WorldModelConfig(Section):
     sparsity_rate_gates: str = _f("noisy", "sparsity_scale auto: the change rate it steers counts the gates "
                                            "'noisy' (as trained, imagined, acted) or 'noise_free' (as "
                                            "thick bench contexts scores them)", choices=("noisy", "noise_free"))
+    sparsity_kp: float = _f(0.0, "sparsity_scale auto: gain of a proportional term on log β below the "
+                                 "target (0: the integral step alone)", minimum=0.0)
+    sparsity_ema: float = _f(0.05, "sparsity_scale auto, sparsity_kp > 0: weight of each update's error in "
+                                   "the average that the proportional term reads", unit=True)
     sparsity_init: float = _f(1.0, "sparsity_scale auto: β+ and β- at the start (β = β+ - β- = 0)", positive=True)
     pred_scale: float = _f(1.0, "β^pred of Eq. 9")
     kl_scale: float = _f(1.0, "β^KL of Eq. 9")

@@ -17,6 +17,10 @@
      step of the episode on the far bank of the river. Out of sight of the river the two
      banks look alike in the 5x5 view, so the coarse pathway, which does not see h, needs
      c to carry which bank the hero is on;
+   * ``kill`` (WandOfDeath, not a Table-2 event; shown for information): the step at which
+     the minotaur died, the first step of the episode with its corpse in sight (the move
+     answering the ZAP with the wand; the ray kills it out of the 5x5 view);
+   * ``door`` (EscapeRoom too): the step at which the door opened;
    * ``boulder`` (EscapeRoom): the first step of a stay on a cell from which a push
      moves the boulder into the water (the agent not levitating, see
      ``scripted.push_cells``): "the agent stands in front of a movable boulder blocking
@@ -42,7 +46,9 @@ Result (one JSON object; the old keys first):
 * ``events``: per kind ``{"what": description of t*, "count", "change_pct", "chance_pct"}``;
 * ``dataset``: ``{"explorer": "scripted", "noise", "detour": "<option>: what it does",
   "detour_fraction", "detour_episodes", "episodes", "solved_episodes"}``;
-* ``where``: where the changes are (see :func:`where_changes`);
+* ``where``: where the changes are (see :func:`where_changes`): by the action before them,
+  by steps after the Table-2 event (``steps_after_event``) and after every event kind
+  (``steps_after``), and by the agent's cell (``at_cell``);
 * with ``trace_every`` N > 0 (``--trace-every N``), ``trace``: the score every N updates and at
   the end, ``[{"update", "change_rate", "table2_pct", "chance_pct", "sparsity_scale"}]``, to see
   when the contexts form (or collapse) during training.
@@ -103,6 +109,11 @@ def on_far_bank(env: gym.Env, info: dict) -> bool:
     return bool(water) and agent not in water and agent[0] > max(x for x, _ in water)
 
 
+def minotaur_killed(env: gym.Env, info: dict) -> bool:
+    """A minotaur corpse is in sight (WandOfDeath: the death ray has hit the minotaur)."""
+    return any("minotaur corpse" in d for d, _ in env.unwrapped.privileged_state()["items"])
+
+
 def _pickup(item: str) -> EventKind:
     return EventKind(f"step at which the {item} was picked up", picked_up)
 
@@ -113,11 +124,13 @@ DOOR = EventKind("step at which the door opened (the first step of the episode a
                  door_opened, once=True)
 CROSSING = EventKind("step at which the river was crossed (the first step of the episode on the far bank)",
                      on_far_bank, once=True)
+KILL = EventKind("step at which the minotaur died (the first step of the episode with its corpse in sight: "
+                 "the move answering the ZAP)", minotaur_killed, once=True)
 TASK_EVENTS: dict[str, dict[str, EventKind]] = {
     "thick/KeyRoom-Fixed-S5-v0": {"pickup": _pickup("key"), "door": DOOR},
     "thick/WaterCrossing-Ring-v0": {"pickup": _pickup("ring"), "crossing": CROSSING},
-    "thick/WandOfDeath-Advanced-v0": {"pickup": _pickup("wand")},
-    "thick/EscapeRoom-v0": {"pickup": _pickup("ring or the key"), "boulder": BOULDER},
+    "thick/WandOfDeath-Advanced-v0": {"pickup": _pickup("wand"), "kill": KILL},
+    "thick/EscapeRoom-v0": {"pickup": _pickup("ring or the key"), "boulder": BOULDER, "door": DOOR},
 }
 TABLE2_EVENT: dict[str, str] = {"thick/EscapeRoom-v0": "boulder"}  # "pickup" otherwise
 
@@ -139,6 +152,7 @@ class RecordEvents(DetourMix):
         super().__init__(env, policy, detour_fraction, seed)
         self.kinds = kinds
         self.events: list[dict[str, list[bool]]] = []
+        self.cells: list[list] = []   # per episode and step: the agent's (x, y), None without privileged_state
         self.solved: list[bool] = []
         self._state: dict[str, bool] = {}
 
@@ -146,7 +160,14 @@ class RecordEvents(DetourMix):
         self.events.append({k: [False] for k in self.kinds})
         self.solved.append(False)
         self._state = {k: False for k in self.kinds}
-        return super().reset(**kwargs)
+        out = super().reset(**kwargs)
+        self.cells.append([self._cell()])
+        return out
+
+    def _cell(self) -> tuple[int, int] | None:
+        """The agent's (x, y) where the task tells it (``privileged_state``), else None."""
+        state = getattr(self.env.unwrapped, "privileged_state", None)
+        return tuple(int(v) for v in state()["agent"]) if state else None
 
     def step(self, action):
         out = self.env.step(action)
@@ -154,6 +175,7 @@ class RecordEvents(DetourMix):
             now, before = bool(kind.state(self.env, out[4])), self._state[name]
             self._state[name] = now or (kind.once and before)
             self.events[-1][name].append(now and not ((kind.onset or kind.once) and before))
+        self.cells[-1].append(self._cell())
         self.solved[-1] = self.solved[-1] or bool(out[4].get("success", False))
         return out
 
@@ -161,13 +183,15 @@ class RecordEvents(DetourMix):
 @dataclass
 class ScriptedData:
     """A scripted dataset: ``replay`` and, per finished episode (replay order), its event
-    marks (``events[kind][i]``: bool array over the episode's steps), success and detour."""
+    marks (``events[kind][i]``: bool array over the episode's steps), success, detour and the
+    agent's cell at every step (``cells[i]``: ``(T, 2)`` ints, x and y)."""
 
     replay: object
     events: dict[str, list[np.ndarray]]
     solved: list[bool]
     detours: list[bool]
     detour: str | None  # "<option>: what it does", None if the task has none
+    cells: list[np.ndarray] | None = None
 
 
 def collect_scripted(env_id: str, steps: int, noise: float, seed: int, image_size: int,
@@ -185,7 +209,8 @@ def collect_scripted(env_id: str, steps: int, noise: float, seed: int, image_siz
     n = replay.num_episodes
     events = {k: [np.array(ep[k], bool) for ep in env.events[:n]] for k in kinds}
     detour = f"{policy.DETOUR}: {policy.DETOUR_TEXT}" if policy.DETOUR else None
-    return ScriptedData(replay, events, env.solved[:n], env.detours[:n], detour)
+    cells = [np.array(c, np.int64).reshape(-1, 2) for c in env.cells[:n]] if n and None not in env.cells[0] else None
+    return ScriptedData(replay, events, env.solved[:n], env.detours[:n], detour, cells)
 
 
 def dataset_info(data: ScriptedData, noise: float, detour_fraction: float) -> dict:
@@ -263,32 +288,63 @@ def score_events(changes: list[np.ndarray], events: dict[str, list[np.ndarray]],
 OFFSET_BINS = ((0, 0, "0"), (1, 1, "1"), (2, 4, "2-4"), (5, 9, "5-9"), (10, None, "10+"))
 
 
-def where_changes(changes: list[np.ndarray], actions: list[np.ndarray], marks: list[np.ndarray],
-                  action_names: tuple[str, ...] | None = None) -> dict:
-    """Where the (scorable) changes are: ``after_action`` counts them by the action a_{t-1} that
-    led to the changed step t (``actions``: an episode's ``(T, A)`` one-hot replay actions, row t =
-    a_{t-1}); ``steps_after_event`` by how many steps after the latest event (``marks``) of their
-    episode they come (``"before"``: no event yet); ``changes``: how many there are."""
-    names = list(action_names) if action_names else None
-    after: dict[str, int] = {}
+def _offsets(changes: list[np.ndarray], marks: list[np.ndarray]) -> dict[str, int]:
+    """The scorable changes counted by how many steps after the latest event (``marks``) of
+    their episode they come, binned as :data:`OFFSET_BINS` (``"before"``: no event yet)."""
     offsets = {label: 0 for *_, label in OFFSET_BINS}
     offsets["before"] = 0
-    total = 0
-    for ch, act, mk in zip(changes, actions, marks, strict=True):
+    for ch, mk in zip(changes, marks, strict=True):
         events = np.flatnonzero(mk)
         for t in np.flatnonzero(_scorable(ch)):
-            total += 1
-            a = int(np.argmax(act[t]))
-            key = names[a] if names and a < len(names) else str(a)
-            after[key] = after.get(key, 0) + 1
             past = events[events <= t]
             if not len(past):
                 offsets["before"] += 1
                 continue
             d = int(t - past[-1])
             offsets[next(label for lo, hi, label in OFFSET_BINS if d >= lo and (hi is None or d <= hi))] += 1
-    return {"changes": total, "after_action": dict(sorted(after.items(), key=lambda kv: -kv[1])),
-            "steps_after_event": offsets}
+    return offsets
+
+
+def _at_cells(changes: list[np.ndarray], cells: list[np.ndarray], top: int) -> dict[str, dict[str, int]]:
+    """The ``top`` agent cells with the most changes: ``{"x,y": {"changes", "steps"}}`` (the
+    cell at the changed step t; ``steps``: all scorable steps there)."""
+    counts: dict[tuple[int, int], list[int]] = {}
+    for ch, cl in zip(changes, cells, strict=True):
+        ch = _scorable(ch)
+        for t in range(1, len(ch)):
+            c = counts.setdefault((int(cl[t][0]), int(cl[t][1])), [0, 0])
+            c[0] += int(ch[t])
+            c[1] += 1
+    ranked = sorted(((n, m, xy) for xy, (n, m) in counts.items() if n), key=lambda v: (-v[0], v[2]))[:top]
+    return {f"{x},{y}": {"changes": n, "steps": m} for n, m, (x, y) in ranked}
+
+
+def where_changes(changes: list[np.ndarray], actions: list[np.ndarray], marks: list[np.ndarray],
+                  action_names: tuple[str, ...] | None = None, events: dict[str, list[np.ndarray]] | None = None,
+                  cells: list[np.ndarray] | None = None, top_cells: int = 8) -> dict:
+    """Where the (scorable) changes are: ``after_action`` counts them by the action a_{t-1} that
+    led to the changed step t (``actions``: an episode's ``(T, A)`` one-hot replay actions, row t =
+    a_{t-1}); ``steps_after_event`` by how many steps after the latest event (``marks``) of their
+    episode they come (``"before"``: no event yet); ``changes``: how many there are. With
+    ``events`` (kind -> marks), ``steps_after`` gives the same count for every kind; with
+    ``cells`` (per episode ``(T, 2)`` agent cells), ``at_cell`` the ``top_cells`` cells with the
+    most changes and how many steps were spent there (a change's share of its cell's steps)."""
+    names = list(action_names) if action_names else None
+    after: dict[str, int] = {}
+    total = 0
+    for ch, act in zip(changes, actions, strict=True):
+        for t in np.flatnonzero(_scorable(ch)):
+            total += 1
+            a = int(np.argmax(act[t]))
+            key = names[a] if names and a < len(names) else str(a)
+            after[key] = after.get(key, 0) + 1
+    out = {"changes": total, "after_action": dict(sorted(after.items(), key=lambda kv: -kv[1])),
+           "steps_after_event": _offsets(changes, marks)}
+    if events:
+        out["steps_after"] = {kind: _offsets(changes, mk) for kind, mk in events.items()}
+    if cells is not None:
+        out["at_cell"] = _at_cells(changes, cells, top_cells)
+    return out
 
 
 def events_info(result: dict, kinds: dict[str, EventKind]) -> dict:
@@ -348,7 +404,8 @@ def train_and_score(env_id: str, cfg, steps: int, updates: int, noise: float = 0
         record(updates, model, result)   # the final row is the final score, not a second scoring
     actions = [ep["action"] for ep in data.replay.episodes]
     event = result["table2_event"]
-    result["where"] = where_changes(changes, actions, data.events[event], getattr(_env_class(env_id), "ACTIONS", None))
+    result["where"] = where_changes(changes, actions, data.events[event], getattr(_env_class(env_id), "ACTIONS", None),
+                                    events=data.events, cells=data.cells)
     if trace_every:
         result["trace"] = trace
     return model, data, result

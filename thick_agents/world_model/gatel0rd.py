@@ -136,24 +136,45 @@ class AdaptiveSparsity(nn.Module):
     negative and the loss *rewards* gate openings: with the surrogate gate gradient
     (``gate_grad: surrogate``) this reopens shut gates, so the gates cannot die. Both start
     at ``init`` (β = 0). The variables are buffers: saved with the model, not optimised by Adam.
+
+    With ``kp`` > 0 a one-sided proportional term is added (after the PID Lagrangian of Stooke
+    et al., 2020, for RL's constraint multipliers): on an exponential average
+    ``ē ← ē + ema · (e - ē)`` of the same error, ``p = kp · min(ē, 0)`` shifts both logs,
+    ``β = exp(log β⁺ + p) - exp(log β⁻ - p)``, so that β falls as soon as the rate drops below
+    the target, instead of only after the integral has unwound what it gathered while the rate
+    was above it (the overshoot that loses the contexts, docs/results/contexts.md). Above the
+    target nothing changes: the long open phase in which the model learns where to open stays.
     """
 
-    def __init__(self, target: float, init: float, lr: float, beta_min: float = 1e-3, beta_max: float = 1e3):
+    def __init__(self, target: float, init: float, lr: float, beta_min: float = 1e-3, beta_max: float = 1e3,
+                 kp: float = 0.0, ema: float = 0.05):
         super().__init__()
         if not 0.0 < target < 1.0:
             raise ValueError(f"target_change_rate must lie in (0, 1), got {target}")
-        self.target, self.lr = float(target), float(lr)
+        if kp < 0.0 or not 0.0 < ema <= 1.0:
+            raise ValueError(f"sparsity_kp must be >= 0 and sparsity_ema in (0, 1], got {kp} and {ema}")
+        self.target, self.lr, self.kp, self.ema = float(target), float(lr), float(kp), float(ema)
         self.bounds = (math.log(beta_min), math.log(beta_max))
         self.register_buffer("log_beta", torch.tensor([math.log(init), math.log(init)]))  # (β⁺, β⁻)
+        if self.kp:   # only then, so that the I-only controller's checkpoints keep their keys
+            self.register_buffer("err_avg", torch.zeros(()))
 
     @property
     def beta(self) -> torch.Tensor:
-        """The signed scale β = β⁺ - β⁻ (a scalar tensor)."""
-        up, down = self.log_beta.exp()
+        """The signed scale β = β⁺ - β⁻ (a scalar tensor), with the proportional shift p if kp > 0."""
+        log_beta = self.log_beta
+        if self.kp:
+            log_beta = log_beta + self.kp * self.err_avg.clamp(max=0.0) * self._signs()
+        up, down = log_beta.exp()
         return up - down
+
+    def _signs(self) -> torch.Tensor:
+        return torch.tensor([1.0, -1.0], device=self.log_beta.device)
 
     @torch.no_grad()
     def update(self, rate: torch.Tensor) -> None:
         err = ((rate - self.target) / self.target).clamp(-1.0, 1.0)
-        self.log_beta.add_(self.lr * err * torch.tensor([1.0, -1.0], device=self.log_beta.device))
+        self.log_beta.add_(self.lr * err * self._signs())
         self.log_beta.clamp_(*self.bounds)
+        if self.kp:
+            self.err_avg.add_(self.ema * (err - self.err_avg))

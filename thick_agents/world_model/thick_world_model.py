@@ -50,7 +50,8 @@ class ThickWorldModel(nn.Module):
                                                  discrete, hlc)
                            if wmc.use_context else None)
         # sparsity_scale auto: beta^sparse is a dual variable driven by the change rate
-        self.sparsity = (AdaptiveSparsity(wmc.target_change_rate, wmc.sparsity_init, wmc.sparsity_lr)
+        self.sparsity = (AdaptiveSparsity(wmc.target_change_rate, wmc.sparsity_init, wmc.sparsity_lr,
+                                          kp=wmc.sparsity_kp, ema=wmc.sparsity_ema)
                          if wmc.use_context and wmc.adaptive_sparsity else None)
         self.to(device)
         low = [p for n, p in self.named_parameters() if not n.startswith("high_level.")]
