@@ -76,6 +76,35 @@ def test_shut_gate_gets_task_gradient_only_with_surrogate():
         assert bool(got) == expect, grad
 
 
+def test_coarse_image_grad_c_removes_only_the_direct_path_into_c():
+    """coarse_image_grad_c false: the loss is unchanged, and the coarse image term no longer
+    reaches c_t through c_t's place in o^c's decoder input (Eq. 8). ``posts["c"]`` feeds only
+    the heads, so its gradient is that direct path alone; the path through z_t, whose posterior
+    reads c_t inside the scan (Eq. 4), is left as it is."""
+    model = ThickWorldModel(tiny(), action_dim=3)
+    data = model.to_tensors(random_batch(np.random.default_rng(0)))
+    C = model.rssm.C
+    seen = {}
+    model.coarse_heads.decoder.register_forward_pre_hook(lambda m, args: seen.__setitem__("x", args[0]))
+    out = {}
+    for flag in (True, False):
+        model.cfg.world_model.coarse_image_grad_c = flag
+        torch.manual_seed(0)
+        loss, logged, posts = model.low_level_loss(data)
+        term = logged["wm/pred_coarse_image"]
+        g_c, g_x = torch.autograd.grad(term, [posts["c"], seen["x"]], allow_unused=True, retain_graph=True)
+        cell_grad = torch.autograd.grad(term, model.rssm.cell.proposal.net[-1].weight)[0]
+        out[flag] = (loss.detach(), g_c, g_x, cell_grad)
+    assert torch.equal(out[True][0], out[False][0])                     # same forward values
+    direct = out[True][2][..., :C]                                        # d term / d c at the decoder input
+    assert direct.abs().sum() > 0
+    torch.testing.assert_close(out[True][1], direct)
+    assert out[False][1] is None                                          # no direct path left
+    assert out[False][3].abs().sum() > 0                                  # c's cell still learns via z_t
+    assert not torch.allclose(out[True][3], out[False][3])
+    assert load_preset("minihack").world_model.coarse_image_grad_c      # the release's behaviour
+
+
 def test_adaptive_beta_dual_steps_by_hand():
     """β = β⁺ - β⁻; each log takes ±lr · clip((rate - target) / target, -1, 1) per update."""
     s = AdaptiveSparsity(target=0.1, init=2.0, lr=0.05)

@@ -163,6 +163,9 @@ class WorldModelConfig(Section):
     gate_grad: str = _f("exact", "'exact' ReTanh gradient (paper) or 'surrogate': shut gates get tanh's "
                                  "gradient and can reopen (beyond the paper)", choices=("exact", "surrogate"))
     coarse_prior_layers: int = _f(3, "p^c depth (Eq. 5): release L x hidden -> deter, skip z_{t-1}; 0: 1 x hidden")
+    coarse_image_grad_c: bool = _f(True, "the coarse image head o^c's loss trains c_t (release: ctxt_grad_heads "
+                                         "holds decoder); False: c_t detached in that head's input, so c changes "
+                                         "only where p^c or the coarse reward/discount pay (beyond the paper)")
     cnn_depth: int = _count(48, "channels of the first conv layer (DreamerV2)")
     head_layers: int = _f(4, "layers of the reward / discount heads (DreamerV2: 4 x 400)")
     head_units: int = _count(400, "features per layer of the reward / discount heads")

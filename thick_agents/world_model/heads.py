@@ -35,10 +35,12 @@ class Heads(nn.Module):
         return out
 
     def nll(self, feat: torch.Tensor, image: torch.Tensor, reward: torch.Tensor,
-            discount: torch.Tensor | None) -> dict[str, torch.Tensor]:
-        """Per-step NLLs ``(B, T)`` of the targets (image in [-0.5, 0.5], ``discount`` = 1 - d_t)."""
-        pred = self(feat)
-        out = {"image": mse_nll(pred["image"], image, 3), "reward": mse_nll(pred["reward"], reward)}
+            discount: torch.Tensor | None, image_feat: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Per-step NLLs ``(B, T)`` of the targets (image in [-0.5, 0.5], ``discount`` = 1 - d_t).
+        ``image_feat``: the image decoder's input where it differs from ``feat`` (the same
+        values with part of them detached, ``coarse_image_grad_c: false``)."""
+        image_pred = self.decoder(feat if image_feat is None else image_feat)
+        out = {"image": mse_nll(image_pred, image, 3), "reward": mse_nll(self.reward(feat).squeeze(-1), reward)}
         if self.discount is not None and discount is not None:
-            out["discount"] = bernoulli_nll(pred["discount_logits"], discount)
+            out["discount"] = bernoulli_nll(self.discount(feat).squeeze(-1), discount)
         return out

@@ -118,7 +118,10 @@ class ThickWorldModel(nn.Module):
         kl = kl_h.clamp(min=cfg.kl_free)
         sparse_term = 0.0                                  # the flat RSSM has no gates to regularise
         if cfg.use_context:
-            cnll = self.coarse_heads.nll(self.rssm.coarse_features(posts), image, data["reward"], disc)
+            cfeat = self.rssm.coarse_features(posts)                                   # [c_t, z_t] (Eq. 8)
+            # coarse_image_grad_c false: o^c's image term reaches z_t but not c_t
+            cimg = None if cfg.coarse_image_grad_c else torch.cat([posts["c"].detach(), posts["z"].flatten(-2)], -1)
+            cnll = self.coarse_heads.nll(cfeat, image, data["reward"], disc, image_feat=cimg)
             cmeans = {k: v.mean() for k, v in cnll.items()}
             terms.update({f"pred_coarse_{k}": v for k, v in cmeans.items()})
             pred = pred + sum(scale[k] * v for k, v in cmeans.items())                  # Eq. 28
