@@ -256,6 +256,25 @@ def test_wand_of_death_zap_east_kills_minotaur():
     env.close()
 
 
+def test_wand_of_death_policy_answers_a_random_zap_only_when_asked():
+    """A prompt the script did not open (minotaur out of line): cancelled with PICKUP by
+    default; with answer_random_zaps a random action, so the ray flies (and bounces)."""
+    env = make("thick/WandOfDeath-Advanced-v0")
+    u = env.unwrapped
+    env.reset(seed=0)
+    _get_wand(env)
+    env.step(ZAP)
+    ps = u.privileged_state()
+    assert ps["zap_pending"] and ps["agent"][1] != 1                 # in the room, out of line
+    names = ("N", "E", "S", "W", "PICKUP", "ZAP")
+    cancel = make_scripted_policy("thick/WandOfDeath-Advanced-v0", seed=0)
+    assert {cancel.act(ps) for _ in range(20)} == {names.index("PICKUP")}
+    answer = make_scripted_policy("thick/WandOfDeath-Advanced-v0", seed=0, answer_random_zaps=True)
+    drawn = [answer.act(ps) for _ in range(60)]
+    assert set(drawn) == set(range(len(names)))                       # uniform over all six
+    env.close()
+
+
 def test_wand_of_death_non_move_cancels_zap():
     env = make("thick/WandOfDeath-Advanced-v0")
     u = env.unwrapped

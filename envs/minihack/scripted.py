@@ -59,7 +59,8 @@ Scripts (each step, from the current privileged state):
   least 3 cells away (the corridor row, x <= 7: far enough that the ray does not
   bounce back onto the agent), ZAP and answer the direction prompt towards it, then
   walk to the staircase. A direction prompt opened by a random ZAP is cancelled
-  (PICKUP) unless the minotaur is in line.
+  (PICKUP) unless the minotaur is in line; with ``answer_random_zaps`` it is answered
+  by a random action instead (with the wand the ray mostly bounces back: death).
 * EscapeRoom: with the door closed: with the key, go next to the door and APPLY; if
   the door cannot be reached, push a boulder into the water from a reachable cell
   (levitation off); without the key, take the key if reachable (with the current
@@ -388,8 +389,14 @@ class WandOfDeathPolicy(ScriptedPolicy):
                    "(the start cell is one), then fetch the wand")
     DETOUR_ZAPS = 2
 
-    def __init__(self, noise: float = 0.0, seed: int | None = None, zap_first: bool = False):
+    def __init__(self, noise: float = 0.0, seed: int | None = None, zap_first: bool = False,
+                 answer_random_zaps: bool = False):
+        """``answer_random_zaps``: a direction prompt opened by a random ZAP is answered by a
+        random action, as by the noise that opened it (carrying the wand, the ray then mostly
+        bounces back and kills the hero: what an exploring agent's data show of the wand),
+        instead of being cancelled with PICKUP."""
         self.zap_first = bool(zap_first)
+        self.answer_random_zaps = bool(answer_random_zaps)
         super().__init__(noise, seed)
 
     def _in_line(self, ps, target) -> int | None:
@@ -412,6 +419,8 @@ class WandOfDeathPolicy(ScriptedPolicy):
                 d = self._in_line(ps, m)
                 if d is not None:
                     return d
+            if self.answer_random_zaps:
+                return int(self.rng.integers(len(self.ACTIONS)))
             return self._index("PICKUP")  # cancels the zap (costs a charge, no harm)
         if not _carries(ps, "wand"):
             a = self._detour(ps, minotaurs)

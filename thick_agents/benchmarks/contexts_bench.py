@@ -133,6 +133,8 @@ TASK_EVENTS: dict[str, dict[str, EventKind]] = {
     "thick/EscapeRoom-v0": {"pickup": _pickup("ring or the key"), "boulder": BOULDER, "door": DOOR},
 }
 TABLE2_EVENT: dict[str, str] = {"thick/EscapeRoom-v0": "boulder"}  # "pickup" otherwise
+# options of the task's scripted policy for the benchmark's data (see scripted.make_scripted_policy)
+POLICY_OPTIONS: dict[str, dict] = {}
 
 
 def task_events(env_id: str) -> dict[str, EventKind]:
@@ -202,7 +204,7 @@ def collect_scripted(env_id: str, steps: int, noise: float, seed: int, image_siz
     from thick_agents.data.collect import collect
 
     kinds = task_events(env_id)
-    policy = make_scripted_policy(env_id, noise=noise, seed=seed)
+    policy = make_scripted_policy(env_id, noise=noise, seed=seed, **POLICY_OPTIONS.get(env_id, {}))
     env = RecordEvents(gym.make(env_id, image_size=image_size), policy, kinds, detour_fraction, seed)
     replay = collect(env, steps, policy=policy, seed=seed)
     env.close()
