@@ -170,7 +170,7 @@ NEW_KEYS = {"chance_pct": float, "pickup_chance_pct": float, "table2_event": str
 def test_run_json_contract():
     from thick_agents.commands.bench import contexts_summary as _contexts_summary
 
-    result = run(ESCAPE, steps=150, updates=2, device="cpu", batch_size=2, seq_len=8)
+    result = run(ESCAPE, steps=150, updates=2, device="cpu", batch_size=2, seq_len=8, values=True)
     for key, kind in {**OLD_KEYS, **NEW_KEYS}.items():
         assert isinstance(result[key], kind), (key, result[key])
     assert result["table2_event"] == "boulder"
@@ -191,6 +191,9 @@ def test_run_json_contract():
     assert set(where["after_action"]) <= {"N", "E", "S", "W", "PICKUP", "APPLY"}
     assert set(where["steps_after"]) == {"pickup", "boulder", "door"}
     assert sum(c["changes"] for c in where["at_cell"].values()) <= where["changes"]
+    values = result["values"]                                 # --values: every change valued once
+    assert set(values["by_event"]) <= {"at_event", "before", "after"}
+    assert sum(g["changes"] for g in values["by_event"].values()) == where["changes"]
 
 
 def test_cli_parses_detour_fraction():
@@ -254,3 +257,69 @@ def test_trace_scores_during_training_without_changing_it():
     assert "update     2: change rate" in _contexts_summary(traced)
     args = _build_parser().parse_args(["bench", "contexts", "--trace-every", "125"])
     assert args.trace_every == 125
+
+
+# ------------------------------------------------------------------ what a change is worth
+def _tiny_model_and_episode(seed: int = 0):
+    import torch
+
+    from test_world_model import tiny
+    from thick_agents.world_model import ThickWorldModel
+
+    from thick_agents.benchmarks.contexts_bench import collect_scripted
+
+    torch.manual_seed(seed)
+    model = ThickWorldModel(tiny(), action_dim=6)
+    data = collect_scripted(KEYROOM, 150, 0.2, seed, model.cfg.data.image_size)
+    return model, data.replay.episodes[0]
+
+
+def test_filter_losses_is_the_benchmarks_filter_and_shutting_acts_from_t_on():
+    """No step shut: the changes are context_changes' and kl_coarse is KL[q || p^c] of the
+    model's own deterministic filter. Shut at t: c_t = c_{t-1}, steps before t unchanged."""
+    import torch
+
+    from thick_agents.benchmarks.change_values import filter_losses
+    from thick_agents.benchmarks.contexts_bench import context_changes
+    from thick_agents.nn.distributions import categorical_kl
+
+    model, ep = _tiny_model_and_episode()
+    terms, changes, units = filter_losses(model, ep)
+    ref = context_changes(model, ep).copy()
+    ref[0] = False
+    assert np.array_equal(changes, ref) and changes.sum() >= 3     # an untrained gate opens often
+    with torch.no_grad():
+        posts, _ = model.observe({k: v[None] for k, v in ep.items()}, sample=False, noise=False)
+        kl = categorical_kl(posts["logits"], posts["coarse_logits"])[0].numpy()
+    np.testing.assert_allclose(terms["kl_coarse"], kl, rtol=1e-5, atol=1e-6)
+    t = int(np.flatnonzero(changes)[1])
+    shut, ch2, units2 = filter_losses(model, ep, shut=t)
+    assert not ch2[t] and units2[t] == 0
+    for k in terms:
+        np.testing.assert_array_equal(shut[k][:t], terms[k][:t])
+    assert any(not np.allclose(shut[k][t:], terms[k][t:]) for k in terms)
+
+
+def test_change_values_sum_the_rise_and_group_by_event():
+    from thick_agents.benchmarks.change_values import TERMS, change_values, episode_change_values, filter_losses
+
+    model, ep = _tiny_model_and_episode()
+    base, changes, units = filter_losses(model, ep)
+    rows = episode_change_values(model, ep)
+    assert [r["t"] for r in rows] == list(np.flatnonzero(changes))
+    r = rows[0]
+    forced, _, _ = filter_losses(model, ep, shut=r["t"])
+    by_hand = sum(float((forced[k][r["t"]:] - base[k][r["t"]:]).sum()) for k in TERMS)
+    assert r["value"] == pytest.approx(by_hand)
+    assert r["cost"] == pytest.approx(float(model.sparsity_weight()) * units[r["t"]])
+    t_ev = rows[len(rows) // 2]["t"]
+    marks = np.zeros(len(changes), bool)
+    marks[t_ev] = True
+    cells = np.stack([np.arange(len(changes)), np.zeros(len(changes), int)], 1)
+    out = change_values(model, [ep], [marks], [cells], top=3)
+    groups = out["by_event"]
+    n_at = int(sum(abs(x["t"] - t_ev) <= 1 for x in rows))
+    assert groups["at_event"]["changes"] == n_at
+    assert sum(g["changes"] for g in groups.values()) == len(rows)
+    assert groups.get("before", {"changes": 0})["changes"] == sum(x["t"] < t_ev - 1 for x in rows)
+    assert len(out["at_cell"]) == 3 and all(v["changes"] == 1 for v in out["at_cell"].values())

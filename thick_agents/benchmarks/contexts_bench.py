@@ -49,6 +49,9 @@ Result (one JSON object; the old keys first):
 * ``where``: where the changes are (see :func:`where_changes`): by the action before them,
   by steps after the Table-2 event (``steps_after_event``) and after every event kind
   (``steps_after``), and by the agent's cell (``at_cell``);
+* with ``values`` (``--values``), ``values``: what each change is worth to the loss and what
+  it costs (:func:`change_values.change_values`: ``sparsity_weight``, ``by_event`` with
+  ``at_event`` / ``before`` / ``after`` the Table-2 event, ``at_cell``);
 * with ``trace_every`` N > 0 (``--trace-every N``), ``trace``: the score every N updates and at
   the end, ``[{"update", "change_rate", "table2_pct", "chance_pct", "sparsity_scale"}]``, to see
   when the contexts form (or collapse) during training.
@@ -422,13 +425,18 @@ def _env_class(env_id: str):
 
 def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: int = 2000, noise: float = 0.2,
         preset: str = "cpu-small", seed: int = 0, device: str = "auto", progress: bool = False,
-        detour_fraction: float = 0.5, trace_every: int = 0, **overrides) -> dict:
-    """The benchmark (see the module docstring); ``overrides``: preset fields."""
+        detour_fraction: float = 0.5, trace_every: int = 0, values: bool = False, **overrides) -> dict:
+    """The benchmark (see the module docstring); ``overrides``: preset fields. ``values``: also
+    what each change is worth and costs (``values`` key, see :mod:`change_values`)."""
     kinds = task_events(env_id)
     cfg = load_preset(preset, **overrides)
     start = time.perf_counter()
     model, data, result = train_and_score(env_id, cfg, steps, updates, noise, seed, device, progress,
                                           detour_fraction, trace_every)
+    if values:
+        from thick_agents.benchmarks.change_values import change_values
+
+        result["values"] = change_values(model, data.replay.episodes, data.events[result["table2_event"]], data.cells)
     return {"env": env_id, **result, "events": events_info(result, kinds), "updates": updates,
             "sparsity_scale": round(float(model.sparsity_scale()), 4),
             "dataset_steps": len(data.replay), "episodes": data.replay.num_episodes, "noise": noise,

@@ -58,6 +58,9 @@ def register(sub) -> None:
                            "APPLY at the door before taking the key (default 0.5)")
     bctx.add_argument("--trace-every", type=count_arg, default=0, metavar="N",
                       help="also score the model every N updates (JSON key trace; default 0: only at the end)")
+    bctx.add_argument("--values", action="store_true",
+                      help="also measure what each context change is worth to the loss and what it costs "
+                           "(JSON key values; re-filters every episode once per change)")
     add_preset(bctx)
     add_run_options(bctx, "print one JSON object (no progress bar)")
     bpl = bench_sub.add_parser("plan", help="seconds per executed action, PlaNet vs THICK PlaNet")
@@ -188,7 +191,7 @@ def bench_contexts(args) -> int:
 
     result = run(args.env, args.steps, args.updates, args.noise, args.preset, args.seed, args.device,
                  progress=not args.json, detour_fraction=args.detour_fraction, trace_every=args.trace_every,
-                 **parse_set(args.overrides))
+                 values=args.values, **parse_set(args.overrides))
     print(json.dumps(result) if args.json else contexts_summary(result))
     return 0
 

@@ -128,12 +128,16 @@ class CRSSM(nn.Module):
         c, gate, _ = self._context(action, c_prev, z_prev.flatten(-2), noise, gru_input=False)
         return c, gate
 
-    def _context(self, action, c_prev, z_prev_flat, noise, gru_input: bool = True):
+    def _context(self, action, c_prev, z_prev_flat, noise, gru_input: bool = True, shut=None):
         """Eq. 2 -> ``(c_t, Λ_t, GRU input)``: the GRU input is ``[e, c_t]`` with the shared
         embedding ``e`` (``gate_input="embedding"``), else ``elu(Linear([a, c_t, z]))``; None
-        with ``gru_input=False`` (no GRU step follows: nothing of it is computed)."""
+        with ``gru_input=False`` (no GRU step follows: nothing of it is computed). ``shut``
+        ``(B,)`` bool (analysis only): there the gate is forced shut, c_t = c_{t-1}, Λ_t = 0."""
         xc, e = self._cell_input(action, z_prev_flat, c_prev)
         c, gate = self.cell.forward_xc(xc, c_prev, noise)
+        if shut is not None:
+            c = torch.where(shut[:, None], c_prev, c)
+            gate = torch.where(shut[:, None], torch.zeros_like(gate), gate)
         if not gru_input:
             return c, gate, None
         if e is not None:
