@@ -203,6 +203,30 @@ def test_cli_parses_detour_fraction():
     assert (args.env, args.detour_fraction) == (ESCAPE, 0.25)
 
 
+def test_policy_options_reach_the_scripted_policy_and_the_json():
+    """--policy KEY=VALUE: read as YAML scalars, passed to the task's scripted policy, reported
+    under dataset.policy_options; an option the policy lacks is one clear error."""
+    from thick_agents.cli import _build_parser
+    from thick_agents.commands.bench import bench_contexts
+
+    wod = "thick/WandOfDeath-Advanced-v0"
+    args = _build_parser().parse_args(["bench", "contexts", "--env", wod, "--policy", "answer_random_zaps=true",
+                                       "--steps", "120", "--updates", "1", "--device", "cpu", "--json",
+                                       "--set", "batch_size=2", "--set", "seq_len=8"])
+    assert args.policy_options == ["answer_random_zaps=true"]
+    import contextlib
+    import io
+    import json
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert bench_contexts(args) == 0
+    assert json.loads(out.getvalue())["dataset"]["policy_options"] == {"answer_random_zaps": True}
+    assert make_scripted_policy(wod, answer_random_zaps=True).answer_random_zaps
+    with pytest.raises(ValueError, match=r"no option 'door_first'.*zap_first, answer_random_zaps"):
+        make_scripted_policy(wod, door_first=True)
+
+
 def test_event_kinds_once_and_onset_mark_the_right_steps():
     """A flag seen on steps 2, 3, 5 of an episode: every step, its onsets (2, 5), or once (2)."""
     from thick_agents.benchmarks.contexts_bench import EventKind

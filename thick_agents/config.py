@@ -622,12 +622,9 @@ def load_preset(name: str = "cpu-small", **overrides: Any) -> ThickConfig:
     return ThickConfig(**overlay).replace(**overrides)
 
 
-def parse_overrides(pairs: list[str] | None, what: str = "override") -> dict:
-    """``key=value`` strings (``thick ... --set key=value``) -> dict. Keys flat (``lr``) or dotted
-    (``world_model.lr``); values are read as YAML scalars (``1e-4``, ``true``, ``auto``); each key
-    must be a field and each value of the field's type and range, else one
-    ``TypeError``/``ValueError`` line names the field, what it expects and the value. ``what``
-    names the strings' source in those lines (the command line passes its flag, ``--set``)."""
+def parse_pairs(pairs: list[str] | None, what: str = "option") -> dict:
+    """``key=value`` strings -> dict, the values read as YAML scalars (numbers as numbers,
+    ``true``/``false`` as bools); a string without ``=`` is a ValueError naming ``what``."""
     out = {}
     for pair in pairs or []:
         if "=" not in pair:
@@ -640,6 +637,16 @@ def parse_overrides(pairs: list[str] | None, what: str = "override") -> dict:
             except ValueError:
                 pass
         out[key] = parsed
+    return out
+
+
+def parse_overrides(pairs: list[str] | None, what: str = "override") -> dict:
+    """``key=value`` strings (``thick ... --set key=value``) -> dict. Keys flat (``lr``) or dotted
+    (``world_model.lr``); values are read as YAML scalars (``1e-4``, ``true``, ``auto``); each key
+    must be a field and each value of the field's type and range, else one
+    ``TypeError``/``ValueError`` line names the field, what it expects and the value. ``what``
+    names the strings' source in those lines (the command line passes its flag, ``--set``)."""
+    out = parse_pairs(pairs, what)
     nest(out, what)
     for key, value in out.items():
         try:

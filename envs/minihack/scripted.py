@@ -78,11 +78,13 @@ boulder into water). Moves are ``N, E, S, W = 0, 1, 2, 3`` in every task.
 """
 from __future__ import annotations
 
+import inspect
 from collections import deque
 from collections.abc import Callable, Iterable
 from typing import Any
 
 import gymnasium as gym
+
 import numpy as np
 
 N, E, S, W = 0, 1, 2, 3  # the first four actions of every thick/ MiniHack task
@@ -535,6 +537,11 @@ def make_scripted_policy(env_id: str, noise: float = 0.0, seed: int | None = Non
     cls = _POLICIES.get(env_id)
     if cls is None:
         raise ValueError(f"no scripted policy for {env_id!r}; supported: {', '.join(SUPPORTED_IDS)}")
+    known = [p for p in inspect.signature(cls.__init__).parameters if p not in ("self", "noise", "seed")]
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise ValueError(f"the scripted policy of {env_id} has no option {', '.join(map(repr, unknown))}; "
+                         f"its options: {', '.join(known) or 'none'}")
     return cls(noise=noise, seed=seed, **options)
 
 

@@ -45,7 +45,7 @@ Result (one JSON object; the old keys first):
   ``pickup`` otherwise); ``table2_pct`` / ``chance_pct``: its hit % and chance %;
 * ``events``: per kind ``{"what": description of t*, "count", "change_pct", "chance_pct"}``;
 * ``dataset``: ``{"explorer": "scripted", "noise", "detour": "<option>: what it does",
-  "detour_fraction", "detour_episodes", "episodes", "solved_episodes"}``;
+  "detour_fraction", "policy_options", "detour_episodes", "episodes", "solved_episodes"}``;
 * ``where``: where the changes are (see :func:`where_changes`): by the action before them,
   by steps after the Table-2 event (``steps_after_event``) and after every event kind
   (``steps_after``), and by the agent's cell (``at_cell``);
@@ -136,7 +136,8 @@ TASK_EVENTS: dict[str, dict[str, EventKind]] = {
     "thick/EscapeRoom-v0": {"pickup": _pickup("ring or the key"), "boulder": BOULDER, "door": DOOR},
 }
 TABLE2_EVENT: dict[str, str] = {"thick/EscapeRoom-v0": "boulder"}  # "pickup" otherwise
-# options of the task's scripted policy for the benchmark's data (see scripted.make_scripted_policy)
+# per-task defaults of the scripted policy's options for the benchmark's data (see
+# scripted.make_scripted_policy); ``policy_options`` (``--policy KEY=VALUE``) override them
 POLICY_OPTIONS: dict[str, dict] = {}
 
 
@@ -200,14 +201,15 @@ class ScriptedData:
 
 
 def collect_scripted(env_id: str, steps: int, noise: float, seed: int, image_size: int,
-                     detour_fraction: float = 0.5) -> ScriptedData:
+                     detour_fraction: float = 0.5, policy_options: dict | None = None) -> ScriptedData:
     """``steps`` env steps of the task's scripted policy with ``noise``; the detour in a
-    ``detour_fraction`` of the episodes (see :class:`RecordEvents`)."""
+    ``detour_fraction`` of the episodes (see :class:`RecordEvents`); ``policy_options``: the
+    policy's task-specific options (over :data:`POLICY_OPTIONS`)."""
     from thick_envs.minihack.scripted import make_scripted_policy
     from thick_agents.data.collect import collect
 
     kinds = task_events(env_id)
-    policy = make_scripted_policy(env_id, noise=noise, seed=seed, **POLICY_OPTIONS.get(env_id, {}))
+    policy = make_scripted_policy(env_id, noise=noise, seed=seed, **policy_options_for(env_id, policy_options))
     env = RecordEvents(gym.make(env_id, image_size=image_size), policy, kinds, detour_fraction, seed)
     replay = collect(env, steps, policy=policy, seed=seed)
     env.close()
@@ -218,8 +220,14 @@ def collect_scripted(env_id: str, steps: int, noise: float, seed: int, image_siz
     return ScriptedData(replay, events, env.solved[:n], env.detours[:n], detour, cells)
 
 
-def dataset_info(data: ScriptedData, noise: float, detour_fraction: float) -> dict:
+def policy_options_for(env_id: str, policy_options: dict | None = None) -> dict:
+    """The scripted policy's options for ``env_id``: :data:`POLICY_OPTIONS` with ``policy_options`` over them."""
+    return {**POLICY_OPTIONS.get(env_id, {}), **(policy_options or {})}
+
+
+def dataset_info(data: ScriptedData, noise: float, detour_fraction: float, policy_options: dict | None = None) -> dict:
     return {"explorer": "scripted", "noise": noise, "detour": data.detour, "detour_fraction": detour_fraction,
+            "policy_options": dict(policy_options or {}),
             "detour_episodes": int(sum(data.detours)), "episodes": len(data.solved),
             "solved_episodes": int(sum(data.solved))}
 
@@ -387,13 +395,13 @@ def score_model(model, data: ScriptedData, env_id: str) -> tuple[list[np.ndarray
 
 def train_and_score(env_id: str, cfg, steps: int, updates: int, noise: float = 0.2, seed: int = 0,
                     device: str = "auto", progress: bool = False, detour_fraction: float = 0.5,
-                    trace_every: int = 0):
+                    trace_every: int = 0, policy_options: dict | None = None):
     """Steps 1-3 of the module docstring: ``(model, data, score)`` with ``score`` as
     :func:`score_events` returns it (used by :func:`run` and by ``thick demo``). With
     ``trace_every`` > 0, ``score["trace"]`` lists the score every ``trace_every`` updates (the
     training itself is unchanged: the scoring draws no random numbers)."""
     torch.manual_seed(seed)
-    data = collect_scripted(env_id, steps, noise, seed, cfg.data.image_size, detour_fraction)
+    data = collect_scripted(env_id, steps, noise, seed, cfg.data.image_size, detour_fraction, policy_options)
     if not data.replay.num_episodes:
         raise ValueError(f"no episode finished within {steps} steps; collect more steps")
     trace: list[dict] = []
@@ -425,14 +433,17 @@ def _env_class(env_id: str):
 
 def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: int = 2000, noise: float = 0.2,
         preset: str = "cpu-small", seed: int = 0, device: str = "auto", progress: bool = False,
-        detour_fraction: float = 0.5, trace_every: int = 0, values: bool = False, **overrides) -> dict:
+        detour_fraction: float = 0.5, trace_every: int = 0, values: bool = False,
+        policy_options: dict | None = None, **overrides) -> dict:
     """The benchmark (see the module docstring); ``overrides``: preset fields. ``values``: also
-    what each change is worth and costs (``values`` key, see :mod:`change_values`)."""
+    what each change is worth and costs (``values`` key, see :mod:`change_values`);
+    ``policy_options``: the scripted policy's options (e.g. WandOfDeath's ``answer_random_zaps``)."""
     kinds = task_events(env_id)
     cfg = load_preset(preset, **overrides)
     start = time.perf_counter()
+    options = policy_options_for(env_id, policy_options)
     model, data, result = train_and_score(env_id, cfg, steps, updates, noise, seed, device, progress,
-                                          detour_fraction, trace_every)
+                                          detour_fraction, trace_every, options)
     if values:
         from thick_agents.benchmarks.change_values import change_values
 
@@ -440,5 +451,5 @@ def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: i
     return {"env": env_id, **result, "events": events_info(result, kinds), "updates": updates,
             "sparsity_scale": round(float(model.sparsity_scale()), 4),
             "dataset_steps": len(data.replay), "episodes": data.replay.num_episodes, "noise": noise,
-            "preset": preset, "dataset": dataset_info(data, noise, detour_fraction),
+            "preset": preset, "dataset": dataset_info(data, noise, detour_fraction, options),
             "seconds": round(time.perf_counter() - start, 1)}

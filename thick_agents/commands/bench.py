@@ -5,6 +5,7 @@ import json
 
 from thick_agents.commands.common import (add_device, add_overrides, add_preset, add_run_options, count_arg, emit,
                                           fraction_arg, parse_set)
+from thick_agents.config import parse_pairs
 from thick_agents.data.datasets import EXPLORERS
 
 
@@ -58,6 +59,9 @@ def register(sub) -> None:
                            "APPLY at the door before taking the key (default 0.5)")
     bctx.add_argument("--trace-every", type=count_arg, default=0, metavar="N",
                       help="also score the model every N updates (JSON key trace; default 0: only at the end)")
+    bctx.add_argument("--policy", action="append", dest="policy_options", metavar="KEY=VALUE",
+                      help="an option of the task's scripted policy for the data (repeatable), e.g. "
+                           "answer_random_zaps=true on WandOfDeath")
     bctx.add_argument("--values", action="store_true",
                       help="also measure what each context change is worth to the loss and what it costs "
                            "(JSON key values; re-filters every episode once per change)")
@@ -191,7 +195,8 @@ def bench_contexts(args) -> int:
 
     result = run(args.env, args.steps, args.updates, args.noise, args.preset, args.seed, args.device,
                  progress=not args.json, detour_fraction=args.detour_fraction, trace_every=args.trace_every,
-                 values=args.values, **parse_set(args.overrides))
+                 values=args.values, policy_options=parse_pairs(args.policy_options, "--policy"),
+                 **parse_set(args.overrides))
     print(json.dumps(result) if args.json else contexts_summary(result))
     return 0
 
