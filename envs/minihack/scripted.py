@@ -84,7 +84,6 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 import gymnasium as gym
-
 import numpy as np
 
 N, E, S, W = 0, 1, 2, 3  # the first four actions of every thick/ MiniHack task

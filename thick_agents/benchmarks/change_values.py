@@ -11,8 +11,8 @@ part of the coarse NLL from the image); its **cost** is the sparsity term it pay
 below its cost is one the sparsity loss would remove, all else kept.
 
 The value of a change that does *not* exist (e.g. at an item pickup the model ignores) is
-not measured here; the per-step loss at chosen steps (:func:`step_losses`) bounds what
-such a change could save.
+not measured here; the per-step loss terms at chosen steps (:func:`filter_losses` with no
+step shut) bound what such a change could save.
 """
 from __future__ import annotations
 
@@ -46,7 +46,7 @@ def filter_losses(model, episode: dict, shut: int | None = None) -> tuple[dict[s
         prev = rssm._reset(state, keep[:, t])
         zp = prev["z"].flatten(-2)
         z_prev.append(zp)
-        off = torch.tensor([t == shut], device=embed.device)
+        off = torch.ones(1, dtype=torch.bool, device=embed.device) if t == shut else None
         c, gate, x = rssm._context(actions[:, t], prev["c"], zp, False, shut=off)
         h = rssm.gru(x, prev["h"])
         state = rssm._posterior(c, h, embed[:, t], sample=False)
@@ -117,8 +117,3 @@ def change_values(model, episodes: list[dict], marks: list[np.ndarray], cells: l
         ranked = sorted(at.items(), key=lambda kv: (-len(kv[1]), kv[0]))[:top]
         out["at_cell"] = {f"{x},{y}": _summary(v) for (x, y), v in ranked}
     return out
-
-
-def step_losses(model, episode: dict) -> dict[str, np.ndarray]:
-    """The per-step loss terms of ``episode`` as the model filters it (no step shut)."""
-    return filter_losses(model, episode)[0]

@@ -64,7 +64,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
@@ -190,7 +190,8 @@ class RecordEvents(DetourMix):
 class ScriptedData:
     """A scripted dataset: ``replay`` and, per finished episode (replay order), its event
     marks (``events[kind][i]``: bool array over the episode's steps), success, detour and the
-    agent's cell at every step (``cells[i]``: ``(T, 2)`` ints, x and y)."""
+    agent's cell at every step (``cells[i]``: ``(T, 2)`` ints, x and y); ``policy_options``:
+    the options the scripted policy was built with."""
 
     replay: object
     events: dict[str, list[np.ndarray]]
@@ -198,6 +199,7 @@ class ScriptedData:
     detours: list[bool]
     detour: str | None  # "<option>: what it does", None if the task has none
     cells: list[np.ndarray] | None = None
+    policy_options: dict = field(default_factory=dict)
 
 
 def collect_scripted(env_id: str, steps: int, noise: float, seed: int, image_size: int,
@@ -209,7 +211,8 @@ def collect_scripted(env_id: str, steps: int, noise: float, seed: int, image_siz
     from thick_agents.data.collect import collect
 
     kinds = task_events(env_id)
-    policy = make_scripted_policy(env_id, noise=noise, seed=seed, **policy_options_for(env_id, policy_options))
+    options = {**POLICY_OPTIONS.get(env_id, {}), **(policy_options or {})}
+    policy = make_scripted_policy(env_id, noise=noise, seed=seed, **options)
     env = RecordEvents(gym.make(env_id, image_size=image_size), policy, kinds, detour_fraction, seed)
     replay = collect(env, steps, policy=policy, seed=seed)
     env.close()
@@ -217,17 +220,12 @@ def collect_scripted(env_id: str, steps: int, noise: float, seed: int, image_siz
     events = {k: [np.array(ep[k], bool) for ep in env.events[:n]] for k in kinds}
     detour = f"{policy.DETOUR}: {policy.DETOUR_TEXT}" if policy.DETOUR else None
     cells = [np.array(c, np.int64).reshape(-1, 2) for c in env.cells[:n]] if n and None not in env.cells[0] else None
-    return ScriptedData(replay, events, env.solved[:n], env.detours[:n], detour, cells)
+    return ScriptedData(replay, events, env.solved[:n], env.detours[:n], detour, cells, options)
 
 
-def policy_options_for(env_id: str, policy_options: dict | None = None) -> dict:
-    """The scripted policy's options for ``env_id``: :data:`POLICY_OPTIONS` with ``policy_options`` over them."""
-    return {**POLICY_OPTIONS.get(env_id, {}), **(policy_options or {})}
-
-
-def dataset_info(data: ScriptedData, noise: float, detour_fraction: float, policy_options: dict | None = None) -> dict:
+def dataset_info(data: ScriptedData, noise: float, detour_fraction: float) -> dict:
     return {"explorer": "scripted", "noise": noise, "detour": data.detour, "detour_fraction": detour_fraction,
-            "policy_options": dict(policy_options or {}),
+            "policy_options": dict(data.policy_options),
             "detour_episodes": int(sum(data.detours)), "episodes": len(data.solved),
             "solved_episodes": int(sum(data.solved))}
 
@@ -441,9 +439,8 @@ def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: i
     kinds = task_events(env_id)
     cfg = load_preset(preset, **overrides)
     start = time.perf_counter()
-    options = policy_options_for(env_id, policy_options)
     model, data, result = train_and_score(env_id, cfg, steps, updates, noise, seed, device, progress,
-                                          detour_fraction, trace_every, options)
+                                          detour_fraction, trace_every, policy_options)
     if values:
         from thick_agents.benchmarks.change_values import change_values
 
@@ -451,5 +448,5 @@ def run(env_id: str = "thick/KeyRoom-Fixed-S5-v0", steps: int = 3000, updates: i
     return {"env": env_id, **result, "events": events_info(result, kinds), "updates": updates,
             "sparsity_scale": round(float(model.sparsity_scale()), 4),
             "dataset_steps": len(data.replay), "episodes": data.replay.num_episodes, "noise": noise,
-            "preset": preset, "dataset": dataset_info(data, noise, detour_fraction, options),
+            "preset": preset, "dataset": dataset_info(data, noise, detour_fraction),
             "seconds": round(time.perf_counter() - start, 1)}

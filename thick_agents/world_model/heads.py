@@ -20,9 +20,11 @@ class Heads(nn.Module):
         self.reward = MLP(feat_dim, 1, layers, units)
         self.discount = MLP(feat_dim, 1, layers, units) if predict_discount else None
 
-    def forward(self, feat: torch.Tensor) -> dict[str, torch.Tensor]:
-        """-> image mean ``(B, T, H, W, 3)``, reward mean ``(B, T)``, discount logits ``(B, T)``."""
-        out = {"image": self.decoder(feat), "reward": self.reward(feat).squeeze(-1)}
+    def forward(self, feat: torch.Tensor, image_feat: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """-> image mean ``(B, T, H, W, 3)``, reward mean ``(B, T)``, discount logits ``(B, T)``.
+        ``image_feat``: the image decoder's input where it differs from ``feat`` (the same
+        values with part of them detached, ``coarse_image_grad_c: false``)."""
+        out = {"image": self.decoder(feat if image_feat is None else image_feat), "reward": self.reward(feat).squeeze(-1)}
         if self.discount is not None:
             out["discount_logits"] = self.discount(feat).squeeze(-1)
         return out
@@ -36,11 +38,10 @@ class Heads(nn.Module):
 
     def nll(self, feat: torch.Tensor, image: torch.Tensor, reward: torch.Tensor,
             discount: torch.Tensor | None, image_feat: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """Per-step NLLs ``(B, T)`` of the targets (image in [-0.5, 0.5], ``discount`` = 1 - d_t).
-        ``image_feat``: the image decoder's input where it differs from ``feat`` (the same
-        values with part of them detached, ``coarse_image_grad_c: false``)."""
-        image_pred = self.decoder(feat if image_feat is None else image_feat)
-        out = {"image": mse_nll(image_pred, image, 3), "reward": mse_nll(self.reward(feat).squeeze(-1), reward)}
+        """Per-step NLLs ``(B, T)`` of the targets (image in [-0.5, 0.5], ``discount`` = 1 - d_t);
+        ``image_feat`` as in :meth:`forward`."""
+        pred = self(feat, image_feat)
+        out = {"image": mse_nll(pred["image"], image, 3), "reward": mse_nll(pred["reward"], reward)}
         if self.discount is not None and discount is not None:
-            out["discount"] = bernoulli_nll(self.discount(feat).squeeze(-1), discount)
+            out["discount"] = bernoulli_nll(pred["discount_logits"], discount)
         return out

@@ -120,7 +120,7 @@ class ThickWorldModel(nn.Module):
         if cfg.use_context:
             cfeat = self.rssm.coarse_features(posts)                                   # [c_t, z_t] (Eq. 8)
             # coarse_image_grad_c false: o^c's image term reaches z_t but not c_t
-            cimg = None if cfg.coarse_image_grad_c else torch.cat([posts["c"].detach(), posts["z"].flatten(-2)], -1)
+            cimg = None if cfg.coarse_image_grad_c else self.rssm.coarse_features({"c": posts["c"].detach(), "z": posts["z"]})
             cnll = self.coarse_heads.nll(cfeat, image, data["reward"], disc, image_feat=cimg)
             cmeans = {k: v.mean() for k, v in cnll.items()}
             terms.update({f"pred_coarse_{k}": v for k, v in cmeans.items()})
