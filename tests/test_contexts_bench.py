@@ -144,6 +144,9 @@ def test_escape_room_boulder_event_precedes_the_push():
     for t in boulders:
         assert not states[t]["levitating"]
         assert boulder_cells(states[t + 1]) != boulder_cells(states[t])  # the next step pushes it
+    push = np.flatnonzero(env.events[0]["bridge"]).tolist()       # the frame the push leads to, once
+    assert len(push) == 1 and boulder_cells(states[push[0] - 1]) and not boulder_cells(states[push[0]])
+    assert push[0] - 1 in boulders and actions[push[0]] == "S"  # pushed south from the event's cell
     assert np.flatnonzero(env.events[0]["pickup"]).tolist() == [t for t, i in enumerate(infos)
                                                                  if i["item_picked_up"]]
 
@@ -176,7 +179,7 @@ def test_run_json_contract():
     assert result["table2_event"] == "boulder"
     assert (result["table2_pct"], result["chance_pct"]) == (result["boulder_change_pct"],
                                                             result["boulder_chance_pct"])
-    assert set(result["events"]) == {"pickup", "boulder", "door"}
+    assert set(result["events"]) == {"pickup", "boulder", "bridge", "door"}
     for kind, e in result["events"].items():
         assert isinstance(e["what"], str) and e["what"]
         assert e["count"] == result[f"{kind}s"] and e["change_pct"] == result[f"{kind}_change_pct"]
@@ -189,7 +192,7 @@ def test_run_json_contract():
     where = result["where"]                                   # where the changes are, by action and offset
     assert sum(where["after_action"].values()) == where["changes"] == sum(where["steps_after_event"].values())
     assert set(where["after_action"]) <= {"N", "E", "S", "W", "PICKUP", "APPLY"}
-    assert set(where["steps_after"]) == {"pickup", "boulder", "door"}
+    assert set(where["steps_after"]) == {"pickup", "boulder", "bridge", "door"}
     assert sum(c["changes"] for c in where["at_cell"].values()) <= where["changes"]
     values = result["values"]                                 # --values: every change valued once
     assert set(values["by_event"]) <= {"at_event", "before", "after"}

@@ -25,6 +25,10 @@
      moves the boulder into the water (the agent not levitating, see
      ``scripted.push_cells``): "the agent stands in front of a movable boulder blocking
      the path to the exit"; the next step of the scripted solution pushes it.
+   * ``bridge`` (EscapeRoom, not a Table-2 event; shown for information): the step the push
+     leads to, the first frame of the episode without the boulder (it fills the pool). A
+     gate reads z_{t-1} (Eq. 2), so a change that *sees* the filled pool comes one step
+     after it, two after ``boulder``: outside Table 2's ±1 window, inside this event's.
 
 2. Train a THICK world model on it for ``updates`` updates (both levels).
 3. Filter every episode with the trained C-RSSM (deterministic gates): a context change
@@ -100,6 +104,11 @@ def in_front_of_boulder(env: gym.Env, info: dict) -> bool:
     return not ps["levitating"] and tuple(ps["agent"]) in push_cells(ps)
 
 
+def boulder_gone(env: gym.Env, info: dict) -> bool:
+    """No boulder is left on the (premapped) level: EscapeRoom's boulder has filled the pool."""
+    return not any("boulder" in d for d, _ in env.unwrapped.privileged_state()["items"])
+
+
 def door_opened(env: gym.Env, info: dict) -> bool:
     return bool(env.unwrapped.privileged_state()["open_doors"])
 
@@ -123,6 +132,8 @@ def _pickup(item: str) -> EventKind:
 
 BOULDER = EventKind("first step of a stay in front of the boulder (not levitating, on the cell from which "
                     "a push moves it into the water)", in_front_of_boulder, onset=True)
+BRIDGE = EventKind("step at which the boulder filled the pool (the first frame of the episode without it: the "
+                   "step the push leads to; it forms the land bridge)", boulder_gone, once=True)
 DOOR = EventKind("step at which the door opened (the first step of the episode an open door is seen)",
                  door_opened, once=True)
 CROSSING = EventKind("step at which the river was crossed (the first step of the episode on the far bank)",
@@ -133,7 +144,8 @@ TASK_EVENTS: dict[str, dict[str, EventKind]] = {
     "thick/KeyRoom-Fixed-S5-v0": {"pickup": _pickup("key"), "door": DOOR},
     "thick/WaterCrossing-Ring-v0": {"pickup": _pickup("ring"), "crossing": CROSSING},
     "thick/WandOfDeath-Advanced-v0": {"pickup": _pickup("wand"), "kill": KILL},
-    "thick/EscapeRoom-v0": {"pickup": _pickup("ring or the key"), "boulder": BOULDER, "door": DOOR},
+    "thick/EscapeRoom-v0": {"pickup": _pickup("ring or the key"), "boulder": BOULDER, "bridge": BRIDGE,
+                            "door": DOOR},
 }
 TABLE2_EVENT: dict[str, str] = {"thick/EscapeRoom-v0": "boulder"}  # "pickup" otherwise
 # per-task defaults of the scripted policy's options for the benchmark's data (see
