@@ -144,7 +144,7 @@ def test_escape_room_boulder_event_precedes_the_push():
     for t in boulders:
         assert not states[t]["levitating"]
         assert boulder_cells(states[t + 1]) != boulder_cells(states[t])  # the next step pushes it
-    bridge = np.flatnonzero(env.events[0]["bridge"]).tolist()       # the frame the bridge leads to, once
+    bridge = np.flatnonzero(env.events[0]["bridge"]).tolist()       # the frame the push leads to, once
     assert len(bridge) == 1 and boulder_cells(states[bridge[0] - 1]) and not boulder_cells(states[bridge[0]])
     assert bridge[0] - 1 in boulders and actions[bridge[0]] == "S"  # pushed south from the event's cell
     assert np.flatnonzero(env.events[0]["pickup"]).tolist() == [t for t, i in enumerate(infos)
