@@ -28,8 +28,8 @@ def changes_around_tstar(seed: int) -> tuple[np.ndarray, dict]:
     """% of the boulder events with a context change at each offset from t*, and the benchmark's score."""
     cfg = load_preset("cpu-small")
     weights, score_file = CACHE / f"seed{seed}.pt", CACHE / f"seed{seed}.json"
-    data = cb.collect_scripted(ENV, 3000, 0.2, seed, cfg.data.image_size, 0.5)
-    if weights.exists():
+    if weights.exists():   # the benchmark's data are drawn from the seed alone: the same episodes again
+        data = cb.collect_scripted(ENV, 3000, 0.2, seed, cfg.data.image_size, 0.5)
         model = ThickWorldModel(cfg, data.replay.episodes[0]["action"].shape[-1], True, "cpu")
         model.load_state_dict(torch.load(weights))
         score = json.loads(score_file.read_text())
