@@ -24,7 +24,9 @@ def onehot_st(logits: torch.Tensor, sample: bool = True) -> torch.Tensor:
         cdf = probs.cumsum(-1)
         # u in (0, total]: the class found always has probability > 0 and lies in range
         u = (1.0 - torch.rand(cdf.shape[:-1] + (1,), dtype=cdf.dtype, device=cdf.device)) * cdf[..., -1:]
-        idx = (cdf < u).sum(-1, keepdim=True)
+        # the number of classes whose cumulative probability is below u, i.e. (cdf < u).sum(-1),
+        # found by binary search: the same index, without a bool -> int64 copy of the whole cdf
+        idx = torch.searchsorted(cdf, u)
     else:
         idx = probs.argmax(-1, keepdim=True)
     onehot = torch.zeros_like(probs).scatter_(-1, idx, 1.0)
@@ -65,8 +67,10 @@ def categorical_nll(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 def mse_nll(mean: torch.Tensor, target: torch.Tensor, event_dims: int = 0) -> torch.Tensor:
     """NLL of a unit-variance Gaussian without its constant, ``0.5 * (x - mu)^2``, summed over the
     last ``event_dims`` dimensions."""
-    sq = 0.5 * (mean - target) ** 2
-    return sq.sum(tuple(range(-event_dims, 0))) if event_dims else sq
+    # one pass forward and one backward (mse_loss_backward: 2 (mean - target) grad) where
+    # ``0.5 * (mean - target) ** 2`` takes three and four; the same values (the factors are powers of 2)
+    sq = F.mse_loss(mean, target, reduction="none")
+    return 0.5 * sq.sum(tuple(range(-event_dims, 0))) if event_dims else 0.5 * sq
 
 
 def gaussian_nll(mean: torch.Tensor, std: torch.Tensor, target: torch.Tensor, event_dims: int = 1) -> torch.Tensor:
