@@ -18,6 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from thick_agents.nn.activation import ELU
+
 _ENC_LAYERS = {64: 4, 32: 3}
 _DEC_KERNELS = {64: (5, 5, 6, 6), 32: (5, 6, 6)}
 # Up to this many output channels the sub-pixel form of a kernel-6 deconvolution is faster on CPU
@@ -96,7 +98,7 @@ class ConvEncoder(nn.Module):
         cin = 3
         for i in range(n):
             cout = depth * 2 ** i
-            mods += [nn.Conv2d(cin, cout, 4, 2), nn.ELU()]
+            mods += [nn.Conv2d(cin, cout, 4, 2), ELU()]
             cin = cout
         self.net = nn.Sequential(*mods)
         self.image_size = image_size
@@ -126,7 +128,7 @@ class ConvDecoder(nn.Module):
             cout = 3 if last else depth * 2 ** (len(kernels) - i - 2)
             mods.append(nn.ConvTranspose2d(cin, cout, k, 2))
             if not last:
-                mods.append(nn.ELU())
+                mods.append(ELU())
             cin = cout
         self.net = nn.Sequential(*mods)
         self.image_size = image_size

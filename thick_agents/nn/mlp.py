@@ -4,6 +4,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from thick_agents.nn.activation import ELU
+
 
 class MLP(nn.Module):
     """``layers`` hidden Linear+ELU layers of ``units`` features, then a Linear to ``out_dim``.
@@ -17,7 +19,7 @@ class MLP(nn.Module):
         mods: list[nn.Module] = []
         d = in_dim
         for _ in range(layers):
-            mods += [nn.Linear(d, units), nn.ELU()]
+            mods += [nn.Linear(d, units), ELU()]
             d = units
         if out_dim is not None:
             mods.append(nn.Linear(d, out_dim))
