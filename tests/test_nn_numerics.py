@@ -1,4 +1,4 @@
-"""The faster numerics of issue #31 compute what the plain forms compute: the exp-form ELU within
+"""The faster numerics compute what the plain forms compute: the exp-form ELU within
 float rounding (values and gradients), the binary-search categorical sample and the one-pass
 squared error exactly, and every optimiser is torch's fused AdamW."""
 import numpy as np

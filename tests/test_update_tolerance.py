@@ -1,4 +1,4 @@
-"""Ten updates from one seed stay close to the code of 2026-12-23 (issue #31's tolerance).
+"""Ten updates from one seed stay close to the recorded reference code (the speed tolerance).
 
 Speed-ups that change the order of summation (fused kernels, batched heads, another memory
 layout) cannot keep ``test_update_equivalence``'s bitwise-level pins. They are held to this
@@ -7,16 +7,17 @@ instead: over 10 updates on fixed batches from one seed, every loss stays within
 least 0.9999 to the reference's -- or within three times what the reference code itself does
 when its weights are perturbed by one float32 ulp, where that is larger.
 
-Why the second clause: issue #31's figure alone cannot tell rounding from a change of the
-maths. Today's code with its weights multiplied by ``1 + 2**-23 N(0, 1)`` moves DreamerV2's
+Why the second clause: the bare figure cannot tell rounding from a change of the maths. The
+reference code with its weights multiplied by ``1 + 2**-23 N(0, 1)`` moves DreamerV2's
 ``ac/critic_loss`` by a relative 1.8e-4 at update 10 (both perturbation seeds; a categorical
 sample near a CDF boundary flips at update 3 and the critic's small loss carries it), and so do
 the exp-form ELU (1.8e-4) and torch's fused and foreach AdamW (1.8e-4), while a learning rate 1 %
-higher misses the tolerance by a factor of 100 (DreamerV2) and 4000 (THICK Dreamer). THICK Dreamer's floor is ~1e-7.
+higher misses the tolerance by a factor of 100 (DreamerV2) and 4000 (THICK Dreamer). THICK
+Dreamer's floor is ~1e-7.
 
-The reference (``data/update_tolerance.npz``) was recorded from commit e96b2d5 (before the
-speed work of issue #31; CPU, torch 2.13, one thread) with
-``python tests/test_update_tolerance.py --record``. Gradients are stored as count sketches
+The reference (``data/update_tolerance.npz``) was recorded from commit e96b2d5, before the
+faster numerics of docs/results/floor.md (CPU, torch 2.13, one thread), with
+``python tests/test_update_tolerance.py --record`` run on that code. Gradients are stored as count sketches
 (``SKETCH`` signed buckets per optimiser): a sketch keeps inner products in expectation, so the
 cosine of two sketches estimates the cosine of the gradients (1 - cos to ~10 % at these
 sizes), without storing millions of numbers.
