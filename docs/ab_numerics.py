@@ -27,6 +27,10 @@ import torch.nn.functional as F
 import thick_agents.nn.activation as activation
 import thick_agents.nn.distributions as distributions
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+import test_update_tolerance as tol  # noqa: E402
+from test_update_equivalence import _optimisers  # noqa: E402
+
 
 def old_onehot_st(logits, sample=True):
     """``onehot_st`` of e96b2d5: the class by counting CDF entries below u."""
@@ -53,11 +57,6 @@ NEW = {"onehot_st": distributions.onehot_st, "mse_nll": distributions.mse_nll, "
 OLD = {"onehot_st": old_onehot_st, "mse_nll": old_mse_nll, "elu": F.elu}
 
 
-def _optimisers(agent) -> list:
-    wm, ac = agent.world_model, agent.actor_critic
-    return [o for o in (wm.opt_low, wm.opt_high, ac.actor_opt, ac.critic_opt, ac.long_critic_opt) if o is not None]
-
-
 def set_variant(variant: str, agents) -> None:
     """Patch the numerics of ``variant`` into every module that imported them, and set each
     optimiser's ``fused`` flag."""
@@ -69,7 +68,7 @@ def set_variant(variant: str, agents) -> None:
                 setattr(mod, name, fn)
     activation.elu = OLD["elu"] if "oldelu" in parts else NEW["elu"]      # ELU.forward looks it up per call
     for agent in agents:
-        for opt in _optimisers(agent):
+        for opt in _optimisers(agent).values():
             for group in opt.param_groups:
                 group["fused"] = "oldadam" not in parts
 
@@ -98,28 +97,18 @@ def time_variants(preset: str, rounds: int, variants: list[str]) -> dict:
 
 
 def tolerance(variant: str) -> dict:
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    import test_update_tolerance as tol
+    def adjust(agent) -> None:
+        for opt in _optimisers(agent).values():
+            for group in opt.param_groups:
+                if variant in ("foreach", "loop"):
+                    group["fused"], group["foreach"] = False, variant == "foreach"
+                elif variant == "lr":
+                    group["lr"] *= 1.01
 
-    torch.set_num_threads(1)
     ref, floor = tol._reference()
     out = {}
-    for algo, cls in sorted(tol.ALGOS.items()):
-        class Variant(cls):
-            def _setup_model(self):
-                super()._setup_model()
-                for opt in _optimisers(self):
-                    for group in opt.param_groups:
-                        if variant in ("foreach", "loop"):
-                            group["fused"], group["foreach"] = False, variant == "foreach"
-                        elif variant == "lr":
-                            group["lr"] *= 1.01
-        tol.ALGOS[algo] = Variant
-        try:
-            dev = tol.deviations(tol.trajectory(algo), ref[algo])
-        finally:
-            tol.ALGOS[algo] = cls
-        lim = tol.allowed(floor[algo])
+    for algo in sorted(tol.ALGOS):
+        dev, lim = tol.deviations(tol.trajectory(algo, adjust=adjust), ref[algo]), tol.allowed(floor[algo])
         worst = max(dev, key=lambda k: (dev[k] / lim[k]).max())
         r = dev[worst] / lim[worst]
         out[algo] = {"worst": worst, "deviation_over_allowed": round(float(r.max()), 3), "update": int(r.argmax()) + 1}

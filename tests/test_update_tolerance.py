@@ -68,17 +68,34 @@ def _sketcher(params: list[torch.Tensor], seed: int):
     return sketch
 
 
-def trajectory(algo: str, seed: int = 0, ulp_seed: int | None = None) -> dict[str, np.ndarray]:
-    """``UPDATES`` updates of a fresh cpu-small agent on the fixed batches ``fixed_batch(agent,
-    seed + k)``: ``{"loss/<metric>": (UPDATES,), "grad/<optimiser>": (UPDATES, SKETCH)}``.
-    ``ulp_seed``: first multiply every weight by ``1 + 2**-23 * N(0, 1)`` (about one float32 ulp,
-    the size of a rounding difference) drawn with that seed."""
-    agent = ALGOS[algo](ENV, preset="cpu-small", seed=seed)
-    if ulp_seed is not None:
-        gen = torch.Generator().manual_seed(ulp_seed)
+def ulp_noise(seed: int):
+    """An ``adjust`` for :func:`trajectory`: multiply every weight by ``1 + 2**-23 * N(0, 1)``
+    (about one float32 ulp, the size of a rounding difference), drawn with ``seed``."""
+    def adjust(agent) -> None:
+        gen = torch.Generator().manual_seed(seed)
         with torch.no_grad():
             for p in agent.policy.parameters():
                 p.mul_(1 + 2.0 ** -23 * torch.randn(p.shape, generator=gen))
+    return adjust
+
+
+def trajectory(algo: str, seed: int = 0, adjust=None) -> dict[str, np.ndarray]:
+    """``UPDATES`` updates of a fresh cpu-small agent on the fixed batches ``fixed_batch(agent,
+    seed + k)``, one thread: ``{"loss/<metric>": (UPDATES,), "grad/<optimiser>": (UPDATES,
+    SKETCH)}``. ``adjust(agent)``, if given, runs first (e.g. :func:`ulp_noise`, or a changed
+    optimiser setting)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)             # as recorded
+    try:
+        return _trajectory(algo, seed, adjust)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _trajectory(algo: str, seed: int, adjust) -> dict[str, np.ndarray]:
+    agent = ALGOS[algo](ENV, preset="cpu-small", seed=seed)
+    if adjust is not None:
+        adjust(agent)
     out: dict[str, list] = {}
 
     def hook(key, sketch):
@@ -126,7 +143,7 @@ def allowed(floor: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     whichever is larger. The largest over the updates, not the one at each: where rounding
     flips a categorical sample is chance (DreamerV2's critic loss jumps at update 3 under every
     perturbation tried), so another machine's rounding may flip one at another update."""
-    return {k: np.maximum(LOSS_RTOL if k.startswith("loss/") else 1 - MIN_COSINE, FLOOR_FACTOR * v.max()) * np.ones_like(v)
+    return {k: np.full_like(v, max(LOSS_RTOL if k.startswith("loss/") else 1 - MIN_COSINE, FLOOR_FACTOR * v.max()))
             for k, v in floor.items()}
 
 
@@ -155,12 +172,7 @@ def _reference() -> tuple[dict, dict]:
 
 @pytest.mark.parametrize("algo", sorted(ALGOS))
 def test_ten_updates_within_tolerance(algo):
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)             # as recorded
-    try:
-        got = trajectory(algo)
-    finally:
-        torch.set_num_threads(threads)
+    got = trajectory(algo)
     ref, floor = _reference()
     bad = compare(got, ref[algo], floor[algo])
     assert not bad, f"beyond the tolerance (worst deviation / allowed, update): {bad}"
@@ -183,23 +195,10 @@ def test_the_tolerance_can_fail():
 def test_a_changed_learning_rate_is_caught():
     """A change of the maths, the world model's learning rate 1 % higher, breaks the tolerance
     within the ten updates."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        agent_cls = ALGOS["dreamer"]
-
-        class Faster(agent_cls):
-            def _setup_model(self):
-                super()._setup_model()
-                for group in self.world_model.opt_low.param_groups:
-                    group["lr"] *= 1.01
-        ALGOS["dreamer"] = Faster
-        try:
-            got = trajectory("dreamer")
-        finally:
-            ALGOS["dreamer"] = agent_cls
-    finally:
-        torch.set_num_threads(threads)
+    def faster(agent) -> None:
+        for group in agent.world_model.opt_low.param_groups:
+            group["lr"] *= 1.01
+    got = trajectory("dreamer", adjust=faster)
     ref, floor = _reference()
     assert compare(got, ref["dreamer"], floor["dreamer"])
 
@@ -207,11 +206,10 @@ def test_a_changed_learning_rate_is_caught():
 def record() -> None:
     """Write the reference: one run as it is and two with one-ulp weight perturbations, whose
     larger deviation per key and update is the floor."""
-    torch.set_num_threads(1)
     arrays = {}
     for algo in sorted(ALGOS):
         ref = trajectory(algo)
-        floors = [deviations(trajectory(algo, ulp_seed=s), ref) for s in ULP_SEEDS]
+        floors = [deviations(trajectory(algo, adjust=ulp_noise(s)), ref) for s in ULP_SEEDS]
         for k, v in ref.items():
             arrays[f"ref:{algo}:{k}"] = v.astype(np.float32) if k.startswith("grad/") else v
             arrays[f"floor:{algo}:{k}"] = np.maximum.reduce([f[k] for f in floors])
