@@ -170,15 +170,74 @@ def test_thick_mode_trains_long_critic():
     assert not _changed(ac.slow_long_critic, slow_before)          # slow copy waits for N updates
 
 
-def test_dynamics_backprop_reaches_actor():
-    wm, ac, posts = _setup(discrete=False, thick=True, actor_ent=0.0)
+@pytest.mark.parametrize("discrete", [False, True])
+def test_dynamics_backprop_reaches_actor(discrete):
+    wm, ac, posts = _setup(discrete=discrete, thick=True, actor_ent=0.0, actor_grad="dynamics")
     traj = ac.imagine(wm, posts, grad=True)
     assert traj["feat"].requires_grad and traj["action"].requires_grad
     v = ac.slow_critic(traj["feat"]).squeeze(-1)
     ret = lambda_return(traj["reward"][:, :-1], v, traj["discount"][:, :-1], 0.95)
-    g = torch.autograd.grad(ret[:, 1:].mean(), list(ac.actor.parameters()), allow_unused=True)
+    g = torch.autograd.grad(ret[:, 1:].mean(), list(ac.actor.parameters()), allow_unused=True, retain_graph=True)
     assert any(x is not None and x.abs().sum() > 0 for x in g)
     assert all(p.grad is None for p in wm.parameters())
+    # every imagined action a_0..a_{H-1} carries a gradient to the actor's weights, not only the last
+    # (a random projection: the entries of a straight-through one-hot sum to 1 whatever the weights)
+    proj = torch.randn(traj["action"].shape[-1])
+    for t in range(traj["action"].shape[1]):
+        gt = torch.autograd.grad((traj["action"][:, t] @ proj).sum(), list(ac.actor.parameters()),
+                                 retain_graph=True, allow_unused=True)
+        assert any(x is not None and x.abs().sum() > 0 for x in gt), f"a_{t} has no gradient to the actor"
+
+
+def _reference_dynamics_grad(wm, ac, posts, seed):
+    """The dynamics objective's gradient by a pass written here: every imagined action sampled with
+    its gradient from the actor on the detached features (DreamerV2's imagine), the same random
+    draws as ``imagine`` (same seed, same order of sampling), V^λ on the slow critic (Eq. 33)."""
+    rssm, H = wm.rssm, ac.cfg.imag_horizon
+    torch.manual_seed(seed)
+    state = {k: v.detach().flatten(0, 1) for k, v in posts.items()}
+    feats = [rssm.features(state)]
+    for _ in range(H):
+        a = ac.actor(feats[-1].detach()).sample()
+        state = rssm.img_step(state, a, coarse=False)
+        feats.append(rssm.features(state))
+    feat = torch.stack(feats, 1)
+    out = wm.heads.scalars(feat)
+    disc = ac.cfg.discount * out["discount"]
+    weight = torch.cumprod(torch.cat([torch.ones_like(disc[:, :1]), disc[:, :-1]], 1), 1).detach()
+    v = ac.slow_critic(feat).squeeze(-1)
+    ret = lambda_return(out["reward"][:, :-1], v, disc[:, :-1], ac.cfg.lambda_)
+    objective = -(weight[:, :-2] * ret[:, 1:]).mean()
+    return torch.autograd.grad(objective, list(ac.actor.parameters()))
+
+
+@pytest.mark.parametrize("discrete", [False, True])
+def test_dynamics_gradient_equals_a_pass_with_every_action_differentiable(discrete):
+    """The actor's dynamics gradient (``actor_grad: dynamics``, actor_ent 0) equals that of a reference
+    pass in which every imagined action keeps its gradient: the actor-output reuse of ``imagine``
+    must not cut a_0..a_{H-2} off the objective."""
+    wm, ac, posts = _setup(discrete=discrete, thick=False, actor_ent=0.0, actor_grad="dynamics")
+    ref = _reference_dynamics_grad(wm, ac, posts, seed=7)
+    torch.manual_seed(7)
+    traj = ac.imagine(wm, posts, grad=True)
+    assert "actor_out" in traj                             # the reuse path is the one under test
+    v = ac.slow_critic(traj["feat"]).squeeze(-1)
+    ret = lambda_return(traj["reward"][:, :-1], v, traj["discount"][:, :-1], ac.cfg.lambda_)
+    objective = -(traj["weight"][:, :-2] * ret[:, 1:]).mean()
+    got = torch.autograd.grad(objective, list(ac.actor.parameters()))
+    assert sum(float(r.abs().sum()) for r in ref) > 0
+    for r, g in zip(ref, got):
+        torch.testing.assert_close(g, r, rtol=1e-5, atol=1e-7)
+    # and train_step's own actor gradient is that one (its loss is this objective at actor_ent 0)
+    torch.manual_seed(7)
+    params = list(ac.actor.parameters())
+    before = [p.detach().clone() for p in params]
+    ac.actor_opt.step = lambda *a, **k: None                # keep the weights: read the gradient only
+    ac.actor_opt.zero_grad = lambda *a, **k: None
+    ac.train_step(wm, posts)
+    for p, r, b in zip(params, ref, before):
+        assert torch.equal(p.detach(), b)
+        torch.testing.assert_close(p.grad, r, rtol=1e-5, atol=1e-7)
 
 
 @pytest.mark.parametrize("thick", [True, False])

@@ -230,7 +230,8 @@ class ActorCritic(nn.Module):
         """Roll out H = ``cfg.imag_horizon`` prior steps with the actor from every state of
         ``start_posts`` (dict of ``(B, T, ...)``, detached here). ``is_terminal (B, T)`` replaces
         the predicted discount of the starts (DreamerV2). ``grad=True`` keeps the graph through
-        the dynamics (for dynamics backprop); the actor's input is always detached.
+        the dynamics (for dynamics backprop), and every imagined action a_0..a_{H-1} is then sampled
+        with its gradient to the actor's weights; the actor's input is always detached.
 
         Returns ``feat (N, H+1, F)``, ``coarse_feat (N, H+1, C+Z)`` (v_χ's training input, see
         ``long_critic_input``), ``c``, ``z``, ``action (N, H, A)``, ``reward``, ``discount``
@@ -251,7 +252,10 @@ class ActorCritic(nn.Module):
                     with torch.enable_grad():      # the actor's weights only: its input is detached
                         out = self.actor.net(feats[-1].detach())
                     outs.append(out)
-                    a = self.actor.dist_from(out.detach()).sample()
+                    # dynamics backprop: a_t carries its gradient to the actor's weights (straight-through
+                    # one-hot or the reparameterised truncated normal), as DreamerV2's imagine samples
+                    # policy(sg(feat)); REINFORCE needs no graph through the action
+                    a = self.actor.dist_from(out if grad else out.detach()).sample()
                 else:
                     a = self.actor(feats[-1].detach()).sample()
                 state = rssm.img_step(state, a, coarse=False)
