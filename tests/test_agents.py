@@ -46,7 +46,9 @@ def test_learn_honours_callbacks_and_trains(trained):
     agent, callback = trained
     assert callback.started == 1 and callback.ended == 1 and callback.steps == 150
     assert agent.num_timesteps == 150
-    assert agent._n_updates == (150 - TINY["prefill"]) // TINY["train_every"]
+    # the release's pretrain update(s) right after the prefill, then one update every train_every steps
+    assert agent.cfg.loop.pretrain == 1
+    assert agent._n_updates == agent.cfg.loop.pretrain + (150 - TINY["prefill"]) // TINY["train_every"]
     assert agent.replay.num_episodes > 5
     assert isinstance(agent.policy, ThickPolicy)
     assert (agent.world_model.high_level is not None) == isinstance(agent, ThickDreamer)

@@ -57,11 +57,11 @@ def test_agent_learns_and_acts_on_a_box_action_space(algo, tmp_path):
     assert not agent.policy.discrete and not wm.discrete and wm.action_dim == 1
     before = {k: v.clone() for k, v in wm.state_dict().items()}
     agent.learn(STEPS, log_interval=0)
-    assert agent._n_updates == (STEPS - PREFILL + 1) // TRAIN_EVERY == 4
+    assert agent._n_updates == agent.cfg.pretrain + (STEPS - PREFILL + 1) // TRAIN_EVERY == 1 + 4
     changed = [k for k, v in wm.state_dict().items() if v.dtype.is_floating_point and not torch.equal(v, before[k])]
     assert any(k.startswith("encoder") for k in changed) and any("rssm" in k for k in changed), changed
     for key, values in agent.train_metrics.items():
-        assert len(values) == 4 and np.all(np.isfinite(values)), key
+        assert len(values) == agent._n_updates and np.all(np.isfinite(values)), key
     # the replay holds the raw actions in [-1, 1], not one-hot: continuous draws, no two alike
     # (PlaNet's exploration noise is clipped at the bounds, so only those may repeat)
     actions = np.concatenate([ep["action"][1:, 0] for ep in agent.replay.all_episodes()])

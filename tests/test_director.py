@@ -159,7 +159,7 @@ def test_learn_save_load_and_evaluate_policy(tmp_path):
     assert "director" in WORLD_MODEL_ALGOS and algo_class("director") is thick_agents.Director
     agent = tiny_director(gym.make("thick/Corridor-v0", image_size=32))
     agent.learn(60)
-    assert agent._n_updates == (60 - 20 + 1) // 5     # every 5 env steps from step 20 (the prefill) on
+    assert agent._n_updates == 1 + (60 - 20 + 1) // 5   # the pretrain update, then every 5 env steps from 20 on
     metrics = agent.train()
     for key in ("goal/rec", "goal/kl", "worker/actor_loss", "manager/actor_loss", "manager/goal_reward"):
         assert np.isfinite(metrics[key]), key

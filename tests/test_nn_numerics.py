@@ -73,7 +73,7 @@ def test_squared_error_is_exactly_the_plain_form():
 @pytest.mark.parametrize("decoupled", [True, False])
 def test_optimisers_are_fused_adamw_with_the_same_step(decoupled):
     w = torch.nn.Parameter(torch.tensor(np.linspace(-1, 1, 10), dtype=torch.float32))
-    opt = adam([w], 1e-3, 1e-5, 1e-6, decoupled)
+    opt = adam([w], 1e-3, 1e-5, 1e-6, decoupled, eps_convention="torch")
     assert opt.param_groups[0]["fused"] is True
     ref = torch.nn.Parameter(w.detach().clone())
     plain = torch.optim.AdamW([ref], lr=1e-3, eps=1e-5, weight_decay=opt.param_groups[0]["weight_decay"])

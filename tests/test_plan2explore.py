@@ -103,7 +103,7 @@ def test_disagreement_of_agreeing_members_is_zero_and_log_option():
 def test_ensemble_members_are_independent_mlps():
     """The batched ensemble equals K separate MLPs with the same weights."""
     torch.manual_seed(0)
-    ens = EnsembleMLP(3, 5, 4, layers=2, units=7)
+    ens = EnsembleMLP(3, 5, 4, layers=2, units=7, init="tf")
     x = torch.randn(2, 6, 5)
     out = ens(x)
     assert out.shape == (3, 2, 6, 4)

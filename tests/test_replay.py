@@ -43,16 +43,18 @@ def test_windows_are_contiguous_and_cross_episode_boundaries_with_is_first():
 
 
 def test_prioritize_ends_samples_the_last_steps_more_often():
-    def windows_with_last_step(prioritize):
-        replay = SequenceReplay(seq_len=10, batch_size=2000, prioritize_ends=prioritize, seed=2)
+    def starts(prioritize):
+        replay = SequenceReplay(seq_len=10, batch_size=4000, prioritize_ends=prioritize, seed=2)
         replay.add_episode(make_episode(200))
-        return (replay.sample()["reward"] == 199).any(axis=1).mean()
+        return replay.sample()["reward"][:, 0]                  # make_episode's reward t marks step t
 
-    # uniform starts: 10 of 200 start steps reach step 199 (0.05); DreamerV2's
-    # min(randint(200 + 10), 190) clips the top 20 of 210 draws onto start 190 (~0.095)
-    uniform, prioritised = windows_with_last_step(False), windows_with_last_step(True)
-    assert abs(uniform - 10 / 200) < 0.02
-    assert abs(prioritised - 20 / 210) < 0.02
+    # uniform starts: any of the 200 steps (windows cross into the next episode), 1/200 at 190;
+    # DreamerV2's and the release's min(randint(200 - 10 + 1 + 10), 190) clips the top 11 of 201
+    # draws onto start 190, the window that ends with the episode, and never crosses it
+    uniform, prioritised = starts(False), starts(True)
+    assert abs((uniform == 190).mean() - 1 / 200) < 0.004 and uniform.max() > 190
+    assert abs((prioritised == 190).mean() - 11 / 201) < 0.012
+    assert prioritised.max() == 190 and abs((prioritised == 0).mean() - 1 / 201) < 0.004
 
 
 def test_capacity_drops_the_oldest_episodes():

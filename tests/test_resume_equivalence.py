@@ -123,8 +123,8 @@ def test_online_agent_resumes_exactly_where_it_stopped(algo, tmp_path):
     extra = {"Plan2Explore": P2E, "Director": DIRECTOR}.get(algo, {})
     torch.manual_seed(0)
     agent = cls(TwoGoalCorridor(), preset="cpu-small", seed=0, device="cpu", **{**TINY, **extra})
-    agent.learn(50)                              # 30 prefill steps, then 4 updates
-    assert agent._n_updates == 4
+    agent.learn(50)                              # 30 prefill steps, the pretrain update, then 4 updates
+    assert agent._n_updates == 5
     resumed_diff, control_diff = check_resume_equivalence(agent, tmp_path / "agent.zip", env=TwoGoalCorridor())
     _assert_equivalent(resumed_diff, control_diff)
 
@@ -173,8 +173,8 @@ def test_ctrl_c_inside_an_update_stops_after_the_whole_update(tmp_path):
 
     torch.manual_seed(0)
     agent = ThickDreamer(TwoGoalCorridor(), preset="cpu-small", seed=0, device="cpu", **TINY)
-    agent.learn(35)                              # prefill, then 1 update
-    assert agent._n_updates == 1
+    agent.learn(35)                              # prefill, the pretrain update, then 1 update
+    assert agent._n_updates == 2
     wm_step = agent.world_model.train_step
 
     def interrupted_step(*args, **kwargs):
@@ -185,7 +185,7 @@ def test_ctrl_c_inside_an_update_stops_after_the_whole_update(tmp_path):
     agent.world_model.train_step = interrupted_step
     with pytest.raises(KeyboardInterrupt):
         agent.learn(20, reset_num_timesteps=False)
-    assert agent._n_updates == 2
+    assert agent._n_updates == 3
     assert agent._steps_since_train < TINY["train_every"]  # counted off: a resume does not make it again
     steps = {name: sorted({int(s["step"]) for s in opt.state.values()}) for name, opt in _optimisers(agent).items()}
-    assert len(steps) >= 5 and all(v == [2] for v in steps.values()), steps
+    assert len(steps) >= 5 and all(v == [3] for v in steps.values()), steps

@@ -7,7 +7,11 @@ The constants below were recorded from the code before the sync-removal change (
 df0c964, CPU, torch 2.13) with ``python tests/test_update_equivalence.py``. ThickDreamer runs with
 ``long_critic_input="precise"``, the long-horizon critic's input of that code, and the linear
 gate with its dual step (``config.LINEAR_GATE``). The defaults ``coarse_prior``
-and the one-hidden-layer gate came later: changes of the method, not of its speed.
+and the one-hidden-layer gate came later: changes of the method, not of its speed. So did the
+release's layers (its GRU cell, Glorot initialisation, Keras' Adam epsilon, the window's first
+step, the critics' joint clip, the actor's std offset, the pretrain update): every run here pins
+those fields to the values of the recorded code (``PRE_RELEASE_LAYERS``, their ``LEGACY_DEFAULTS``);
+tests/test_release_layers.py checks each of them by hand.
 """
 import math
 
@@ -16,10 +20,13 @@ import pytest
 import torch
 
 from thick_agents import DreamerV2, ThickDreamer
-from thick_agents.config import LINEAR_GATE
+from thick_agents.config import LEGACY_DEFAULTS, LINEAR_GATE
 
 ENV = "thick/Corridor-v0"
 RTOL = 1e-5
+# the fields of the release's layers, at the values of the code the constants were recorded from
+PRE_RELEASE_LAYERS = {k: LEGACY_DEFAULTS[k] for k in ("gru", "init", "adam_eps_convention", "window_is_first",
+                                                      "critic_clip", "actor_init_std", "pretrain")}
 
 
 def fixed_batch(agent, seed: int = 0) -> dict:
@@ -55,7 +62,7 @@ def fingerprint(cls, seed: int = 0, defaults: bool = False) -> dict[str, float]:
     ``defaults``: cpu-small as it is (THICK: its one-hidden-layer gate, the coarse-prior input of
     v_χ) instead of the settings of the code the first constants were recorded from."""
     pinned = {"long_critic_input": "precise", **LINEAR_GATE} if cls is ThickDreamer and not defaults else {}
-    agent = cls(ENV, preset="cpu-small", seed=seed, **pinned)
+    agent = cls(ENV, preset="cpu-small", seed=seed, **pinned, **PRE_RELEASE_LAYERS)
     names = {id(p): n for n, p in agent.policy.named_parameters()}
     out: dict[str, float] = {}
 

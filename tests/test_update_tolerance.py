@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 import torch
 
-from test_update_equivalence import ENV, _optimisers, fixed_batch
+from test_update_equivalence import ENV, PRE_RELEASE_LAYERS, _optimisers, fixed_batch
 from thick_agents import DreamerV2, ThickDreamer
 
 REFERENCE = Path(__file__).parent / "data" / "update_tolerance.npz"
@@ -93,7 +93,7 @@ def trajectory(algo: str, seed: int = 0, adjust=None) -> dict[str, np.ndarray]:
 
 
 def _trajectory(algo: str, seed: int, adjust) -> dict[str, np.ndarray]:
-    agent = ALGOS[algo](ENV, preset="cpu-small", seed=seed)
+    agent = ALGOS[algo](ENV, preset="cpu-small", seed=seed, **PRE_RELEASE_LAYERS)   # the reference's layers
     if adjust is not None:
         adjust(agent)
     out: dict[str, list] = {}

@@ -131,8 +131,8 @@ def test_sparsity_gradient_reaches_gate_network():
     loss.backward()
     g = wm.rssm.cell.gate.net[0].weight.grad
     assert g is not None and g.abs().sum() > 0
-    # Heaviside's straight-through gradient pushes the gate pre-activations down
-    assert wm.rssm.cell.gate.net[0].bias.grad.sum() > 0
+    # Heaviside's straight-through gradient pushes the gate pre-activations (the last layer's output) down
+    assert wm.rssm.cell.gate.net[-1].bias.grad.sum() > 0
 
 
 def _constant_batch(rng, B=4, T=16):

@@ -131,7 +131,11 @@ class DataConfig(Section):
     image_size: int = _f(64, "observation side in pixels (the envs resize to it)", choices=(32, 64))
     batch_size: int = _count(16, "sequences per update")
     seq_len: int = _count(50, "steps per replay window (also bounds the high level's Δτ)")
-    prioritize_ends: bool = _f(False, "windows that end at an episode's end are drawn more often (DreamerV2)")
+    prioritize_ends: bool = _f(True, "windows that end at an episode's end are drawn more often (DreamerV2; "
+                                     "Table 1: yes for MiniHack, no for VisualPinPad and Multiworld)")
+    window_is_first: bool = _f(True, "every replay window's first step is marked is_first, so a_{t-1} there is "
+                                     "zeroed as at an episode's start (the release's replay); False: only true "
+                                     "episode starts")
     replay_capacity: int = _count(2_000_000, "env steps the replay keeps")
     # beyond DreamerV2, whose replay draws episodes uniformly: "step" weights an episode by its length
     replay_sampling: str = _f("episode", "a window's episode: uniform over 'episode's (DreamerV2) or over 'step's",
@@ -140,7 +144,8 @@ class DataConfig(Section):
     def replay_kwargs(self) -> dict:
         """What a ``SequenceReplay`` (or ``open_dataset``) is built with."""
         return dict(capacity=self.replay_capacity, seq_len=self.seq_len, batch_size=self.batch_size,
-                    prioritize_ends=self.prioritize_ends, sample_by=self.replay_sampling)
+                    prioritize_ends=self.prioritize_ends, sample_by=self.replay_sampling,
+                    window_is_first=self.window_is_first)
 
 
 @dataclass
@@ -154,6 +159,10 @@ class WorldModelConfig(Section):
     stoch_categoricals: int = _count(32, "z_t: number of categoricals")
     stoch_classes: int = _count(32, "z_t: classes per categorical")
     hidden_dim: int = _count(256, "features per layer of the RSSM's MLPs")
+    gru: str = _f("release", "the cell f of Eq. 3: 'release' the authors' GRU (one dense layer over [x, h], "
+                             "reset inside the candidate's tanh, update bias -1; LayerNorm for the flat RSSM "
+                             "as DreamerV2, none in the C-RSSM as the THICK release) or 'torch' nn.GRUCell",
+                  choices=("release", "torch"))
     gate_noise: float = _f(0.1, "std of the Gaussian noise before GateL0RD's ReTanh gate")
     gate_noise_always: bool = _f(True, "gate noise in training, imagination and acting (release: "
                                        "ctxt_always_sample); False: only while training")
@@ -238,6 +247,12 @@ class OptimConfig(Section):
 
     SECTION: ClassVar[str] = "optim"
     adam_eps: float = _f(1e-5, "Adam's epsilon")
+    adam_eps_convention: str = _f("tf", "where epsilon enters: 'tf' added to the uncorrected sqrt(v) (Keras' "
+                                        "Adam, the release) or 'torch' to the bias-corrected sqrt(v)",
+                                  choices=("tf", "torch"))
+    init: str = _f("tf", "weight initialisation of every dense and conv layer: 'tf' Glorot-uniform weights and "
+                         "zero biases (Keras' defaults, the release) or 'torch' torch's defaults",
+                   choices=("tf", "torch"))
     weight_decay: float = _f(1e-6, "weight decay per step")
     decoupled_weight_decay: bool = _f(True, "release: every weight x (1 - wd) per step; False: AdamW's lr * wd")
     grad_clip: float = _f(100.0, "global gradient-norm clip")
@@ -258,6 +273,8 @@ class BehaviorConfig(Section):
     actor_dist: str = _f("auto", "'onehot' | 'trunc_normal'; auto: by action space (DreamerV2)",
                          choices=("auto", "onehot", "trunc_normal"))
     actor_min_std: float = _f(0.1, "smallest std of the continuous actor (DreamerV2)")
+    actor_init_std: float = _f(0.0, "the continuous actor's std is 2 sigmoid((s + init_std) / 2) + min_std "
+                                          "(DreamerV2's DistLayer init_std, 0 there and in the release)")
     actor_lr: float = _f(8e-5, "actor learning rate (DreamerV2 actor_opt)", positive=True)
     actor_ent: float = _f(2e-3, "entropy scale (DreamerV2)")
     actor_ent_target: float = _f(0.0, "beyond DreamerV2: 0 keeps actor_ent fixed (DreamerV2); in (0, 1) the "
@@ -278,6 +295,9 @@ class BehaviorConfig(Section):
     lh_critic_layers: int = _f(4, "long-horizon critic v_χ layers (Table 1)")
     lh_critic_units: int = _count(400, "long-horizon critic v_χ features per layer")
     lh_critic_lr: float = _f(2e-4, "long-horizon critic learning rate (Table 1)", positive=True)
+    critic_clip: str = _f("joint", "the gradient-norm clip of v_ξ and v_χ: 'joint' one global norm over both "
+                                   "(the release's one critic optimiser) or 'separate' each clipped alone",
+                          choices=("joint", "separate"))
     long_critic_input: str = _f("coarse_prior", "v_χ trained on [c, ẑ^c ~ p^c], the input Eq. 19 evaluates it "
                                                 "on (release; the paper is silent), or on [c, z] ('precise')",
                                 choices=("coarse_prior", "precise"))
@@ -333,7 +353,8 @@ class LoopConfig(Section):
     SECTION: ClassVar[str] = "loop"
     train_every: int = _count(5, "env steps between updates (Suppl. B: 5 for all agents)")
     train_steps: int = _count(1, "updates each time")
-    prefill: int = _f(5000, "random-policy env steps before the first update")
+    prefill: int = _f(10000, "random-policy env steps before the first update (the release; the paper is silent)")
+    pretrain: int = _f(1, "updates right after the prefill, before the loop's first env step (the release)")
 
 
 @dataclass
@@ -575,7 +596,9 @@ LINEAR_GATE = dict(gate_layers=0, sparsity_lr=0.003)
 # The values that reproduce models saved before a field existed (checkpoints store their config).
 LEGACY_DEFAULTS = {"subgoal_similarity": "log_probs", "gate_noise_always": False, "gate_input": "raw",
                    "gate_grad": "exact", "coarse_prior_layers": 0, "sparsity_convention": "eq30",
-                   "decoupled_weight_decay": False, "reward_transform": "identity", "long_critic_input": "precise"}
+                   "decoupled_weight_decay": False, "reward_transform": "identity", "long_critic_input": "precise",
+                   "gru": "torch", "init": "torch", "adam_eps_convention": "torch", "window_is_first": False,
+                   "critic_clip": "separate", "actor_init_std": 2.0, "pretrain": 0}
 
 
 # Fields that older saved configs hold and that no longer exist (their effect is fixed now):

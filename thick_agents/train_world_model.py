@@ -79,8 +79,7 @@ class WorldModelRun:
         """A dataset is read where it lies (a resumed run reads it again); a random
         collection is stored in ``logdir/replay`` once and read from there on resume."""
         replay_dir = self.logdir / "replay"
-        replay = SequenceReplay(seq_len=self.cfg.data.seq_len, batch_size=self.cfg.data.batch_size,
-                                prioritize_ends=self.cfg.data.prioritize_ends, seed=self.seed)
+        replay = SequenceReplay(**self.cfg.data.replay_kwargs(), seed=self.seed)
         if self.dataset:
             from thick_agents.data.datasets import read_dataset_into
 

@@ -210,6 +210,10 @@ class WorldModelAgent(BaseAlgorithm):
         cfg = self.cfg
         if not self._prefill_done():
             return
+        if self._n_updates == 0 and cfg.loop.pretrain:   # the release's pretrain: updates right after the prefill
+            with uninterrupted("update"):
+                for _ in range(cfg.loop.pretrain):
+                    self.train()
         while self._steps_since_train >= cfg.loop.train_every:
             # the updates and their counting-off as one: a Ctrl-C inside lets both finish first,
             # so the save that follows neither keeps half an update nor owes a finished one

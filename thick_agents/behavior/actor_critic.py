@@ -35,7 +35,8 @@ from thick_agents.behavior.returns import lambda_return, long_horizon_value, mix
 from thick_agents.config import BehaviorConfig, DataConfig, OptimConfig
 from thick_agents.nn.distributions import onehot_st
 from thick_agents.nn.mlp import MLP
-from thick_agents.nn.optim import adam
+from thick_agents.nn.init import initialise
+from thick_agents.nn.optim import adam_for
 from thick_agents.world_model.abstract import abstract_predict
 from thick_agents.nn.metrics import to_floats
 
@@ -120,9 +121,10 @@ def _narrowest_entropy(min_std: float, low: float, high: float) -> float:
 class Actor(nn.Module):
     """π(a | s) on features ``(..., F)`` -> a ``OneHotDist`` or ``TruncNormalDist`` over ``(..., A)``."""
 
-    def __init__(self, feat_dim: int, action_dim: int, dist: str, layers: int, units: int, min_std: float):
+    def __init__(self, feat_dim: int, action_dim: int, dist: str, layers: int, units: int, min_std: float,
+                 init_std: float):
         super().__init__()
-        self.dist, self.min_std = dist, min_std
+        self.dist, self.min_std, self.init_std = dist, min_std, init_std
         self.entropy_dims = 1 if dist == "onehot" else action_dim      # EntropyBonus's scales
         self.net = MLP(feat_dim, action_dim if dist == "onehot" else 2 * action_dim, layers, units)
 
@@ -134,12 +136,12 @@ class Actor(nn.Module):
         if self.dist == "onehot":
             return OneHotDist(out)
         mean, std = out.chunk(2, -1)
-        return TruncNormalDist(torch.tanh(mean), 2 * torch.sigmoid((std + 2.0) / 2) + self.min_std,  # DreamerV2
+        return TruncNormalDist(torch.tanh(mean), 2 * torch.sigmoid((std + self.init_std) / 2) + self.min_std,  # DreamerV2
                                min_std=self.min_std)
 
 
-def _critic(in_dim: int, layers: int, units: int) -> tuple[nn.Module, nn.Module]:
-    net = MLP(in_dim, 1, layers, units)
+def _critic(in_dim: int, layers: int, units: int, init: str) -> tuple[nn.Module, nn.Module]:
+    net = initialise(MLP(in_dim, 1, layers, units), init)
     slow = copy.deepcopy(net).requires_grad_(False)
     return net, slow
 
@@ -186,16 +188,18 @@ class ActorCritic(nn.Module):
             raise ValueError("actor_grad='all_actions' sums over the actions: it needs a discrete action space "
                              "(continuous actions: 'dynamics')")
         self.actor = actor if actor is not None else Actor(feat_dim, action_dim, dist, cfg.actor_layers,
-                                                           cfg.actor_units, cfg.actor_min_std)
-        self.critic, self.slow_critic = _critic(feat_dim, cfg.critic_layers, cfg.critic_units)
-        opt = lambda params, lr: adam(params, lr, optim.adam_eps, optim.weight_decay, optim.decoupled_weight_decay)  # noqa: E731
+                                                           cfg.actor_units, cfg.actor_min_std, cfg.actor_init_std)
+        initialise(self.actor, optim.init)
+        self.critic, self.slow_critic = _critic(feat_dim, cfg.critic_layers, cfg.critic_units, optim.init)
+        opt = lambda params, lr: adam_for(params, lr, optim)  # noqa: E731
         self.actor_opt = opt(self.actor.parameters(), cfg.actor_lr)
         self.critic_opt = opt(self.critic.parameters(), cfg.critic_lr)
         self.long_critic = self.slow_long_critic = self.long_critic_opt = None
         if thick:
             if coarse_feat_dim is None:
                 raise ValueError("thick=True needs coarse_feat_dim (size of [c, z])")
-            self.long_critic, self.slow_long_critic = _critic(coarse_feat_dim, cfg.lh_critic_layers, cfg.lh_critic_units)
+            self.long_critic, self.slow_long_critic = _critic(coarse_feat_dim, cfg.lh_critic_layers, cfg.lh_critic_units,
+                                                              optim.init)
             self.long_critic_opt = opt(self.long_critic.parameters(), cfg.lh_critic_lr)
         self.return_norm = ReturnNorm(cfg.return_norm)      # none (DreamerV2): the identity
         self.entropy_bonus = EntropyBonus(cfg.actor_ent, cfg.actor_ent_target,   # 0: DreamerV2's fixed scale
@@ -404,11 +408,10 @@ class ActorCritic(nn.Module):
                                                      replay["is_terminal"])
             extra = (r_feat, r_tgt, r_w, cfg.critic_replay_scale)
             mets["ac/replay_target"] = r_tgt.mean()
-        mets["ac/critic_loss"] = self._regress(self.critic, self.critic_opt, feat[:, :-1], tgt, w, "critic", mets,
-                                               extra)
+        fits = [(self.critic, self.critic_opt, feat[:, :-1], "critic", extra)]
         if self.thick:
-            mets["ac/long_critic_loss"] = self._regress(self.long_critic, self.long_critic_opt,
-                                                        traj["coarse_feat"][:, :-1], tgt, w, "long_critic", mets)
+            fits.append((self.long_critic, self.long_critic_opt, traj["coarse_feat"][:, :-1], "long_critic", None))
+        self._regress(fits, tgt, w, mets)
         updates = self._update_slow()
         mets.update({"ac/actor_loss": actor_loss.detach(), "ac/actor_ent": ent.detach().mean(),
                      "ac/v_lambda": v_lam.detach().mean(), "ac/target": tgt.mean(),
@@ -432,19 +435,36 @@ class ActorCritic(nn.Module):
         nxt = rssm.img_step(start, eye.repeat(N * T, 1), coarse=False)
         return self.slow_critic(rssm.features(nxt)).view(N, T, A)
 
-    def _regress(self, net, opt, x, target, w, name, mets, extra=None) -> torch.Tensor:
-        v = net(x.detach()).squeeze(-1)
-        loss = (w * 0.5 * (v - target) ** 2).mean()                                            # Eq. 21
-        if extra is not None:              # (x, target, weight, scale) of a second regression, same step
-            ex, et, ew, scale = extra
-            loss = loss + scale * (ew * 0.5 * (net(ex).squeeze(-1) - et) ** 2).mean()
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        mets[f"ac/{name}_grad_norm"] = nn.utils.clip_grad_norm_(net.parameters(), self.optim.grad_clip)
-        opt.step()
-        opt.zero_grad(set_to_none=True)
-        mets[f"ac/{name}"] = v.detach().mean()
-        return loss.detach()
+    def _regress(self, fits: list, target, w, mets) -> None:
+        """One step of each critic in ``fits`` (``(net, optimiser, inputs, name, extra)``) on the
+        targets ``target`` with weights ``w`` (Eq. 21). ``extra``: ``(x, target, weight, scale)`` of a
+        second regression of that critic in the same step, or None. ``critic_clip: joint`` clips the
+        critics' gradients by one global norm over all of them (the release's one critic optimiser;
+        both ``*_grad_norm`` metrics are then that norm), ``separate`` each critic's by its own."""
+        losses = []
+        for net, opt, x, name, extra in fits:
+            v = net(x.detach()).squeeze(-1)
+            loss = (w * 0.5 * (v - target) ** 2).mean()                                        # Eq. 21
+            if extra is not None:
+                ex, et, ew, scale = extra
+                loss = loss + scale * (ew * 0.5 * (net(ex).squeeze(-1) - et) ** 2).mean()
+            opt.zero_grad(set_to_none=True)
+            losses.append(loss)
+            mets[f"ac/{name}"] = v.detach().mean()
+            mets[f"ac/{name}_loss"] = loss.detach()
+        clip = self.optim.grad_clip
+        if self.cfg.critic_clip == "joint":
+            torch.stack(losses).sum().backward()       # the critics share no weights: each gets its own gradient
+            norm = nn.utils.clip_grad_norm_([p for net, *_ in fits for p in net.parameters()], clip)
+            for *_, name, _ in fits:
+                mets[f"ac/{name}_grad_norm"] = norm
+        else:
+            for (net, _, _, name, _), loss in zip(fits, losses):
+                loss.backward()
+                mets[f"ac/{name}_grad_norm"] = nn.utils.clip_grad_norm_(net.parameters(), clip)
+        for _, opt, *_ in fits:
+            opt.step()
+            opt.zero_grad(set_to_none=True)
 
     @torch.no_grad()
     def _count_update(self) -> int:

@@ -30,24 +30,26 @@ import math
 import torch
 from torch import nn
 
-from thick_agents.nn.optim import adam
+from thick_agents.nn.optim import adam_for
 
 
 class EnsembleMLP(nn.Module):
     """K independent ELU MLPs evaluated in one batched matmul per layer: the same input
-    ``(..., in)`` for every member -> ``(K, ..., out)``. Each layer is initialised as
-    ``nn.Linear`` is (uniform in ±1/sqrt(fan_in))."""
+    ``(..., in)`` for every member -> ``(K, ..., out)``. Each member's layers are initialised as a
+    dense layer is by ``init`` (``thick_agents.nn.init``): ``"tf"`` Glorot-uniform weights and zero
+    biases, ``"torch"`` as ``nn.Linear`` (uniform in ±1/sqrt(fan_in), biases too)."""
 
-    def __init__(self, members: int, in_dim: int, out_dim: int, layers: int, units: int):
+    def __init__(self, members: int, in_dim: int, out_dim: int, layers: int, units: int, init: str):
         super().__init__()
         dims = [in_dim] + [units] * layers + [out_dim]
         self.members = members
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         for d_in, d_out in zip(dims[:-1], dims[1:]):
-            bound = 1.0 / math.sqrt(d_in)
+            bound = math.sqrt(6.0 / (d_in + d_out)) if init == "tf" else 1.0 / math.sqrt(d_in)
             self.weights.append(nn.Parameter(torch.empty(members, d_in, d_out).uniform_(-bound, bound)))
-            self.biases.append(nn.Parameter(torch.empty(members, 1, d_out).uniform_(-bound, bound)))
+            bias = torch.zeros(members, 1, d_out) if init == "tf" else torch.empty(members, 1, d_out).uniform_(-bound, bound)
+            self.biases.append(nn.Parameter(bias))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         K, lead = self.members, x.shape[:-1]
@@ -86,9 +88,9 @@ class Disagreement(nn.Module):
         pc, opt = self.cfg, self.optim
         self.target_dim = {"stoch": rssm.Z, "deter": rssm.H, "feat": rssm.feat_dim}[pc.disag_target]
         in_dim = rssm.feat_dim + (action_dim if pc.disag_action_cond else 0)
-        self.ensemble = EnsembleMLP(pc.disag_models, in_dim, self.target_dim, pc.disag_layers, pc.disag_units)
-        self.opt = adam(self.ensemble.parameters(), pc.disag_lr, opt.adam_eps, opt.weight_decay,
-                        opt.decoupled_weight_decay)
+        self.ensemble = EnsembleMLP(pc.disag_models, in_dim, self.target_dim, pc.disag_layers, pc.disag_units,
+                                    opt.init)
+        self.opt = adam_for(self.ensemble.parameters(), pc.disag_lr, opt)
         # the release's StreamNorm of the intrinsic reward: a running mean of |reward| (1 = no normalisation)
         self.register_buffer("reward_mag", torch.ones((), dtype=torch.float64))
 

@@ -86,7 +86,8 @@ class SequenceReplay:
     """Episode store with Dreamer-style window sampling. See the module docstring."""
 
     def __init__(self, capacity: int = 1_000_000, seq_len: int = 50, batch_size: int = 16,
-                 prioritize_ends: bool = False, seed: int | None = None, sample_by: str = "episode"):
+                 prioritize_ends: bool = False, seed: int | None = None, sample_by: str = "episode",
+                 window_is_first: bool = False):
         if seq_len < 1 or batch_size < 1 or capacity < 1:
             raise ValueError("capacity, seq_len and batch_size must be positive")
         if sample_by not in SAMPLE_BY:
@@ -96,6 +97,7 @@ class SequenceReplay:
         self.seq_len = int(seq_len)
         self.batch_size = int(batch_size)
         self.prioritize_ends = bool(prioritize_ends)
+        self.window_is_first = bool(window_is_first)
         self.rng = np.random.default_rng(seed)
         self.episodes: list[dict[str, np.ndarray]] = []
         self._first_index = 0  # running index of self.episodes[0] (for file names)
@@ -184,8 +186,11 @@ class SequenceReplay:
 
     # ---- sampling --------------------------------------------------------------------
     def _start(self, length: int) -> int:
+        """A window's first step in an episode of ``length`` steps. Prioritised ends (DreamerV2's
+        replay): ``min(randint(length - T + 1 + T), length - T)`` for windows of T steps, so the window
+        that ends with the episode takes the T + 1 top draws as well as its own."""
         if self.prioritize_ends:
-            return int(min(self.rng.integers(length + self.seq_len), max(length - self.seq_len, 0)))
+            return int(min(self.rng.integers(length + 1), max(length - self.seq_len, 0)))
         return int(self.rng.integers(length))
 
     def _pick(self, pool: list[dict[str, np.ndarray]], ends: np.ndarray | None) -> dict[str, np.ndarray]:
@@ -215,7 +220,10 @@ class SequenceReplay:
                 pieces[k].append(ep[k][start:stop])
             need -= stop - start
             ep, start = self._pick(pool, ends), 0
-        return {k: np.concatenate(v) for k, v in pieces.items()}
+        window = {k: np.concatenate(v) for k, v in pieces.items()}
+        if self.window_is_first:      # the release's replay: every sequence starts as an episode does
+            window["is_first"][0] = True
+        return window
 
     def sample(self, batch_size: int | None = None) -> dict[str, np.ndarray]:
         """A batch ``{key: (B, T, ...)}``: image uint8 (B,T,H,W,3), action (B,T,A),

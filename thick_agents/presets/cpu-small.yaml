@@ -5,7 +5,6 @@
 # defaults (thick_agents/config.py); `thick config show cpu-small` prints the resolved config.
 data:
   image_size: 32
-  prioritize_ends: true
   replay_capacity: 200000
 world_model:
   context_dim: 8

@@ -1,5 +1,7 @@
 # Table 1, VisualPinPad (VPP) column. An overlay: only what differs from the defaults
 # (thick_agents/config.py). `thick config show pinpad` prints the resolved config.
+data:
+  prioritize_ends: false       # Table 1 (VPP): no terminations to prioritise
 world_model:
   predict_discount: false      # output heads i, r (no termination)
   sparsity_scale: 1.0          # Table 1 (VPP)

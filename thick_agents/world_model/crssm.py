@@ -21,6 +21,7 @@ from torch import nn
 
 from thick_agents.config import WorldModelConfig, section_kwargs
 from thick_agents.nn.distributions import onehot_st, skip_onehot_sample
+from thick_agents.nn.gru import make_gru
 from thick_agents.nn.mlp import MLP
 from thick_agents.world_model.gatel0rd import GateL0RDCell
 
@@ -38,7 +39,7 @@ class CRSSM(nn.Module):
     def __init__(self, embed_dim: int, action_dim: int, *, context_dim: int, deter_dim: int,
                  stoch_categoricals: int, stoch_classes: int, hidden_dim: int, gate_noise: float, gate_layers: int,
                  use_context: bool, gate_input: str, coarse_prior_layers: int, gate_noise_always: bool,
-                 gate_grad: str, noise_free_changes: bool = False):
+                 gate_grad: str, gru: str, noise_free_changes: bool = False):
         """Every keyword but ``noise_free_changes`` is the ``world_model`` field of its name
         (``from_config`` builds one from that section; ``thick_agents.config`` documents each and
         holds their defaults). ``gate_input``: what the GateL0RD cell reads besides c_{t-1}: ``"embedding"`` (the
@@ -75,7 +76,8 @@ class CRSSM(nn.Module):
                 self.coarse_prior_net = MLP(action_dim + self.C + self.Z, self.Z, 1, hidden_dim)
         # the embedding of [a_{t-1}, (c_t,) z_{t-1}] that feeds the GRU (and, shared, the cell)
         self.gru_in = MLP(action_dim + self.Z + (0 if shared else self.C), None, 1, hidden_dim)
-        self.gru = nn.GRUCell(hidden_dim + (self.C if shared else 0), deter_dim)
+        # f of Eq. 3; the release's cell is layer-normed in the flat RSSM (DreamerV2), not in the C-RSSM
+        self.gru = make_gru(gru, hidden_dim + (self.C if shared else 0), deter_dim, norm=not use_context)
         self.prior_net = MLP(self.C + deter_dim, self.Z, 1, hidden_dim)
         self.post_net = MLP(self.C + deter_dim + embed_dim, self.Z, 1, hidden_dim)
 

@@ -14,7 +14,8 @@ from thick_agents.nn.conv import ConvEncoder, preprocess_image
 from thick_agents.nn.distributions import balanced_kl
 from thick_agents.nn.metrics import to_floats
 from thick_agents.world_model.crssm import CRSSM, State
-from thick_agents.nn.optim import adam
+from thick_agents.nn.init import initialise
+from thick_agents.nn.optim import adam_for
 from thick_agents.world_model.gatel0rd import (AdaptiveSparsity, change_rate, context_changed, sparsity_loss,
                                                sparsity_weight)
 from thick_agents.world_model.heads import Heads
@@ -53,11 +54,11 @@ class ThickWorldModel(nn.Module):
         self.sparsity = (AdaptiveSparsity(wmc.target_change_rate, wmc.sparsity_init, wmc.sparsity_lr,
                                           kp=wmc.sparsity_kp, ema=wmc.sparsity_ema)
                          if wmc.use_context and wmc.adaptive_sparsity else None)
+        initialise(self, opt.init)
         self.to(device)
         low = [p for n, p in self.named_parameters() if not n.startswith("high_level.")]
-        wd = dict(eps=opt.adam_eps, weight_decay=opt.weight_decay, decoupled=opt.decoupled_weight_decay)
-        self.opt_low = adam(low, wmc.lr, **wd)
-        self.opt_high = adam(self.high_level.parameters(), hlc.hl_lr, **wd) if self.high_level else None
+        self.opt_low = adam_for(low, wmc.lr, opt)
+        self.opt_high = adam_for(self.high_level.parameters(), hlc.hl_lr, opt) if self.high_level else None
         self._low_params = low
 
     @property
