@@ -37,12 +37,17 @@ TASKS: dict[str, tuple[str, int, dict]] = {
 EXTRA_TASKS: dict[str, tuple[str, int, dict]] = {
     "thick/Corridor-v0": (f"{__name__}.corridor:TwoGoalCorridorEnv", 8, {"length": 5, "max_steps": 8}),
     "thick/Corridor-Long-v0": (f"{__name__}.corridor:TwoGoalCorridorEnv", 20, {"length": 13, "max_steps": 20}),
+    # The authors' release (not the paper): KeyRoom's mechanics in a corridor of length N, whose
+    # shortest solution (2N + 4 steps) grows with N; ``length=`` gives any N from 2 to 12.
+    **{f"thick/KeyCorridor-L{n}-v0": (f"{__name__}.minihack.key_corridor:KeyCorridorEnv", 200, {"length": n})
+       for n in (2, 4, 6, 8, 10, 12)},
 }
 
 ENV_IDS: tuple[str, ...] = tuple(TASKS)          # the paper's tasks
 EXTRA_IDS: tuple[str, ...] = tuple(EXTRA_TASKS)
 MINIHACK_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith(f"{__name__}.minihack"))
 PINPAD_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith(f"{__name__}.pinpad"))
+KEYCORRIDOR_IDS = tuple(i for i in EXTRA_TASKS if i.startswith("thick/KeyCorridor-"))
 SAWYER_IDS = tuple(i for i, (ep, _, _) in TASKS.items() if ep.startswith(f"{__name__}.multiworld"))
 
 
@@ -76,5 +81,5 @@ def make_raw_backend(env_id: str, **kwargs):
 
 _register_all()
 
-__all__ = ["ENV_IDS", "EXTRA_IDS", "EXTRA_TASKS", "MINIHACK_IDS", "PINPAD_IDS", "SAWYER_IDS", "TASKS", "check_env_id",
+__all__ = ["ENV_IDS", "EXTRA_IDS", "EXTRA_TASKS", "KEYCORRIDOR_IDS", "MINIHACK_IDS", "PINPAD_IDS", "SAWYER_IDS", "TASKS", "check_env_id",
            "make_raw_backend"]

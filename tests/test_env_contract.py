@@ -29,6 +29,7 @@ EXPECTED = {
 EXTRA = {  # small non-paper tasks (demo, learning tests)
     "thick/Corridor-v0": (spaces.Discrete(2), 8),
     "thick/Corridor-Long-v0": (spaces.Discrete(2), 20),
+    **{f"thick/KeyCorridor-L{n}-v0": (spaces.Discrete(6), 200) for n in (2, 4, 6, 8, 10, 12)},  # the release's
 }
 ALL_IDS = list(EXPECTED) + list(EXTRA)
 # One of each backend for the slower checks (vectorised envs, SB3 training).

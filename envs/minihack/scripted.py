@@ -20,7 +20,8 @@ every step, so it recovers from any deviation, e.g. the random actions injected 
 
 Supported ids (:data:`SUPPORTED_IDS`): ``thick/KeyRoom-Fixed-S5-v0``,
 ``thick/WaterCrossing-Ring-v0``, ``thick/WandOfDeath-Advanced-v0``,
-``thick/EscapeRoom-v0``. (``thick/River-v0`` is not supported.)
+``thick/EscapeRoom-v0`` and every ``thick/KeyCorridor-L{N}-v0`` (KeyRoom's script, any
+``length=``). (``thick/River-v0`` is not supported.)
 
 API
 ---
@@ -337,6 +338,16 @@ class KeyRoomPolicy(ScriptedPolicy):
         return a
 
 
+class KeyCorridorPolicy(KeyRoomPolicy):
+    """thick/KeyCorridor-L{N}-v0 (every length): KeyRoom's script, which on the corridor walks the
+    N moves to the key, takes it, walks N - 1 moves back to the door's diagonal neighbour (2, 2),
+    APPLYs there and walks W, N, N onto the staircase: 2N + 4 steps. ``door_first`` as KeyRoom's
+    (the door is in sight from the start: two APPLYs below it first)."""
+
+    ENV_ID = "thick/KeyCorridor-L{N}-v0"
+    ENV_IDS = tuple(f"thick/KeyCorridor-L{n}-v0" for n in (2, 4, 6, 8, 10, 12))
+
+
 class WaterCrossingPolicy(ScriptedPolicy):
     """thick/WaterCrossing-Ring-v0: ring (worn at once) -> float to the staircase."""
 
@@ -520,7 +531,8 @@ class EscapeRoomPolicy(ScriptedPolicy):
 
 
 _POLICIES: dict[str, type[ScriptedPolicy]] = {
-    cls.ENV_ID: cls for cls in (KeyRoomPolicy, WaterCrossingPolicy, WandOfDeathPolicy, EscapeRoomPolicy)
+    **{cls.ENV_ID: cls for cls in (KeyRoomPolicy, WaterCrossingPolicy, WandOfDeathPolicy, EscapeRoomPolicy)},
+    **{env_id: KeyCorridorPolicy for env_id in KeyCorridorPolicy.ENV_IDS},
 }
 SUPPORTED_IDS: tuple[str, ...] = tuple(_POLICIES)
 
@@ -569,7 +581,8 @@ class DetourMix(gym.Wrapper):
 
 
 __all__ = [
-    "DetourMix", "ESCAPE_ROOM_SOLUTION", "MOVES", "N", "E", "S", "W", "SUPPORTED_IDS", "EscapeRoomPolicy", "KeyRoomPolicy",
+    "DetourMix", "ESCAPE_ROOM_SOLUTION", "MOVES", "N", "E", "S", "W", "SUPPORTED_IDS", "EscapeRoomPolicy", "KeyCorridorPolicy",
+    "KeyRoomPolicy",
     "ScriptedPolicy", "WandOfDeathPolicy", "WaterCrossingPolicy", "explore", "make_scripted_policy",
     "push_cells", "step_towards", "walkable",
 ]

@@ -11,7 +11,7 @@
 
    * ``pickup`` (every task): the step at which a task item entered the inventory
      (``info["item_picked_up"]``: the key, ring or wand; in EscapeRoom ring and key);
-   * ``door`` (KeyRoom, not a Table-2 event; shown for information): the step at which
+   * ``door`` (KeyRoom and every KeyCorridor length, not a Table-2 event; shown for information): the step at which
      the door opened;
    * ``crossing`` (WaterCrossing, not a Table-2 event; shown for information): the first
      step of the episode on the far bank of the river. Out of sight of the river the two
@@ -146,6 +146,8 @@ TASK_EVENTS: dict[str, dict[str, EventKind]] = {
     "thick/WandOfDeath-Advanced-v0": {"pickup": _pickup("wand"), "kill": KILL},
     "thick/EscapeRoom-v0": {"pickup": _pickup("ring or the key"), "boulder": BOULDER, "bridge": BRIDGE,
                             "door": DOOR},
+    # every length of the release's key corridor: KeyRoom's two events
+    **{f"thick/KeyCorridor-L{n}-v0": {"pickup": _pickup("key"), "door": DOOR} for n in (2, 4, 6, 8, 10, 12)},
 }
 TABLE2_EVENT: dict[str, str] = {"thick/EscapeRoom-v0": "boulder"}  # "pickup" otherwise
 # per-task defaults of the scripted policy's options for the benchmark's data (see

@@ -31,6 +31,13 @@ thick/EscapeRoom-v0: *minihack
 thick/WandOfDeath-Advanced-v0: *minihack
 thick/WaterCrossing-Ring-v0: *minihack
 thick/River-v0: *minihack
+# the release's key corridors (thick_envs.EXTRA_TASKS): KeyRoom's actions and episode length
+thick/KeyCorridor-L2-v0: *minihack
+thick/KeyCorridor-L4-v0: *minihack
+thick/KeyCorridor-L6-v0: *minihack
+thick/KeyCorridor-L8-v0: *minihack
+thick/KeyCorridor-L10-v0: *minihack
+thick/KeyCorridor-L12-v0: *minihack
 
 # Visual Pin Pad (paper Sec. 3): 5 actions, a reward only for the full pad sequence, long
 # episodes (2000 steps): longer rollouts and a slightly larger entropy bonus to keep exploring.

@@ -1,0 +1,130 @@
+"""thick/KeyCorridor-L{N}-v0 (envs/minihack/key_corridor.py): the generated level, the ids and
+``length=``, KeyRoom's mechanics and info keys on the corridor, the scripted policy's exact
+2N + 4-step solution per length, its noise and detour options, and the contexts benchmark's events."""
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import thick_envs
+from thick_agents.benchmarks.contexts_bench import RecordEvents, task_events
+from thick_envs.minihack.key_corridor import LENGTHS, corridor_des, shortest_solution
+from thick_envs.minihack.scripted import make_scripted_policy
+
+N_, E_, S_, W_, PICKUP, APPLY = range(6)
+
+
+def _ids():
+    return [f"thick/KeyCorridor-L{n}-v0" for n in LENGTHS]
+
+
+def test_ids_lengths_and_the_generated_map():
+    assert thick_envs.KEYCORRIDOR_IDS == tuple(_ids()) and LENGTHS == (2, 4, 6, 8, 10, 12)
+    for n, env_id in zip(LENGTHS, _ids()):
+        assert gym.spec(env_id).kwargs == {"length": n} and gym.spec(env_id).max_episode_steps == 200
+    des = corridor_des(2)
+    body = des.split("MAP\n", 1)[1].split("\nENDMAP", 1)[0]
+    assert body.splitlines() == ["|.|", "|+--", "|..|", "|..|", "----"]
+    assert "OBJECT:('(',\"skeleton key\"),(2,3)" in des and "DOOR:locked,(1,1)" in des and "STAIR:(1,0),down" in des
+    assert [shortest_solution(n) for n in LENGTHS] == [8, 12, 16, 20, 24, 28]
+    for bad in (1, 13, 2.5, True, "4"):
+        with pytest.raises(ValueError, match="from 2 to 12"):
+            corridor_des(bad)
+
+
+@pytest.mark.parametrize("n", [2, 7])
+def test_reset_state_is_the_layout_on_any_seed_and_length_overrides(n):
+    env = gym.make("thick/KeyCorridor-L4-v0", length=n)        # length= gives any N from 2 to 12
+    try:
+        for seed in (0, 1):
+            obs, info = env.reset(seed=seed)
+            assert obs.shape == (64, 64, 3) and obs.dtype == np.uint8
+            assert info == {"success": False, "is_success": False, "death": False, "item_picked_up": False,
+                            "noop": False}
+            ps = env.unwrapped.privileged_state()
+            assert ps["agent"] == (1, 2) and ps["closed_doors"] == [(1, 1)] and ps["stairs_down"] == [(1, 0)]
+            assert [p for d, p in ps["items"] if "key" in d] == [(n, 3)]
+            assert ps["map"] == ["|>|" + " " * (n - 1), "|+" + "-" * n, "|@" + "." * (n - 1) + "|",
+                                 "|" + "." * (n - 1) + "(|", "-" * (n + 2)]      # premapped, the key in sight
+        assert env.unwrapped.shortest_solution == 2 * n + 4
+    finally:
+        env.close()
+
+
+def test_failed_pickup_and_apply_are_penalised_noops_and_the_key_opens_the_door():
+    env = gym.make("thick/KeyCorridor-L2-v0")
+    try:
+        env.reset(seed=0)
+        for a in (PICKUP, APPLY, W_):              # nothing here, no key, a wall: the clock stands still
+            _, r, term, _, info = env.step(a)
+            assert info["noop"] and r == pytest.approx(-0.01) and not term and not info["item_picked_up"]
+        _, r, _, _, info = env.step(E_)
+        assert not info["noop"] and r == 0.0
+        _, _, _, _, info = env.step(S_)            # (2, 3): on the key
+        _, r, _, _, info = env.step(PICKUP)
+        assert info["item_picked_up"] and not info["noop"] and r == 0.0
+        _, r, _, _, info = env.step(PICKUP)        # nothing left to take
+        assert info["noop"] and not info["item_picked_up"]
+        env.step(N_)                               # (2, 2): the door (1, 1) is a diagonal neighbour
+        _, r, _, _, info = env.step(APPLY)
+        ps = env.unwrapped.privileged_state()
+        assert ps["open_doors"] == [(1, 1)] and not ps["closed_doors"] and not info["noop"]
+        for a, done in ((W_, False), (N_, False), (N_, True)):
+            _, r, term, trunc, info = env.step(a)
+            assert term == done and info["success"] == done and info["is_success"] == done
+        assert r == 1.0
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("n", LENGTHS)
+def test_scripted_policy_solves_each_length_in_exactly_2n_plus_4_steps(n):
+    env_id = f"thick/KeyCorridor-L{n}-v0"
+    env = gym.make(env_id)
+    policy = make_scripted_policy(env_id)
+    obs, _ = env.reset(seed=3)
+    policy.reset()
+    actions, rewards, picked = [], [], []
+    try:
+        while True:
+            a = policy(obs, env)
+            obs, r, term, trunc, info = env.step(a)
+            actions.append(a)
+            rewards.append(r)
+            picked.append(info["item_picked_up"])
+            if term or trunc:
+                break
+    finally:
+        env.close()
+    assert len(actions) == 2 * n + 4 and info["success"] and not trunc
+    # N moves to the key, PICKUP, N - 1 back to (2, 2), APPLY (diagonally), W, N, N
+    assert actions == [E_] * (n - 1) + [S_, PICKUP, N_] + [W_] * (n - 2) + [APPLY, W_, N_, N_]
+    assert rewards == [0.0] * (2 * n + 3) + [1.0]          # no step wasted
+    assert np.flatnonzero(picked).tolist() == [n]          # the (N+1)-th step takes the key
+
+
+def test_scripted_noise_and_door_first_detour_like_keyroom():
+    env_id = "thick/KeyCorridor-L4-v0"
+    always = make_scripted_policy(env_id, noise=1.0, seed=0)
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=0)
+    draws = [always(obs, env) for _ in range(200)]
+    assert always.last_random and set(draws) == set(range(6))       # uniform over all 6 actions
+    with pytest.raises(ValueError, match="probability"):
+        make_scripted_policy(env_id, noise=1.5)
+    env.close()
+    # door_first: APPLY twice below the door without the key (2 penalised no-ops), then 2N + 4
+    env = RecordEvents(gym.make(env_id, image_size=16), make_scripted_policy(env_id), task_events(env_id), 1.0, 0)
+    obs, _ = env.reset(seed=0)
+    acts, infos = [], []
+    while True:
+        acts.append(env.policy(obs, env))
+        obs, r, term, trunc, info = env.step(acts[-1])
+        infos.append(info)
+        if term or trunc:
+            break
+    env.close()
+    assert env.detours == [True] and env.solved == [True]
+    assert acts[:2] == [APPLY, APPLY] and infos[0]["noop"] and infos[1]["noop"] and len(acts) == 2 + 12
+    # the contexts benchmark's events: the pickup after step 2 + 4 + 1, the door at the APPLY
+    assert np.flatnonzero(env.events[0]["pickup"]).tolist() == [7]
+    assert np.flatnonzero(env.events[0]["door"]).tolist() == [2 + 4 + 1 + 3 + 1]
