@@ -71,7 +71,7 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
     if env_id is None:
         raise ValueError("the agent does not name its env; pass env_id=ID")
     policy = getattr(agent, "policy", None)
-    planner_thick = hasattr(policy, "record_subgoals") and policy.thick
+    planner_thick = bool(getattr(policy, "subgoals", False))   # THICK PlaNet, unless it plans flat
     if planner_thick:
         policy.record_subgoals = True
         policy.subgoal_log.clear()

@@ -125,6 +125,14 @@ class PlanningAgent(WorldModelAgent):
         self.policy.cfg = self.policy.cfg.replace(**settings)   # the one config object; save() copies it
         self.policy.build_behaviour()
 
+    def plan_flat(self) -> None:
+        """Plan with PlaNet's CEM on this agent's world model from now on: for THICK PlaNet, its
+        C-RSSM's low level planned flat (Σ r̂ over the horizon, no MCTS subgoals), the planner
+        apart from the model (``thick bench zero-shot``'s ``planet-on-thick`` row). The
+        world model is untouched; PlaNet already plans so."""
+        self.policy.plan_flat = True
+        self.policy.build_behaviour()
+
     # ---- save / load ---------------------------------------------------------------------
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         names = ["policy", "policy.world_model.opt_low"]

@@ -15,6 +15,10 @@ No-op memory (``noop_tabu``, discrete actions): when the frame is the one the la
 chosen on, that action is added to ``tabu`` and the planner may not choose it; a changed frame
 (or an episode start) clears it (``thick_agents.planning.mpc``).
 
+``plan_flat = True`` (set by ``PlanningAgent.plan_flat()``): THICK PlaNet's policy plans with PlaNet's
+CEM (``FlatMPC``) on its own C-RSSM's low level, no MCTS subgoals: the zero-shot benchmark's
+"PlaNet on THICK PlaNet's model" row, which keeps the model and changes only the planner.
+
 With ``record_subgoals = True``, ``subgoal_log`` records every high-level plan (env index, high-level action, the subgoal's
 mode ẑ_{τ-1} and context c_t) for the subgoal pictures of ``thick eval``; clear it with
 ``subgoal_log.clear()``.
@@ -32,9 +36,16 @@ from thick_agents.sb3.policy import ThickPolicy
 class PlannerPolicy(ThickPolicy):
     """World-model filter + model-predictive planner (see the module docstring)."""
 
+    plan_flat = False
+
+    @property
+    def subgoals(self) -> bool:
+        """Whether the planner sets subgoals (THICK PlaNet, unless ``plan_flat``)."""
+        return self.thick and not self.plan_flat
+
     def build_behaviour(self) -> None:
         pc = self.cfg.planner
-        if self.thick:
+        if self.subgoals:
             self.planner = SubgoalMPC.from_config(self.world_model, pc, rng=np.random.default_rng(0))
         else:
             self.planner = FlatMPC.from_config(self.world_model, pc)
@@ -88,7 +99,7 @@ class PlannerPolicy(ThickPolicy):
         tabu = np.zeros((n, self.world_model.action_dim), bool) if frame is None else self._tabu(frame, previous, starts)
         allowed = ~tabu if tabu.any() else None
         memory = (previous or self.initial_state(n)).subgoal
-        if not self.thick:
+        if not self.subgoals:
             action = self.planner.act(post, deterministic, allowed)
         else:
             action, memory, events = self.planner.act(post, memory, starts, deterministic, allowed)
