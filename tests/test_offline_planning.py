@@ -119,7 +119,10 @@ def test_bench_zero_shot_json_contract_and_reuse(tmp_path, capsys):
             "--out", str(tmp_path), "--json"] + TINY + planner
     assert main(args) == 0
     r = json.loads(capsys.readouterr().out)
-    assert [(row["env"], row["algo"]) for row in r["results"]] == [(ENV, "planet"), (ENV, "thick-planet")]
+    assert [(row["env"], row["algo"]) for row in r["results"]] == [(ENV, "planet"), (ENV, "thick-planet"),
+                                                                   (ENV, "planet-on-thick")]
+    assert all(row["shortest_solution"] is None and row["eval_max_steps"] == 8 for row in r["results"])
+    assert "figure" not in r                                  # one task, no known shortest solution: no plot
     assert {"mean_return", "stderr", "success_rate", "s_per_action", "noop_fraction"} <= set(r["results"][0])
     assert r["results"][0]["noop_fraction"] is None           # the corridor has no step penalty to count
     assert r["results"][1]["high_level_plans_per_episode"] >= 1
@@ -132,3 +135,72 @@ def test_bench_zero_shot_json_contract_and_reuse(tmp_path, capsys):
     stamp = model.stat().st_mtime_ns
     assert main(args) == 0                                    # datasets and agents are reused
     assert model.stat().st_mtime_ns == stamp
+
+
+KC2, KC4 = "thick/KeyCorridor-L2-v0", "thick/KeyCorridor-L4-v0"
+
+
+def test_bench_zero_shot_on_the_key_corridor_series(tmp_path, capsys):
+    """Two corridor lengths, a 60-step mixed dataset each, 2 updates, 1 episode: the series' rows,
+    the mix, the evaluation cap, the flat-planned THICK row and the success-by-length figure."""
+    import cv2
+
+    planner = [arg.replace("--set", "--planner") for arg in CHEAP_PLANNER]
+    args = ["bench", "zero-shot", "--env", KC2, "--env", KC4, "--steps", "60", "--updates", "2", "--episodes", "1",
+            "--out", str(tmp_path), "--json"] + TINY + planner
+    assert main(args) == 0
+    r = json.loads(capsys.readouterr().out)
+    rows = {(row["env"], row["algo"]): row for row in r["results"]}
+    assert list(rows) == [(e, a) for e in (KC2, KC4) for a in ("planet", "thick-planet", "planet-on-thick")]
+    for env, n in ((KC2, 2), (KC4, 4)):
+        for algo in ("planet", "thick-planet", "planet-on-thick"):
+            row = rows[(env, algo)]
+            assert row["shortest_solution"] == 2 * n + 4 and row["eval_max_steps"] == 2 * (2 * n + 4) + 10
+            assert 1 <= row["mean_length"] <= row["eval_max_steps"]          # the cap holds
+        assert "high_level_plans_per_episode" not in rows[(env, "planet-on-thick")]   # planned flat: no subgoals
+        assert rows[(env, "thick-planet")]["high_level_plans_per_episode"] >= 1
+        assert not list((tmp_path / env.replace("/", "_") / "planet-on-thick").glob("**/model.zip"))  # not trained
+        mix = r["datasets"][env]["mix"]                       # 70 % scripted, 30 % sticky-random env steps
+        assert (mix["scripted_steps"], mix["sticky_steps"], mix["sticky_share"]) == (42, 18, 0.3)
+        assert r["datasets"][env]["explorer"] == "scripted+sticky-random" and r["datasets"][env]["noise"] == 0.2
+        assert mix["scripted_episodes"] >= 3                  # 42 steps of 8- or 12-step episodes, noise 0.2
+    assert r["setup"]["explorer"] == "scripted+sticky-random" and r["setup"]["planet_horizon"] == 3
+    assert r["setup"]["algos"] == ["planet", "thick-planet", "planet-on-thick"]
+    assert r["setup"]["eval_max_steps_rule"].startswith("2 * shortest_solution + 10")
+    figure = cv2.imread(r["figure"])
+    assert figure is not None and figure.shape[:2] == (340, 550)     # 5.5 x 3.4 in at 100 dpi
+
+
+def test_success_by_length_plot_leaves_out_tasks_without_a_shortest_solution(tmp_path, monkeypatch):
+    from thick_agents.benchmarks import zero_shot_bench
+
+    drawn = []
+    import matplotlib.axes
+
+    real = matplotlib.axes.Axes.plot
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", lambda ax, *a, **k: drawn.append((a, k["label"])) or real(ax, *a, **k))
+    rows = [{"algo": "planet", "shortest_solution": 12, "success_rate": 0.5},
+            {"algo": "planet", "shortest_solution": 8, "success_rate": 1.0},
+            {"algo": "planet", "shortest_solution": None, "success_rate": 0.0},
+            {"algo": "thick-planet", "shortest_solution": 8, "success_rate": 0.25}]
+    out = zero_shot_bench.plot_success_by_length(rows, 12, tmp_path / "f.png")
+    assert out.stat().st_size > 1000
+    assert drawn == [(((8, 12), (1.0, 0.5)), "planet"), (((8,), (0.25,)), "thick-planet")]   # sorted by length
+
+
+def test_plan_flat_plans_thick_planets_model_with_planets_cem():
+    """``plan_flat()``: THICK PlaNet keeps its C-RSSM (contexts and all) but plans with FlatMPC, no subgoals."""
+    from thick_agents.planning.mpc import FlatMPC, SubgoalMPC
+
+    agent = ThickPlaNet(ENV, preset="cpu-small", seed=0, **WM_ONLY)
+    agent.set_planner(cem_horizon=3, cem_candidates=20, cem_top_k=4, cem_iterations=2, mcts_simulations=5)
+    assert isinstance(agent.policy.planner, SubgoalMPC) and agent.policy.subgoals
+    weights = {k: v.clone() for k, v in agent.world_model.state_dict().items()}
+    agent.plan_flat()
+    assert type(agent.policy.planner) is FlatMPC and agent.policy.planner.horizon == 3
+    assert agent.policy.thick and not agent.policy.subgoals and agent.policy.planner.wm is agent.world_model
+    assert all(torch.equal(v, agent.world_model.state_dict()[k]) for k, v in weights.items())
+    agent.policy.record_subgoals = True
+    obs = np.zeros((1, *agent.observation_space.shape), np.uint8)
+    action, state = agent.predict(obs, state=None, episode_start=np.ones(1, bool), deterministic=True)
+    assert action.shape == (1,) and agent.policy.subgoal_log == []       # no high-level plan was made

@@ -8,6 +8,8 @@ from thick_agents.commands.common import (add_device, add_overrides, add_preset,
 from thick_agents.config import parse_pairs
 from thick_agents.data.datasets import EXPLORERS
 
+ZS_MIX = "scripted+sticky-random"   # zero_shot_bench.MIX_NAME (not imported here: the CLI stays light to start)
+
 
 def register(sub) -> None:
     """Add this command's parser to the ``thick`` subparsers ``sub``."""
@@ -78,18 +80,24 @@ def register(sub) -> None:
     add_run_options(bpl)
     bzs = bench_sub.add_parser("zero-shot", help="PlaNet vs THICK PlaNet zero-shot from one offline dataset")
     bzs.add_argument("--env", action="append", dest="env_ids", metavar="ID",
-                     help="task (repeatable; default thick/Door-v0 and thick/Pusher-Sparse-v0)")
+                     help="task (repeatable; default the KeyCorridor series, thick/KeyCorridor-L{2,4,...,12}-v0)")
     bzs.add_argument("--steps", type=count_arg, default=None,
-                     help="dataset env steps per task (default 5000; 3000 with --explorer scripted: the contexts "
-                          "benchmark's mix, noise 0.2 and the detour in half the episodes)")
-    bzs.add_argument("--updates", type=count_arg, default=2000,
-                     help="offline world-model updates per agent (default 2000)")
-    bzs.add_argument("--episodes", type=count_arg, default=20, help="zero-shot evaluation episodes (default 20)")
+                     help="dataset env steps per task (default 3000 for the scripted+sticky-random mix and "
+                          "--explorer scripted, 5000 otherwise)")
+    bzs.add_argument("--updates", type=count_arg, default=1500,      # zero_shot_bench.UPDATES: the series' budget
+                     help="offline world-model updates per agent (default 1500)")
+    bzs.add_argument("--episodes", type=count_arg, default=10,       # zero_shot_bench.EPISODES
+                     help="zero-shot evaluation episodes per row (default 10)")
     add_preset(bzs)
     bzs.add_argument("--out", default="runs/zero_shot", metavar="DIR", help="datasets, agents, evals (reused)")
-    bzs.add_argument("--explorer", default="sticky-random", choices=EXPLORERS,
-                     help="dataset explorer (default sticky-random; plan2explore: the paper's, learns while it "
+    bzs.add_argument("--explorer", default="auto", choices=("auto", ZS_MIX, *EXPLORERS),
+                     help="dataset explorer (default auto: the scripted+sticky-random mix where the task has a "
+                          "scripted policy, else sticky-random; plan2explore: the paper's, learns while it "
                           "collects, with --preset and --set)")
+    bzs.add_argument("--sticky-share", type=fraction_arg, default=0.3, dest="sticky_share",
+                     help="the mix's share of env steps from sticky-random episodes (default 0.3)")
+    bzs.add_argument("--no-eval-cap", action="store_false", dest="cap_episodes",
+                     help="play evaluation episodes to the env's own limit, not 2 x shortest solution + 10")
     bzs.add_argument("--action-repeat", type=count_arg, default=1, dest="action_repeat",
                      help="plan2explore: its agent acts every R env steps; the dataset keeps every env step (default 1)")
     bzs.add_argument("--planner", action="append", dest="planner", metavar="KEY=VALUE",
@@ -243,8 +251,9 @@ def bench_zero_shot(args) -> int:
     result = bench(steps=args.steps, updates=args.updates, episodes=args.episodes, preset=args.preset, seed=args.seed,
                    out=args.out, planner=parse_set(args.planner, "--planner"), overrides=parse_set(args.overrides),
                    device=args.device, progress=not args.json, explorer=args.explorer,
-                   action_repeat=args.action_repeat, **kwargs)
-    return emit(args, result, "results", lambda r: f"{r['env']:24s} {r['algo']:13s} return {r['mean_return']:.3f} "
+                   action_repeat=args.action_repeat, sticky_share=args.sticky_share,
+                   cap_episodes=args.cap_episodes, **kwargs)
+    return emit(args, result, "results", lambda r: f"{r['env']:24s} {r['algo']:15s} return {r['mean_return']:.3f} "
                                                     f"± {r['stderr']:.3f}, success {r['success_rate']:.2f}, "
                                                     f"{r['s_per_action']:.2f} s/action")
 
