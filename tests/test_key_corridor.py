@@ -128,3 +128,21 @@ def test_scripted_noise_and_door_first_detour_like_keyroom():
     # the contexts benchmark's events: the pickup after step 2 + 4 + 1, the door at the APPLY
     assert np.flatnonzero(env.events[0]["pickup"]).tolist() == [7]
     assert np.flatnonzero(env.events[0]["door"]).tolist() == [2 + 4 + 1 + 3 + 1]
+
+
+def test_labels_wrap_to_the_picture_width():
+    """planning.png's rows were 194 px wide and their labels ran off after "took": now every line fits."""
+    import cv2
+
+    from thick_agents.evaluate import subgoal_strip
+    from thick_agents.viz.images import LABEL_PX, label_lines, label_strip
+
+    text = "t=12: frame | subgoal (A=3), took PICKUP"
+    lines = label_lines(194, text)
+    assert lines == ["t=12: frame | subgoal (A=3),", "took PICKUP"]          # wrapped at a space
+    assert all(cv2.getTextSize(x, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)[0][0] <= 194 - 8 for x in lines)
+    assert label_strip(194, text).shape == (2 * LABEL_PX, 194, 3) and label_strip(194, "t=0").shape == (LABEL_PX, 194, 3)
+    assert "".join(label_lines(30, "abcdefghijkl")) == "abcdefghijkl"        # a word too wide is cut, not lost
+    frame = np.zeros((16, 16, 3), np.uint8)
+    strip = subgoal_strip([frame], [frame], [12], [3], ["PICKUP"])
+    assert strip.shape == (2 * LABEL_PX + 96 + 4, 194, 3)                    # 2 label lines, one 96 px row, gap

@@ -12,11 +12,42 @@ import numpy as np
 LABEL_PX = 18
 
 
-def label_strip(width: int, text: str) -> np.ndarray:
+LABEL_FONT, LABEL_SCALE, LABEL_MARGIN = 0, 0.45, 4       # cv2.FONT_HERSHEY_SIMPLEX
+
+
+def label_lines(width: int, text: str) -> list[str]:
+    """``text`` broken at spaces into lines that fit ``width`` px at the label font (a word wider
+    than the strip is cut into pieces that fit), so no label runs off the picture."""
     import cv2
 
-    strip = np.full((LABEL_PX, width, 3), 255, np.uint8)
-    cv2.putText(strip, text, (4, LABEL_PX - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    room = max(width - 2 * LABEL_MARGIN, 1)
+
+    def fits(s: str) -> bool:
+        return cv2.getTextSize(s, LABEL_FONT, LABEL_SCALE, 1)[0][0] <= room
+
+    lines: list[str] = []
+    for word in text.split():
+        while not fits(word) and len(word) > 1:             # a word too wide for any line: split it
+            cut = max(k for k in range(1, len(word)) if fits(word[:k]) or k == 1)
+            lines.append(word[:cut])
+            word = word[cut:]
+        if lines and fits(f"{lines[-1]} {word}"):
+            lines[-1] = f"{lines[-1]} {word}"
+        else:
+            lines.append(word)
+    return lines or [""]
+
+
+def label_strip(width: int, text: str) -> np.ndarray:
+    """A white strip ``(LABEL_PX * lines, width, 3)`` with ``text`` in black, wrapped onto as many
+    lines of :data:`LABEL_PX` px as it needs to fit the width (:func:`label_lines`)."""
+    import cv2
+
+    lines = label_lines(width, text)
+    strip = np.full((LABEL_PX * len(lines), width, 3), 255, np.uint8)
+    for i, line in enumerate(lines):
+        cv2.putText(strip, line, (LABEL_MARGIN, LABEL_PX * (i + 1) - 5), LABEL_FONT, LABEL_SCALE, (0, 0, 0), 1,
+                    cv2.LINE_AA)
     return strip
 
 
