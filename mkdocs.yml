@@ -71,6 +71,7 @@ nav:
       - Visual Pin Pad: environments/pinpad.md
       - Sawyer (Multiworld): environments/sawyer.md
       - Corridor: environments/corridor.md
+      - KeyCorridor: environments/keycorridor.md
   - Agents: agents.md
   - Planning: planning.md
   - Datasets: datasets.md

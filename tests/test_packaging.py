@@ -21,7 +21,7 @@ def test_import_thick_agents_registers_every_task_despite_a_foreign_envs_package
             "env = gym.make('thick/Corridor-v0'); print(len(ids), env.reset(seed=0)[0].shape)\n") % str(tmp_path)
     proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.split()[0] == str(14) and "(64, 64, 3)" in proc.stdout
+    assert proc.stdout.split()[0] == str(12 + 2 + 6) and "(64, 64, 3)" in proc.stdout   # paper, corridors, key corridors
 
 
 def test_the_package_list_in_pyproject_matches_the_tree():

@@ -14,7 +14,7 @@ Output: ``{"results": [{"env", "algo", "mean_return", "stderr", "success_rate", 
 learnt from (a dataset without a rewarded step cannot teach a reward head anything), and
 ``"seconds": {env: {"<algo>_train", "<algo>_eval"}}`` (training only where it ran this time).
 
-The KeyCorridor series (issue 44; the default tasks, :data:`SERIES`): the release's corridors of
+The KeyCorridor series (the default tasks, :data:`SERIES`): the release's corridors of
 length N = 2 … 12, whose shortest solution (2N + 4 steps, ``shortest_solution`` in every row; None
 for a task without a known one) crosses PlaNet's horizon (``cem_horizon``, 12) at N = 4. The
 default explorer ``auto`` gives a task with a scripted policy the ``scripted+sticky-random`` mix
@@ -56,7 +56,7 @@ SERIES = tuple(f"thick/KeyCorridor-L{n}-v0" for n in (2, 4, 6, 8, 10, 12))
 MIX_NAME = "scripted+sticky-random"
 MIX = {"steps": 3000, "sticky_share": 0.3, "noise": SCRIPTED_NOISE, "detour_fraction": SCRIPTED_DETOUR_FRACTION,
        "repeat_prob": 0.8}
-# The series' budget, the defaults: ~3 h of one core per seed. Measured on one thread (2026-12-23,
+# The series' budget, the defaults: ~3 h of one core per seed. Measured on one thread (docs/results/zero-shot.md,
 # 2 cores shared with other jobs): PlaNet 0.36 s and THICK PlaNet 0.73 s per cpu-small update, the
 # cheap planner 0.10-0.17 s per action; 1500 updates per planner (27 min per task) and 10 capped
 # episodes per row (2-4 min per task) make ~3.1 h over the six lengths.
