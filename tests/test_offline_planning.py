@@ -204,3 +204,22 @@ def test_plan_flat_plans_thick_planets_model_with_planets_cem():
     obs = np.zeros((1, *agent.observation_space.shape), np.uint8)
     action, state = agent.predict(obs, state=None, episode_start=np.ones(1, bool), deterministic=True)
     assert action.shape == (1,) and agent.policy.subgoal_log == []       # no high-level plan was made
+
+
+def test_zero_shot_cli_defaults_are_the_series_budget():
+    """The CLI repeats the bench's defaults (it does not import the bench): they must agree."""
+    import inspect
+
+    from thick_agents.benchmarks import zero_shot_bench as zs
+    from thick_agents.cli import _build_parser as build_parser
+    from thick_agents.commands import bench as bench_cmd
+
+    args = build_parser().parse_args(["bench", "zero-shot"])
+    params = inspect.signature(zs.bench).parameters
+    assert (args.updates, args.episodes, args.explorer, args.sticky_share, args.cap_episodes) == \
+        (zs.UPDATES, zs.EPISODES, "auto", zs.MIX["sticky_share"], True) == (1500, 10, "auto", 0.3, True)
+    assert params["updates"].default == zs.UPDATES and params["episodes"].default == zs.EPISODES
+    assert params["env_ids"].default == zs.SERIES and args.env_ids is None     # None: the bench's series
+    assert bench_cmd.ZS_MIX == zs.MIX_NAME
+    assert [zs.eval_max_steps(e) for e in zs.SERIES] == [26, 34, 42, 50, 58, 66]
+    assert zs.eval_max_steps("thick/Door-v0") is None and zs.resolve_explorer("auto", "thick/Door-v0") == "sticky-random"
