@@ -217,7 +217,7 @@ def test_zero_shot_cli_defaults_are_the_series_budget():
     args = build_parser().parse_args(["bench", "zero-shot"])
     params = inspect.signature(zs.bench).parameters
     assert (args.updates, args.episodes, args.explorer, args.sticky_share, args.cap_episodes) == \
-        (zs.UPDATES, zs.EPISODES, "auto", zs.MIX["sticky_share"], True) == (1500, 10, "auto", 0.3, True)
+        (zs.UPDATES, zs.EPISODES, "auto", zs.MIX["sticky_share"], True) == (1500, 20, "auto", 0.3, True)
     assert params["updates"].default == zs.UPDATES and params["episodes"].default == zs.EPISODES
     assert params["env_ids"].default == zs.SERIES and args.env_ids is None     # None: the bench's series
     assert bench_cmd.ZS_MIX == zs.MIX_NAME

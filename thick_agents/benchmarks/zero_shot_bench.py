@@ -15,7 +15,7 @@ learnt from (a dataset without a rewarded step cannot teach a reward head anythi
 ``"seconds": {env: {"<algo>_train", "<algo>_eval"}}`` (training only where it ran this time).
 
 The KeyCorridor series (the default tasks, :data:`SERIES`): the release's corridors of
-length N = 2 … 12, whose shortest solution (2N + 4 steps, ``shortest_solution`` in every row; None
+length N = 2 … 10 (12 on request), whose shortest solution (2N + 4 steps, ``shortest_solution`` in every row; None
 for a task without a known one) crosses PlaNet's horizon (``cem_horizon``, 12) at N = 4. The
 default explorer ``auto`` gives a task with a scripted policy the ``scripted+sticky-random`` mix
 (:data:`MIX`: the scripted policy's episodes with its noise and detours, and a ``sticky_share`` of
@@ -52,15 +52,16 @@ SCRIPTED_DETOUR_FRACTION = 0.5
 # The KeyCorridor series (module docstring) and its data: 3000 env steps per task, 70 % from the
 # scripted policy (noise 0.2, the detour in half its episodes), 30 % from sticky-random episodes
 # (repeat probability 0.8: a PICKUP or APPLY is often repeated where it fails).
-SERIES = tuple(f"thick/KeyCorridor-L{n}-v0" for n in (2, 4, 6, 8, 10, 12))
+SERIES = tuple(f"thick/KeyCorridor-L{n}-v0" for n in (2, 4, 6, 8, 10))   # L12: --env thick/KeyCorridor-L12-v0
 MIX_NAME = "scripted+sticky-random"
 MIX = {"steps": 3000, "sticky_share": 0.3, "noise": SCRIPTED_NOISE, "detour_fraction": SCRIPTED_DETOUR_FRACTION,
        "repeat_prob": 0.8}
 # The series' budget, the defaults: ~3 h of one core per seed. Measured on one thread (docs/results/zero-shot.md,
 # 2 cores shared with other jobs): PlaNet 0.36 s and THICK PlaNet 0.73 s per cpu-small update, the
-# cheap planner 0.10-0.17 s per action; 1500 updates per planner (27 min per task) and 10 capped
-# episodes per row (2-4 min per task) make ~3.1 h over the six lengths.
-UPDATES, EPISODES = 1500, 10
+# cheap planner 0.10-0.17 s per action; 1500 updates per planner (27 min per task) and 20 capped
+# episodes per row (the issue's 20; 3-7 min per task where every episode fails) make ~2.9 h over
+# the five lengths N = 2 ... 10.
+UPDATES, EPISODES = 1500, 20
 EVAL_MAX_STEPS_RULE = "2 * shortest_solution + 10 (the env's own limit where none is known)"
 
 

@@ -86,8 +86,8 @@ def register(sub) -> None:
                           "--explorer scripted, 5000 otherwise)")
     bzs.add_argument("--updates", type=count_arg, default=1500,      # zero_shot_bench.UPDATES: the series' budget
                      help="offline world-model updates per agent (default 1500)")
-    bzs.add_argument("--episodes", type=count_arg, default=10,       # zero_shot_bench.EPISODES
-                     help="zero-shot evaluation episodes per row (default 10)")
+    bzs.add_argument("--episodes", type=count_arg, default=20,       # zero_shot_bench.EPISODES
+                     help="zero-shot evaluation episodes per row (default 20)")
     add_preset(bzs)
     bzs.add_argument("--out", default="runs/zero_shot", metavar="DIR", help="datasets, agents, evals (reused)")
     bzs.add_argument("--explorer", default="auto", choices=("auto", ZS_MIX, *EXPLORERS),
