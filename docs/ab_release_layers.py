@@ -29,8 +29,9 @@ ALGOS = ("dreamer", "thick-dreamer")
 
 def main(preset: str = "cpu-small", rounds: int = 10, threads: int = 1) -> dict:
     torch.set_num_threads(threads)
-    variants = {"new": ready_agents(ALGOS, "thick/KeyRoom-Fixed-S5-v0", preset, 0, "cpu", {}),
-                "old": ready_agents(ALGOS, "thick/KeyRoom-Fixed-S5-v0", preset, 0, "cpu", PRE_RELEASE_LAYERS)}
+    fill = {"train_every": 1000}      # filling the replay runs no updates (the pretrain one aside)
+    variants = {"new": ready_agents(ALGOS, "thick/KeyRoom-Fixed-S5-v0", preset, 0, "cpu", fill),
+                "old": ready_agents(ALGOS, "thick/KeyRoom-Fixed-S5-v0", preset, 0, "cpu", {**fill, **PRE_RELEASE_LAYERS})}
     times = {(v, a): [] for v in variants for a in ALGOS}
     for r in range(rounds):
         order = list(variants) if r % 2 == 0 else list(variants)[::-1]
