@@ -214,10 +214,40 @@ class HighLevelConfig(Section):
 
     SECTION: ClassVar[str] = "high_level"
     hl_actions: int = _count(5, "number of one-hot high-level actions A_t")
-    hl_ap_layers: int = _f(3, "layers of Q_θ and P_θ")
+    # Q_θ and P_θ: Table 1's 3 x 200 (paper). The release builds 3 x 200 MLPs but calls one hidden
+    # layer of 1024 (thick_utils.py _hl_act_prior_layer / _hl_act_post_layer): --set hl_ap_layers=1
+    # --set hl_ap_units=1024 for the release's.
+    hl_ap_layers: int = _f(3, "hidden layers of Q_θ and P_θ (Table 1: 3 x 200, the paper; the release "
+                              "runs 1 x 1024)")
     hl_ap_units: int = _count(200, "features per layer of Q_θ and P_θ")
-    hl_f_layers: int = _f(5, "layers of F_θ")
-    hl_f_units: int = _count(1024, "features per layer of F_θ")
+    # F_θ: Table 1 says 5 x 1024 and is silent on the heads; the release's layout (a 3 x 1024 trunk,
+    # then 1 x 1024 for ẑ and 2 x 1024 for each of â, Δτ̂ and r̂: 5 deep on those) is the default.
+    hl_f_layers: int = _f(3, "layers of F_θ's shared trunk (release: 3 x 1024; Table 1's 5 x 1024 counts "
+                             "the trunk and a head)")
+    hl_f_units: int = _count(1024, "features per layer of F_θ's trunk and heads")
+    hl_head_layers: int = _f(2, "hidden layers of each of F_θ's â, Δτ̂ and r̂ heads on the trunk (release: 2, "
+                                "thick_readouts; the paper is silent); 0: a linear output")
+    hl_state_head_layers: int = _f(1, "hidden layers of F_θ's ẑ_{τ-1} head on the trunk (release: 1, "
+                                      "thick_logit_pre; the paper is silent); 0: a linear output")
+    # Eq. 12 states z_τ (paper, the default); the release's Q_θ reads z_{τ-1}, F's state target
+    hl_post_target: str = _f("z_tau", "the segment-end state Q_θ reads: 'z_tau' z_τ (Eq. 12, the paper) or "
+                                      "'z_before' z_{τ-1} (release)", choices=("z_tau", "z_before"))
+    # Eq. 31 states -log F(z_{τ-1}) of the sample (paper, the default); the release: a KL to q's logits
+    hl_state_loss: str = _f("sample", "Eq. 31's state term: 'sample' -log F^ẑ(z_{τ-1}) of the one-hot sample "
+                                      "(the paper) or 'posterior_kl' KL(sg q(z_{τ-1}) || F^ẑ), a soft target from "
+                                      "the posterior's logits (release)", choices=("sample", "posterior_kl"))
+    # the paper does not say which distribution F^τ̂ is (Eq. 16 samples it): the release's, the default
+    hl_time_dist: str = _f("pos_normal", "F^τ̂ (Eq. 16; the paper is silent): 'pos_normal' Normal(relu μ, "
+                                         "elu(s) + 1.1) on Δτ - 1, sampled when imagining (release); "
+                                         "'unit_mse' a unit-variance Gaussian on Δτ, its mean always",
+                         choices=("pos_normal", "unit_mse"))
+    # Eq. 18 is an expectation of sums over t; the normalisation is the release's (the default)
+    hl_loss_mean: str = _f("all_rows", "Eq. 18's average (the paper is silent): 'all_rows' the masked mean over "
+                                       "the window's B·(T-1) input rows (release) or 'valid_rows' over the "
+                                       "rows with a target", choices=("all_rows", "valid_rows"))
+    # Eq. 11 sums from δ = 1 (paper, the default); the release's r^γ includes r_t (δ = 0)
+    hl_reward_start: int = _f(1, "first δ of r^γ_{t:τ} = Σ_δ γ^δ r_{t+δ}: 1 as Eq. 11 (the paper); 0 includes "
+                                 "r_t (release), the first term V^λ counts too", choices=(0, 1))
     use_terminations: bool = _f(False, "d_t ends a segment (Eq. 10)")
     alpha_action: float = _f(1.0, "α^action of Eq. 18")
     alpha_state: float = _f(1.0, "α^state of Eq. 18")
@@ -281,7 +311,12 @@ class BehaviorConfig(Section):
     long_critic_input: str = _f("coarse_prior", "v_χ trained on [c, ẑ^c ~ p^c], the input Eq. 19 evaluates it "
                                                 "on (release; the paper is silent), or on [c, z] ('precise')",
                                 choices=("coarse_prior", "precise"))
-    abstract_sample: bool = _f(True, "Alg. 1 samples ẑ_{τ-1}, â_{τ-1}, ẑ^c_τ (False: modes)")
+    abstract_sample: bool = _f(True, "Alg. 1 samples ẑ_{τ-1}, â_{τ-1}, ẑ^c_τ and, with hl_time_dist "
+                                     "'pos_normal', Δτ̂ (False: modes)")
+    # Eq. 19 states γ^Δτ̂ (paper, the default); the release raises the coarse discount head's mean
+    long_discount: str = _f("gamma", "the discount over Δτ̂ in V^long (Eq. 19): 'gamma' γ^Δτ̂ (the paper) or "
+                                     "'coarse_head' (γ̂^c_τ)^Δτ̂ with γ̂^c_τ = γ P(continue) from o^c (release; "
+                                     "γ^Δτ̂ without a discount head)", choices=("gamma", "coarse_head"))
     critic_replay_scale: float = _f(0.0, "beyond DreamerV2: weight of a second critic loss on λ-returns of the replay "
                                          "windows' own rewards (DreamerV3's repval loss, 0.3 there); 0: DreamerV2")
     return_norm: str = _f("none", "beyond DreamerV2: the actor's advantages divided by a running scale "
@@ -571,11 +606,21 @@ MINIHACK_CPU_RECIPE = {**{k: v for k, v in CPU_RECIPE.items() if k != "prefill"}
 # The demo's contexts model and the tests recorded with this gate use it.
 LINEAR_GATE = dict(gate_layers=0, sparsity_lr=0.003)
 
+# The high level of the code before the release's F heads, Δτ head and loss average were fields: F
+# one trunk with linear outputs, a unit-variance Δτ, the mean over valid rows (cpu-small's trunk was
+# 3 x 256). The numerics tests recorded on that code pin it; the other high-level fields' defaults
+# are that code's maths.
+SHARED_HIGH_LEVEL = dict(hl_f_layers=3, hl_head_layers=0, hl_state_head_layers=0, hl_time_dist="unit_mse",
+                         hl_loss_mean="valid_rows")
+
 
 # The values that reproduce models saved before a field existed (checkpoints store their config).
 LEGACY_DEFAULTS = {"subgoal_similarity": "log_probs", "gate_noise_always": False, "gate_input": "raw",
                    "gate_grad": "exact", "coarse_prior_layers": 0, "sparsity_convention": "eq30",
-                   "decoupled_weight_decay": False, "reward_transform": "identity", "long_critic_input": "precise"}
+                   "decoupled_weight_decay": False, "reward_transform": "identity", "long_critic_input": "precise",
+                   "hl_head_layers": 0, "hl_state_head_layers": 0, "hl_post_target": "z_tau",
+                   "hl_state_loss": "sample", "hl_time_dist": "unit_mse", "hl_loss_mean": "valid_rows",
+                   "hl_reward_start": 1, "long_discount": "gamma"}
 
 
 # Fields that older saved configs hold and that no longer exist (their effect is fixed now):

@@ -291,7 +291,9 @@ class ActorCritic(nn.Module):
     def long_value(self, wm, traj: dict, float_metrics: bool = True) -> tuple[torch.Tensor, dict]:
         """V^long (Eq. 19) for the imagined states s_0..s_{H-1} of ``traj`` -> ``(N, H)``, with one
         temporal abstract prediction each (Alg. 1, Â sampled from the prior P_θ) and the slow v_χ.
-        The metrics are python floats, or detached 0-d tensors with ``float_metrics=False``."""
+        Δτ̂ is drawn with ``abstract_sample`` where the high level's Δτ head is a distribution (the
+        release's ``thick_imagine``), then clamped to [1, max_delta]; ``long_discount`` picks what
+        is raised to Δτ̂: γ (Eq. 19) or the coarse discount head's γ̂^c_τ (the release). The metrics are python floats, or detached 0-d tensors with ``float_metrics=False``."""
         cfg = self.cfg
         # (N, H, ...) views: the high level's first concatenation packs them into (N, H, C + Z) rows,
         # the same rows, in the same order, as flattening the starts to (N·H, ...) first
@@ -302,7 +304,10 @@ class ActorCritic(nn.Module):
         dt = out["delta"].clamp(1.0, self.max_delta)
         disc = cfg.discount * out["discount"] if "discount" in out else torch.full_like(out["reward"], cfg.discount)
         v = self.slow_long_critic(torch.cat([out["c"], out["z"].flatten(-2)], -1)).squeeze(-1)
-        v_long = long_horizon_value(out["reward_gamma"], dt, out["reward"], disc, v, cfg.discount)  # Eq. 19
+        # Eq. 19's γ^Δτ̂ (paper), or the coarse head's γ̂^c_τ raised to Δτ̂ (long_discount='coarse_head', release)
+        base = disc if cfg.long_discount == "coarse_head" else None
+        v_long = long_horizon_value(out["reward_gamma"], dt, out["reward"], disc, v, cfg.discount,
+                                    step_discount=base)                                        # Eq. 19
         mets = {"delta_mean": dt.mean(), "long_value_slow": v.mean(), "hl_reward_gamma": out["reward_gamma"].mean()}
         return v_long.reshape(N, H), (to_floats(mets) if float_metrics else mets)
 

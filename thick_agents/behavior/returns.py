@@ -38,17 +38,21 @@ def lambda_return(rewards: torch.Tensor, values: torch.Tensor, discounts: torch.
 
 
 def long_horizon_value(r_gamma: torch.Tensor, dt: torch.Tensor, coarse_reward: torch.Tensor,
-                       coarse_discount: torch.Tensor, value_long: torch.Tensor, gamma: float) -> torch.Tensor:
+                       coarse_discount: torch.Tensor, value_long: torch.Tensor, gamma: float,
+                       step_discount: torch.Tensor | None = None) -> torch.Tensor:
     """V^long(s_t) of one temporal abstract prediction from s_t (Eq. 19), elementwise on ``(...)``::
 
         V^long = r̂^γ_{t:τ} + γ^{Δτ̂} (r̂^c_τ + γ̂^c_τ v_χ(ĉ_τ, ẑ_τ))
 
-    r_gamma: r̂^γ_{t:τ(t)} (Σ_{δ=1}^{Δτ-1} γ^δ r_{t+δ}, so it excludes r̂_t); dt: Δτ̂(t) (real,
-    clamped by the caller); coarse_reward / coarse_discount: r̂^c_τ and γ̂^c_τ from o^c at
-    (c_τ, ẑ^c_τ); value_long: v_χ(ĉ_τ, ẑ_τ) (slow copy); gamma: the fixed discount γ.
+    r_gamma: r̂^γ_{t:τ(t)} (Σ_{δ=1}^{Δτ-1} γ^δ r_{t+δ} as Eq. 11, so it excludes r̂_t, unless the high
+    level was trained with ``hl_reward_start=0``); dt: Δτ̂(t) (real, clamped by the caller);
+    coarse_reward / coarse_discount: r̂^c_τ and γ̂^c_τ from o^c at (c_τ, ẑ^c_τ); value_long:
+    v_χ(ĉ_τ, ẑ_τ) (slow copy); gamma: the fixed discount γ. ``step_discount``: what is raised to
+    Δτ̂ in place of γ (``long_discount='coarse_head'``: γ̂^c_τ, the release's
+    ``tf.pow(disc, delta_time)``); None: γ, as Eq. 19.
     """
-    return r_gamma + torch.pow(torch.as_tensor(gamma, dtype=dt.dtype, device=dt.device), dt) * (
-        coarse_reward + coarse_discount * value_long)                                    # Eq. 19
+    base = torch.as_tensor(gamma, dtype=dt.dtype, device=dt.device) if step_discount is None else step_discount
+    return r_gamma + torch.pow(base, dt) * (coarse_reward + coarse_discount * value_long)   # Eq. 19
 
 
 def mix_values(v_lambda: torch.Tensor, v_long: torch.Tensor, psi: float) -> torch.Tensor:

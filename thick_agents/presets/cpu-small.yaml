@@ -1,6 +1,8 @@
 # A small model for CPU work: tests, benchmarks and the demo. Same method, smaller sizes:
 # 32x32 images, CNN depth 16, h = 128, z = 16 categoricals x 16 classes (fewer and smaller
-# than the paper's 32 x 32), context 8, MLPs of 128, high level 2 x 128 / 3 x 256.
+# than the paper's 32 x 32), context 8, MLPs of 128, high level Q_θ and P_θ 2 x 128 and F_θ the
+# release's layout scaled down (trunk 3 x 1024 -> 2 x 256, the â/Δτ̂/r̂ heads 2 x 1024 -> 1 x 256,
+# the ẑ head 1 x 256).
 # Loss scales follow the MiniHack column of Table 1. An overlay: only what differs from the
 # defaults (thick_agents/config.py); `thick config show cpu-small` prints the resolved config.
 data:
@@ -38,8 +40,9 @@ high_level:
   hl_actions: 3                # Table 1 (MH)
   hl_ap_layers: 2
   hl_ap_units: 128
-  hl_f_layers: 3
+  hl_f_layers: 2                # the release's layout at a CPU budget (see the top)
   hl_f_units: 256
+  hl_head_layers: 1
   use_terminations: true       # Table 1 (MH)
   hl_lr: 3.0e-4
 behavior:

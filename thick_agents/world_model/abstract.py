@@ -25,7 +25,9 @@ def abstract_predict(wm, c: torch.Tensor, z: torch.Tensor, A: torch.Tensor, samp
     """Alg. 1 for given one-hot high-level actions ``A (..., n_A)`` and ``c (..., C)``,
     ``z (..., n_cat, n_cls)`` with the same leading dims. Returns a dict of ``(...)``-led tensors:
     ``c`` = c_τ, ``z`` = ẑ^c_τ, ``z_before`` = ẑ_{τ-1} (``z_before_logits`` its logits, the subgoal
-    l^goal of Eq. 24), ``a_before`` = â_{τ-1}, ``delta`` = Δτ̂,
+    l^goal of Eq. 24), ``a_before`` = â_{τ-1}, ``delta`` = Δτ̂ (Eq. 16:
+    drawn with ``sample`` where the Δτ head is a distribution, ``hl_time_dist='pos_normal'``, as the
+    release imagines; else the mode, also ``delta_mode``),
     ``reward_gamma`` = r̂^γ_{t:τ}, ``reward`` = r̂^c_τ and ``discount`` = γ̂^c_τ (where predicted)."""
     hl, rssm = wm.high_level, wm.rssm
     pred = hl.predict(A, c, z)                                    # Alg. 1 lines 3-6
@@ -35,7 +37,7 @@ def abstract_predict(wm, c: torch.Tensor, z: torch.Tensor, A: torch.Tensor, samp
     zc_logits = rssm.coarse_prior(a_before, c_tau, z_before)     # line 8, Eq. 5
     z_tau = onehot_st(zc_logits, sample)
     out = {"c": c_tau, "z": z_tau, "z_before": z_before, "z_before_logits": pred["z_logits"], "a_before": a_before,
-           "delta": pred["delta"], "reward_gamma": pred["reward"]}
+           "delta": hl.sample_delta(pred, sample), "delta_mode": pred["delta"], "reward_gamma": pred["reward"]}
     out.update(wm.coarse_heads.scalars(torch.cat([c_tau, z_tau.flatten(-2)], -1)))  # line 9, Eq. 8
     return out
 

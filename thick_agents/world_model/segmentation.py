@@ -24,7 +24,8 @@ class Segments:
     tau:        τ(t) (long); ``T`` where there is no target in the window
     delta:      Δτ(t) = τ(t) - t (long, Eq. 11)
     target_idx: τ(t) - 1, the step whose z (and whose action a_{τ-1}) is predicted (long)
-    reward:     r^γ_{t:τ(t)} = Σ_{δ=1}^{Δτ-1} γ^δ r_{t+δ} (float, Eq. 11 / Alg. 2 line 7)
+    reward:     r^γ_{t:τ(t)} = Σ_{δ=1}^{Δτ-1} γ^δ r_{t+δ} (float, Eq. 11 / Alg. 2 line 7); from δ = 0
+                with ``reward_start=0`` (the release, which includes r_t)
     valid:      bool, t has a target τ(t) inside the window and the same episode
     """
 
@@ -36,13 +37,16 @@ class Segments:
 
 
 def segment(changes: torch.Tensor, rewards: torch.Tensor | None = None, gamma: float = 0.99,
-            terminations: torch.Tensor | None = None, is_first: torch.Tensor | None = None) -> Segments:
+            terminations: torch.Tensor | None = None, is_first: torch.Tensor | None = None,
+            reward_start: int = 1) -> Segments:
     """Alg. 2 without a loop over time.
 
     changes:      ``(B, T)`` bool, c_t ≠ c_{t-1} (gate Λ_t > 0 in any unit)
     rewards:      ``(B, T)`` float r_t, or None (reward targets are then zeros)
     terminations: ``(B, T)`` bool d_t, or None (suites that do not use terminations, Table 1)
     is_first:     ``(B, T)`` bool, first step of an episode, or None
+    reward_start: the first δ of r^γ: 1 as Eq. 11; 0 adds r_t (the release's ``inter_returns``,
+                  thick_utils.py ``gen_thick_data``: a reverse scan from r_t)
     """
     B, T = changes.shape
     dev = changes.device
@@ -63,17 +67,17 @@ def segment(changes: torch.Tensor, rewards: torch.Tensor | None = None, gamma: f
     if rewards is None:
         rgam = torch.zeros(B, T, device=dev)
     else:
-        # r^γ_t = Σ_{k=t+1}^{τ(t)-1} γ^{k-t} r_k as a masked (T x T) weighting
+        # r^γ_t = Σ_{k=t+start}^{τ(t)-1} γ^{k-t} r_k as a masked (T x T) weighting
         k = steps.view(1, 1, T)
         t = steps.view(1, T, 1)
-        mask = (k > t) & (k < tau.unsqueeze(-1))                                           # (B, T, T)
+        mask = (k >= t + reward_start) & (k < tau.unsqueeze(-1))                           # (B, T, T)
         expo = (k - t).clamp(min=0).to(rewards.dtype)
         weights = torch.pow(torch.as_tensor(gamma, dtype=rewards.dtype, device=dev), expo) * mask
         rgam = (weights * rewards.unsqueeze(1)).sum(-1)                                    # Eq. 11
     return Segments(tau=tau, delta=delta, target_idx=target_idx, reward=rgam, valid=valid)
 
 
-def segment_reference(changes, rewards, gamma, terminations=None, is_first=None):
+def segment_reference(changes, rewards, gamma, terminations=None, is_first=None, reward_start=1):
     """Literal Alg. 2 (Python loops) for a single sequence ``(T,)``; used by the tests.
     Returns ``{t: (tau, delta, r_gamma)}`` for every input t that received a target."""
     T = len(changes)
@@ -85,7 +89,7 @@ def segment_reference(changes, rewards, gamma, terminations=None, is_first=None)
         elif changes[tau] or (terminations is not None and terminations[tau]):
             for t in pending:
                 dt = tau - t
-                r = sum(gamma ** d * rewards[t + d] for d in range(1, dt))  # Alg. 2 line 7
+                r = sum(gamma ** d * rewards[t + d] for d in range(reward_start, dt))  # Alg. 2 line 7
                 out[t] = (tau, dt, r)
             pending = []
         pending.append(tau)                                         # Alg. 2 line 10

@@ -160,7 +160,8 @@ class ThickWorldModel(nn.Module):
         return self.high_level.loss(posts["c"], posts["z"], data["action"], changes, data["reward"],
                                     data["is_first"], data["is_terminal"] if hlc.use_terminations else None,
                                     gamma=self.cfg.behavior.discount, scales=hlc.loss_scales(),
-                                    kl_balance=hlc.hl_kl_balance, float_metrics=float_metrics)
+                                    kl_balance=hlc.hl_kl_balance, float_metrics=float_metrics,
+                                    z_logits=posts.get("logits"))
 
     def train_step(self, batch: dict, state: State | None = None, return_posts: bool = False):
         """One update of both levels on a batch (see class docstring). Returns logging metrics:
