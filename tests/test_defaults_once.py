@@ -77,15 +77,20 @@ def test_the_config_builds_the_world_model_from_its_sections():
     cfg = load_preset("cpu-small", context_dim=5, deter_dim=24, stoch_categoricals=3, stoch_classes=4, hidden_dim=20,
                       gate_noise=0.3, gate_layers=1, gate_input="raw", coarse_prior_layers=0, gate_noise_always=False,
                       gate_grad="surrogate", hl_actions=4, hl_ap_layers=1, hl_ap_units=6, hl_f_layers=2,
-                      hl_f_units=7, cnn_depth=4)
+                      hl_f_units=7, hl_head_layers=0, hl_state_head_layers=2, hl_post_target="z_before",
+                      hl_state_loss="posterior_kl", hl_time_dist="unit_mse", hl_loss_mean="valid_rows",
+                      hl_reward_start=0, cnn_depth=4)
     wm = ThickWorldModel(cfg, action_dim=3)
     rssm, cell, hl = wm.rssm, wm.rssm.cell, wm.high_level
     assert (rssm.C, rssm.H, rssm.n_cat, rssm.n_cls, rssm.gate_input) == (5, 24, 3, 4, "raw")
     assert rssm.coarse_trunk is None and rssm.gru.hidden_size == 24
     assert (cell.gate_noise, cell.noise_always, cell.activation) == (0.3, False, gatel0rd.retanh_surrogate)
     assert [m.out_features for m in cell.gate.net if isinstance(m, torch.nn.Linear)] == [20, 5]   # 1 x hidden_dim
-    assert (hl.n_actions, hl.z_out.in_features, hl.prior_net.net[0].out_features) == (4, 7, 6)
+    assert (hl.n_actions, hl.a_out.in_features, hl.prior_net.net[0].out_features) == (4, 7, 6)
     assert sum(isinstance(m, torch.nn.Linear) for m in hl.trunk.net) == 2
+    assert sum(isinstance(m, torch.nn.Linear) for m in hl.z_out.net) == 3 and hl.dt_out.out_features == 1
+    assert (hl.post_target, hl.state_loss, hl.time_dist, hl.loss_mean, hl.reward_start) == (
+        "z_before", "posterior_kl", "unit_mse", "valid_rows", 0)
 
 
 def test_section_kwargs_takes_the_fields_named_like_parameters():

@@ -179,6 +179,10 @@ def test_adaptive_beta_can_steer_the_noise_free_rate():
         wm = ThickWorldModel(tiny(sparsity_scale="auto", sparsity_rate_gates="noise_free", gate_noise=noise,
                                   sparsity_lr=0.1), action_dim=3)
         data = wm.to_tensors(batch)
+        # the noise's draw fixed here, not by what the modules' init drew before it (the high level's
+        # heads draw more since they became fields). A fresh gate opens almost everywhere (rate ~1),
+        # so only some draws shut all C units of a step; seed 2 is one (seeds 0 and 1 are not)
+        torch.manual_seed(2)
         _, logged, posts = wm.low_level_loss(data)
         assert "gate_noise_free" not in posts                         # popped: nothing downstream sees it
         noisy, clean = float(logged["wm/change_rate"]), float(logged["wm/change_rate_noise_free"])

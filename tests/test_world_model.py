@@ -150,6 +150,7 @@ def test_sparsity_scale_controls_change_rate(beta, convention, expect_low):
     torch.manual_seed(0)
     rng = np.random.default_rng(3)
     wm = ThickWorldModel(tiny(sparsity_scale=beta, sparsity_convention=convention, lr=1e-2), action_dim=3)
+    torch.manual_seed(0)          # the training's draws, not shifted by how many the high level's init took
     rates = [wm.train_step(_constant_batch(rng, B=4, T=12))["wm/change_rate"] for _ in range(60)]
     late = float(np.mean(rates[-5:]))
     if expect_low:
