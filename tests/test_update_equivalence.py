@@ -7,7 +7,10 @@ The constants below were recorded from the code before the sync-removal change (
 df0c964, CPU, torch 2.13) with ``python tests/test_update_equivalence.py``. ThickDreamer runs with
 ``long_critic_input="precise"``, the long-horizon critic's input of that code, and the linear
 gate with its dual step (``config.LINEAR_GATE``). The defaults ``coarse_prior``
-and the one-hidden-layer gate came later: changes of the method, not of its speed.
+and the one-hidden-layer gate came later: changes of the method, not of its speed. Both THICK
+entries pin the high level of the code they were recorded on (``config.SHARED_HIGH_LEVEL``: F one
+3 x 256 trunk with linear outputs, a unit-variance Δτ, the mean over valid rows); the release's
+heads, Δτ head and loss average, cpu-small's defaults since, also changed the method.
 """
 import math
 
@@ -16,7 +19,7 @@ import pytest
 import torch
 
 from thick_agents import DreamerV2, ThickDreamer
-from thick_agents.config import LINEAR_GATE
+from thick_agents.config import LINEAR_GATE, SHARED_HIGH_LEVEL
 
 ENV = "thick/Corridor-v0"
 RTOL = 1e-5
@@ -53,8 +56,12 @@ def fingerprint(cls, seed: int = 0, defaults: bool = False) -> dict[str, float]:
     """Every metric of one update on ``fixed_batch`` and, per optimiser and parameter group
     (``world_model.encoder``, ``world_model.rssm``, ...), the sum of |grad| it steps with.
     ``defaults``: cpu-small as it is (THICK: its one-hidden-layer gate, the coarse-prior input of
-    v_χ) instead of the settings of the code the first constants were recorded from."""
-    pinned = {"long_critic_input": "precise", **LINEAR_GATE} if cls is ThickDreamer and not defaults else {}
+    v_χ) instead of the settings of the code the first constants were recorded from; THICK's high
+    level as recorded (``SHARED_HIGH_LEVEL``) either way."""
+    pinned = {}
+    if cls is ThickDreamer:
+        pinned = {**SHARED_HIGH_LEVEL} if defaults else {"long_critic_input": "precise", **LINEAR_GATE,
+                                                         **SHARED_HIGH_LEVEL}
     agent = cls(ENV, preset="cpu-small", seed=seed, **pinned)
     names = {id(p): n for n, p in agent.policy.named_parameters()}
     out: dict[str, float] = {}
@@ -163,7 +170,8 @@ EXPECTED = {
         "grad/critic/actor_critic.critic": 3.0503119,
         "grad/long_critic/actor_critic.long_critic": 2.3644921,
     },
-    # cpu-small's own THICK settings, recorded from the code that added this entry
+    # cpu-small's own THICK settings (but its high level as SHARED_HIGH_LEVEL), recorded from the
+    # code that added this entry
     "thick-dreamer-defaults": {
         "wm/pred_image": 131.43692,
         "wm/pred_reward": 0.025418658,

@@ -17,11 +17,14 @@ Dreamer's floor is ~1e-7.
 
 The reference (``data/update_tolerance.npz``) was recorded from commit e96b2d5, before the
 faster numerics of docs/results/floor.md (CPU, torch 2.13, one thread), with
-``python tests/test_update_tolerance.py --record`` run on that code. Gradients are stored as count sketches
+``python tests/test_update_tolerance.py --record`` run on that code. THICK Dreamer runs with
+that code's high level (``config.SHARED_HIGH_LEVEL``: F one trunk with linear outputs, a
+unit-variance Δτ, the mean over valid rows), not cpu-small's release-layout one that came later. Gradients are stored as count sketches
 (``SKETCH`` signed buckets per optimiser): a sketch keeps inner products in expectation, so the
 cosine of two sketches estimates the cosine of the gradients (1 - cos to ~10 % at these
 sizes), without storing millions of numbers.
 """
+import functools
 import json
 import sys
 from pathlib import Path
@@ -32,6 +35,7 @@ import torch
 
 from test_update_equivalence import ENV, _optimisers, fixed_batch
 from thick_agents import DreamerV2, ThickDreamer
+from thick_agents.config import SHARED_HIGH_LEVEL
 
 REFERENCE = Path(__file__).parent / "data" / "update_tolerance.npz"
 UPDATES = 10
@@ -40,7 +44,7 @@ LOSS_RTOL = 1e-4
 MIN_COSINE = 0.9999
 FLOOR_FACTOR = 3.0
 ULP_SEEDS = (1, 2)
-ALGOS = {"dreamer": DreamerV2, "thick-dreamer": ThickDreamer}
+ALGOS = {"dreamer": DreamerV2, "thick-dreamer": functools.partial(ThickDreamer, **SHARED_HIGH_LEVEL)}   # as recorded
 
 
 def _is_loss(key: str) -> bool:
