@@ -31,6 +31,11 @@ TINY = dict(batch_size=4, seq_len=8, prefill=30, train_every=5, cnn_depth=4, det
             critic_units=16, critic_layers=1, lh_critic_units=16, lh_critic_layers=1, imag_horizon=3,
             lr=1e-3, actor_lr=1e-3, critic_lr=1e-3, hl_lr=1e-3)
 P2E = dict(disag_models=3, disag_layers=1, disag_units=16, disag_lr=1e-3)
+# The release's Δτ head (hl_time_dist 'pos_normal', the default) gives this tiny long critic a
+# steady gradient over these updates, so Adam with and without its state steps alike (the control
+# moves ~8e-5 < 100 TOL) and the check could not see a lost long_critic_opt state; the
+# unit-variance head keeps it visible (~8e-4). Resuming is exact with either (difference 0).
+THICK = dict(hl_time_dist="unit_mse")
 DIRECTOR = dict(goal_vae_units=16, goal_vae_layers=1, goal_vae_lr=1e-3, seq_len=16)
 
 
@@ -120,7 +125,7 @@ def test_online_agent_resumes_exactly_where_it_stopped(algo, tmp_path):
     import thick_agents
 
     cls = getattr(thick_agents, algo)
-    extra = {"Plan2Explore": P2E, "Director": DIRECTOR}.get(algo, {})
+    extra = {"Plan2Explore": P2E, "Director": DIRECTOR, "ThickDreamer": THICK}.get(algo, {})
     torch.manual_seed(0)
     agent = cls(TwoGoalCorridor(), preset="cpu-small", seed=0, device="cpu", **{**TINY, **extra})
     agent.learn(50)                              # 30 prefill steps, then 4 updates
