@@ -266,3 +266,26 @@ def test_defaults_name_the_paper_or_the_release():
     assert all(k in LEGACY_DEFAULTS for k in NEW_FIELDS)
     assert {k: LEGACY_DEFAULTS[k] for k in SHARED_HIGH_LEVEL if k != "hl_f_layers"} == {
         k: v for k, v in SHARED_HIGH_LEVEL.items() if k != "hl_f_layers"}
+
+
+def test_world_model_trains_with_every_release_choice():
+    """A train step with the release's value of every field: the posterior's logits reach the state
+    KL (the loss differs from the sample's cross entropy), and nothing is NaN."""
+    import numpy as np
+
+    release = dict(hl_post_target="z_before", hl_state_loss="posterior_kl", hl_reward_start=0,
+                   hl_time_dist="pos_normal", hl_loss_mean="all_rows")
+    rng = np.random.default_rng(0)
+    B, T = 2, 6
+    batch = dict(image=rng.integers(0, 256, (B, T, 32, 32, 3), dtype=np.uint8),
+                 action=np.eye(3, dtype=np.float32)[rng.integers(0, 3, (B, T))],
+                 reward=rng.normal(size=(B, T)).astype(np.float32), is_first=np.eye(1, T, dtype=bool).repeat(B, 0),
+                 is_terminal=np.zeros((B, T), bool))
+    states = {}
+    for name, kw in (("release", release), ("sample", {**release, "hl_state_loss": "sample"})):
+        torch.manual_seed(0)
+        wm = ThickWorldModel(load_preset("cpu-small", **TINY, **kw), action_dim=3)
+        m = wm.train_step(batch)
+        assert all(math.isfinite(v) for k, v in m.items() if k.startswith("hl/")), m
+        states[name] = m["hl/state"]
+    assert states["release"] != states["sample"]
