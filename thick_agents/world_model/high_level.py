@@ -149,7 +149,7 @@ class HighLevel(nn.Module):
         a_{t-1} (DreamerV2 storage), changes/is_first/is_terminal ``(B, T)`` bool, rewards ``(B, T)``;
         ``is_terminal=None`` disables terminations in the segmentation. ``z_logits``: the posterior's
         logits ``(B, T, n_cat, n_cls)``, needed by ``hl_state_loss='posterior_kl'``.
-        Each term is averaged over the rows with a target: by their number (``hl_loss_mean=
+        Each term's sum over the rows with a target is divided by their number (``hl_loss_mean=
         'valid_rows'``) or by the window's B·(T-1) input rows (``'all_rows'``, the release, whose
         inputs are t = 0..T-2).
         ``scales``: alpha_action, alpha_state, alpha_time, alpha_reward, alpha_kl.
