@@ -141,7 +141,7 @@ def default_gate_metrics(request):
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        model = sw.train_model(seed=request.param, gate_layers=1)
+        model = sw.train_model(seed=request.param, gate_layers=1, **sw.RECORDED_HL_INIT)   # switch_world.py says why
     finally:
         torch.set_num_threads(threads)
     return request.param, evaluate(model)

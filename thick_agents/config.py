@@ -247,7 +247,7 @@ class HighLevelConfig(Section):
                                        "rows with a target", choices=("all_rows", "valid_rows"))
     # Eq. 11 sums from δ = 1 (paper, the default); the release's r^γ includes r_t (δ = 0)
     hl_reward_start: int = _f(1, "first δ of r^γ_{t:τ} = Σ_δ γ^δ r_{t+δ}: 1 as Eq. 11 (the paper); 0 includes "
-                                 "r_t (release), the first term V^λ counts too", choices=(0, 1))
+                                 "r_t (release; V^λ counts r̂_t too)", choices=(0, 1))
     use_terminations: bool = _f(False, "d_t ends a segment (Eq. 10)")
     alpha_action: float = _f(1.0, "α^action of Eq. 18")
     alpha_state: float = _f(1.0, "α^state of Eq. 18")
