@@ -81,7 +81,8 @@ def plot_learning_curve(evaluations: Path, out: Path, title: str) -> Path | None
 def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 10_000, seed: int = 0,
                 logdir: str = "runs/train", device: str = "auto", overrides: dict | None = None, n_envs: int = 1,
                 eval_every: int = 2000, eval_episodes: int = 5, checkpoint_every: int = 5000, resume: bool = False,
-                progress_bar: bool = True, verbose: int = 1, overwrite: bool = False, dataset: str | None = None) -> dict:
+                progress_bar: bool = True, verbose: int = 1, overwrite: bool = False, dataset: str | None = None,
+                callbacks: list | None = None) -> dict:
     """Train ``algo`` on ``env_id`` into the run folder ``logdir`` (``runs.py``): consistent
     checkpoints of agent and replay, ``resume`` from the newest after any kill, and a new run
     refused in a folder that holds another unless ``overwrite``.
@@ -89,7 +90,8 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
     ``dataset`` (a ``thick collect`` folder): the replay starts with its episodes (the paper's
     PinPad protocol), copied into the run's ``replay/`` so that checkpoints and ``resume`` hold
     them too; the dataset folder is only read. Its transitions count toward the random prefill;
-    then ``steps`` env steps are learned online. A resumed run's replay already holds them."""
+    then ``steps`` env steps are learned online. A resumed run's replay already holds them.
+    ``callbacks``: SB3 callbacks run after the evaluation and checkpoint ones."""
     import gymnasium as gym
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.monitor import Monitor
@@ -153,6 +155,7 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
                               n_eval_episodes=eval_episodes, eval_freq=max(eval_every // n_envs, 1),
                               best_model_save_path=None, deterministic=True, verbose=0),
         RunCheckpoint(run, save_freq=max(checkpoint_every // n_envs, 1), name_prefix=algo),
+        *(callbacks or []),
     ])
     interrupted = False
     try:

@@ -2,7 +2,7 @@
 dataset's solved episodes (``thick bench horizon`` adds it to every world-model run).
 
 * ``on_path``: along each solved episode, by the number of steps left to the goal (1, 2, 3, 5, 8,
-  12), the actor's probability of the action the episode took next (``p_next``; uniform is 1/A)
+  10, 12, 15), the actor's probability of the action the episode took next (``p_next``; uniform is 1/A)
   and the critic's value v_ξ of the posterior state (``value``). A policy that learns the task
   from its goal backwards raises ``p_next`` near the goal first; a critic that has learnt the
   task's values rises towards the goal.
@@ -19,6 +19,17 @@ dataset's solved episodes (``thick bench horizon`` adds it to every world-model 
   the long-horizon signal the paper credits THICK Dreamer with; contexts that change at a fixed
   distance from the goal mark a subgoal (KeyRoom: the key, ~5-8 steps out).
 
+* ``p_scripted`` (in ``on_path``, where the task has a scripted policy): the actor's probability
+  of the action the scripted policy itself (no noise, no detour) takes in that state, found by
+  replaying the episode's actions in the env (:func:`scripted_annotations`; an episode whose
+  replay does not reproduce its recorded frames and rewards is left out, ``scripted_episodes``
+  says how many were kept). The dataset's own next action is a noisy one (``p_next``); this is the
+  task's solution.
+* ``pickup`` (THICK Dreamer, where the replay marks the item pickups): ``{"count", "change_pct",
+  "chance_pct", "change_rate"}``, the % of pickups with a context change within ±1 step and its
+  chance level, as ``thick bench contexts`` scores them (``contexts_bench.score``), on the same
+  episodes.
+
 Plain JSON, nothing trained; ``episodes`` bounds the cost (about a second on a CPU at cpu-small).
 """
 from __future__ import annotations
@@ -28,7 +39,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-STEPS_TO_GO = (1, 2, 3, 5, 8, 12)
+STEPS_TO_GO = (1, 2, 3, 5, 8, 10, 12, 15)
 KEYS = ("image", "action", "reward", "is_first", "is_terminal")
 
 
@@ -39,11 +50,85 @@ def _solved(dataset, episodes: int) -> list[dict]:
     return [ep for ep in replay.all_episodes() if np.asarray(ep["reward"]).max() > 0.5][:episodes]
 
 
+def scripted_annotations(env_id: str, episodes: list[dict]) -> list[dict | None]:
+    """Per episode, its actions replayed in a fresh ``env_id`` (reset with seed 0) next to the
+    task's scripted policy: ``{"scripted": (T,) int, the noise-free scripted action from state t
+    (-1 at the last state), "pickup": (T,) bool, True at the state reached by the step that took a
+    task item (``info["item_picked_up"]``; False at state 0)}``; None for an episode whose replay
+    does not reproduce its recorded frames and rewards (a level that is not the same on every
+    reset). All None for a task without a scripted policy."""
+    import gymnasium as gym
+
+    import thick_envs  # noqa: F401
+    from thick_envs.minihack.scripted import SUPPORTED_IDS, make_scripted_policy
+
+    if env_id not in SUPPORTED_IDS or not episodes:
+        return [None] * len(episodes)
+    policy = make_scripted_policy(env_id, seed=0)      # noise 0; the seed only breaks ties
+    env = gym.make(env_id, image_size=int(np.asarray(episodes[0]["image"]).shape[1]))
+    out: list[dict | None] = []
+    try:
+        for ep in episodes:
+            images, rewards = np.asarray(ep["image"]), np.asarray(ep["reward"], np.float32)
+            act = np.asarray(ep["action"])
+            actions = act.argmax(-1) if act.ndim == 2 else act.astype(int)   # action[t]: the one that led to t
+            obs, _ = env.reset(seed=0)
+            policy.reset()
+            T = len(images)
+            scripted, pickup, same = np.full(T, -1, int), np.zeros(T, bool), np.array_equal(obs, images[0])
+            for t in range(1, T):
+                if not same:
+                    break
+                scripted[t - 1] = policy.act(env.unwrapped.privileged_state())
+                obs, r, *_, info = env.step(int(actions[t]))
+                pickup[t] = bool(info.get("item_picked_up", False))
+                same = np.array_equal(obs, images[t]) and bool(np.isclose(r, rewards[t], atol=1e-6))
+            out.append({"scripted": scripted, "pickup": pickup} if same else None)
+    finally:
+        env.close()
+    return out
+
+
+_ANNOTATED: dict[tuple, tuple[list[dict], list[dict | None]]] = {}
+
+
+def annotated_episodes(dataset, episodes: int, env_id: str | None) -> tuple[list[dict], list[dict | None]]:
+    """The dataset's first ``episodes`` solved episodes and their :func:`scripted_annotations`
+    (a dataset folder's are replayed once per process)."""
+    if not hasattr(dataset, "all_episodes"):
+        from thick_agents.data.datasets import read_metadata
+
+        env_id = read_metadata(dataset).get("env_id") or env_id
+        key = (str(Path(dataset).resolve()), episodes, env_id)
+        if key not in _ANNOTATED:
+            eps = _solved(dataset, episodes)
+            _ANNOTATED[key] = (eps, scripted_annotations(env_id, eps) if env_id else [None] * len(eps))
+        return _ANNOTATED[key]
+    eps = _solved(dataset, episodes)
+    return eps, scripted_annotations(env_id, eps) if env_id else [None] * len(eps)
+
+
+def pickup_contexts(changes: list[np.ndarray], annotations: list[dict | None]) -> dict | None:
+    """``{"count", "change_pct", "chance_pct", "change_rate"}`` of the annotated episodes'
+    pickups: ``contexts_bench.score`` of the context changes ``changes`` (one bool array per
+    episode) at the marked pickups, window ±1 step. None where no episode is annotated."""
+    from thick_agents.benchmarks.contexts_bench import score
+
+    pairs = [(ch, a["pickup"]) for ch, a in zip(changes, annotations, strict=True) if a is not None]
+    if not pairs:
+        return None
+    s = score([c for c, _ in pairs], [m for _, m in pairs], window=1, kind="pickup")
+    return {"count": s["pickups"], "change_pct": s["pickup_change_pct"], "chance_pct": s["pickup_chance_pct"],
+            "change_rate": s["change_rate"]}
+
+
 @torch.no_grad()
-def diagnose(agent, dataset, episodes: int = 40) -> dict | None:
+def diagnose(agent, dataset, episodes: int = 40, env_id: str | None = None) -> dict | None:
     """See the module docstring. ``agent``: a world-model agent with ``actor_critic``;
-    ``dataset``: a dataset folder (or a replay) with solved episodes. None for an agent without
-    a discrete actor-critic of its own (PPO, Director's manager and worker, continuous actions)."""
+    ``dataset``: a dataset folder (or a replay) with solved episodes; ``env_id``: its task (default:
+    the dataset's own, else the agent's), whose scripted policy gives ``p_scripted``. None for an
+    agent without a discrete actor-critic of its own (PPO, Director's manager and worker,
+    continuous actions)."""
     from thick_agents.behavior.actor_critic import Actor, ActorCritic
     from thick_agents.world_model.gatel0rd import context_changed
 
@@ -52,11 +137,13 @@ def diagnose(agent, dataset, episodes: int = 40) -> dict | None:
         return None
     wm = agent.world_model
     p_next: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
+    p_scripted: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
     value: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
-    imagined, rewards = [], []
+    imagined, rewards, changes = [], [], []
     long_v: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
     change: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
-    for ep in _solved(dataset, episodes):
+    eps, notes = annotated_episodes(dataset, episodes, env_id or getattr(agent, "env_id", None))
+    for ep, note in zip(eps, notes, strict=True):
         batch = {k: np.asarray(ep[k])[None] for k in KEYS}
         posts, _ = wm.observe(batch, sample=False, noise=False)
         feat = wm.rssm.features(posts)[0]                                  # (T, F)
@@ -69,11 +156,14 @@ def diagnose(agent, dataset, episodes: int = 40) -> dict | None:
             last = lambda x: torch.cat([x, x[:, -1:]], 1)  # noqa: E731  (long_value drops the last state)
             v_long = ac.long_value(wm, {"c": last(posts["c"]), "z": last(posts["z"])})[0][0]
             changed = context_changed(posts["gate"])[0]
+            changes.append(changed.cpu().numpy().astype(bool))
         for k in STEPS_TO_GO:                                              # state t = T-1-k, next action a_{t+1}
             t = T - 1 - k
             if t >= 0:
                 p_next[k].append(float(probs[t, actions[t + 1]]))
                 value[k].append(float(v[t]))
+                if note is not None:
+                    p_scripted[k].append(float(probs[t, int(note["scripted"][t])]))
                 if ac.thick:
                     long_v[k].append(float(v_long[t]))
                     change[k].append(float(changed[t]) if t > 0 else 0.0)
@@ -82,8 +172,13 @@ def diagnose(agent, dataset, episodes: int = 40) -> dict | None:
         r = torch.as_tensor(batch["reward"][0], dtype=torch.float32)
         rewards.append(wm.reward_target(r)[1:].mean().item())
     mean = lambda xs: round(float(np.mean(xs)), 4) if xs else None  # noqa: E731
-    return {"episodes": len(imagined), "uniform_p": round(1.0 / ac.action_dim, 4),
-            "on_path": {str(k): {"p_next": mean(p_next[k]), "value": mean(value[k]), "n": len(p_next[k]),
-                                 **({"v_long": mean(long_v[k]), "context_change": mean(change[k])} if ac.thick else {})}
-                        for k in STEPS_TO_GO},
-            "imagined_reward": mean(imagined), "replay_reward": mean(rewards)}
+    out = {"episodes": len(imagined), "scripted_episodes": sum(n is not None for n in notes),
+           "uniform_p": round(1.0 / ac.action_dim, 4),
+           "on_path": {str(k): {"p_next": mean(p_next[k]), "p_scripted": mean(p_scripted[k]), "value": mean(value[k]),
+                                "n": len(p_next[k]), "n_scripted": len(p_scripted[k]),
+                                **({"v_long": mean(long_v[k]), "context_change": mean(change[k])} if ac.thick else {})}
+                       for k in STEPS_TO_GO},
+           "imagined_reward": mean(imagined), "replay_reward": mean(rewards)}
+    if ac.thick:
+        out["pickup"] = pickup_contexts(changes, notes)
+    return out
