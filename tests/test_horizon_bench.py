@@ -15,7 +15,7 @@ TINY = dict(batch_size=4, seq_len=12, prefill=40, train_every=10, cnn_depth=8, d
             image_size=32)
 ENV = "thick/KeyRoom-Fixed-S5-v0"
 RESULT_KEYS = {"env", "algo", "seeds", "seed_ids", "success_mean", "success_se", "iqm", "iqm_ci95", "return_mean", "env_steps",
-               "train_s"}
+               "train_s", "shortest_solution"}
 
 
 @pytest.fixture(scope="module")
@@ -31,8 +31,13 @@ def test_json_contract_and_fair_budget(report):
     out, result = report
     assert {r["algo"] for r in result["results"]} == {"dreamer", "ppo"}
     for row in result["results"]:
-        assert set(row) == RESULT_KEYS
+        assert set(row) == RESULT_KEYS | ({"ppo_budget"} if row["algo"] == "ppo" else set())
         assert row["seeds"] == 1 and row["seed_ids"] == [0] and row["env"] == ENV
+        assert row["shortest_solution"] is None                        # KeyRoom's is not known
+    ppo_row = next(r for r in result["results"] if r["algo"] == "ppo")
+    assert ppo_row["ppo_budget"] == {"rule": "equal env steps", "factor": 1, "max_steps": 128,
+                                     "max_seconds": [None], "limited_by": ["steps"]}   # without ppo_factor
+    assert result["figure"] is None                                    # no task of known shortest solution
     runs = {r["algo"]: r for r in result["runs"]}
     data = out / "thick_KeyRoom-Fixed-S5-v0" / "datasets" / "seed0"
     transitions = sum(len(np.load(f)["image"]) - 1 for f in data.glob("*.npz"))

@@ -5,7 +5,7 @@ collected: the contexts benchmark's mix (``thick bench contexts``: noise 0.2, th
 the episodes), ``dataset_steps`` env steps. Every world-model agent of that seed starts its
 replay with it (the paper's PinPad protocol, ``thick train --dataset``) and then learns online for
 ``steps`` env steps; PPO learns from the env alone (it is on-policy and cannot use the dataset) for
-the same env steps. Each (task, algorithm, seed) is one ``thick train`` run folder under
+the same env steps (with ``ppo_factor``: the series' rule below). Each (task, algorithm, seed) is one ``thick train`` run folder under
 ``out/<task>/<algo>/seed<S>`` with its learning curve (``evaluations.npz``, deterministic, every
 ``eval_every`` env steps, ``eval_episodes`` episodes); a run that was stopped resumes from its
 checkpoint when the command is run again, and a finished one is read back, not trained again.
@@ -13,15 +13,31 @@ After training, each agent is scored once on ``episodes`` fresh episodes (seeds 
 same for every agent): its ``success_rate`` is the run's score.
 
 Output (``out/horizon.json``, and the command's ``--json``): ``{"results": [{"env", "algo", "seeds",
-"seed_ids", "success_mean", "success_se", "iqm", "iqm_ci95", "return_mean", "env_steps", "train_s"},
-...], "probability_of_improvement": {env: {"thick-dreamer>dreamer": {"p", "ci95"}}}, "runs": [...],
-"curves": {env: png}, "setup": {...}}``; ``seeds`` is the number of runs, ``seed_ids`` which.
+"seed_ids", "success_mean", "success_se", "iqm", "iqm_ci95", "return_mean", "env_steps", "train_s",
+"shortest_solution"[, "ppo_budget"]}, ...], "probability_of_improvement": {env: {"thick-dreamer>dreamer":
+{"p", "ci95"}}}, "runs": [...], "curves": {env: png}, "figure", "figure_points", "mechanism",
+"budget_search", "setup": {...}}``; ``seeds`` is the number of runs, ``seed_ids`` which.
 ``iqm`` is the interquartile mean of the runs' success rates with its 95 % stratified-bootstrap
 interval (rliable; null without the ``stats`` extra).
 ``out/<task>_curve.png``: success over env steps, mean ± s.e. over seeds, one line per algorithm.
 Each world-model run's row carries ``diagnosis`` (``learning_diagnosis``): on the dataset's solved
 episodes, the actor's probability of the next scripted action and the critic's value by steps to
-the goal, and the imagined reward per step against the dataset's.
+the goal, and the imagined reward per step against the dataset's; THICK Dreamer's also V^long and
+the % of key pickups with a context change within ±1 step (``pickup``). ``diagnosis_trace`` is the
+same at every curve point (``eval_every``), so it shows when the values and contexts form.
+
+The KeyCorridor series (``series()``, ``thick bench horizon --series``): the tasks
+:data:`SERIES` (N = 2, 4, 6, 8: 8 to 20 steps, across DreamerV2's 15-step imagination),
+DreamerV2, THICK Dreamer and PPO, PPO's budget ``ppo_factor`` = 50: min(50 x the world-model
+agents' env steps, DreamerV2's wall-clock seconds on the same task and seed), whichever comes first
+(:func:`ppo_budget`; ``ppo_budget`` in every PPO row says which it got). Every row and result
+carries ``shortest_solution`` (None for a task without a known one); with several tasks of known
+shortest solution, ``figure`` is ``out/horizon_series.png``: final success against the shortest
+solution per algorithm, mean ± s.e. over seeds (its points in ``figure_points``). ``mechanism``:
+per task and world-model algorithm, the diagnosis at :data:`MECHANISM_STEPS` steps to go, mean
+over seeds, at the end and per curve point. ``budget_search``: per task and algorithm the first
+curve point at which the success (mean over seeds, and every seed) reaches ``budget_threshold``
+(0.8): one run at a long ``steps`` gives the smallest budget to within ``eval_every``.
 """
 from __future__ import annotations
 
@@ -33,12 +49,38 @@ from pathlib import Path
 import numpy as np
 
 from thick_agents.atomic import save_figure, write_json
+from thick_agents.benchmarks.zero_shot_bench import shortest_solution
 
 DEFAULT_ENVS = ("thick/KeyRoom-Fixed-S5-v0", "thick/EscapeRoom-v0")
 ALGOS = ("thick-dreamer", "dreamer", "director", "ppo")
 ENV_ONLY = ("ppo",)                 # learn from the env alone: the dataset is not theirs to use
 DATASET_NOISE = 0.2                 # the contexts benchmark's scripted mix
 DATASET_DETOUR_FRACTION = 0.5
+SERIES = tuple(f"thick/KeyCorridor-L{n}-v0" for n in (2, 4, 6, 8))   # 8, 12, 16, 20 steps
+SERIES_ALGOS = ("dreamer", "thick-dreamer", "ppo")
+PPO_FACTOR = 50                     # the series: PPO's env steps are at most 50 x the world-model agents'
+PPO_TIMED_BY = "dreamer"            # ... and its seconds at most this algorithm's on the same task and seed
+MECHANISM_STEPS = (1, 5, 10, 15)    # steps to the goal: inside and past DreamerV2's 15-step imagination
+BUDGET_THRESHOLD = 0.8
+
+
+def ppo_budget(steps: int, factor: int | None = None, timed_s: float | None = None) -> dict:
+    """PPO's budget next to world-model agents that learn ``steps`` env steps: with ``factor``
+    None the same env steps, no time limit (the protocol before the series); else at most
+    ``factor * steps`` env steps and at most ``timed_s`` seconds of training (DreamerV2's on the
+    same task and seed), whichever comes first."""
+    if factor is None:
+        return {"rule": "equal env steps", "factor": 1, "max_steps": int(steps), "max_seconds": None}
+    if timed_s is None:
+        raise ValueError(f"a PPO budget of {factor} x the env steps needs {PPO_TIMED_BY}'s seconds")
+    return {"rule": f"min({factor} x env steps, {PPO_TIMED_BY}'s train_s)", "factor": int(factor),
+            "max_steps": int(factor * steps), "max_seconds": round(float(timed_s), 1)}
+
+
+def ppo_limited_by(budget: dict, env_steps: int) -> str:
+    """Which limit of ``budget`` stopped a PPO run that learnt ``env_steps``: ``steps`` when it got
+    them all, else ``time``."""
+    return "steps" if env_steps >= budget["max_steps"] else "time"
 
 
 def dataset_for(env_id: str, seed: int, steps: int, out: Path, image_size: int, progress: bool = False) -> Path:
@@ -61,7 +103,8 @@ def run_cell(cell: dict) -> dict:
     """Train (or resume, or read back) one (task, algorithm, seed) run and score it; returns its
     row. ``cell``: ``env``, ``algo``, ``seed``, ``steps``, ``logdir``, ``dataset`` (None for the
     env-only algorithms), ``preset``, ``overrides``, ``eval_every``, ``eval_episodes``,
-    ``episodes``, ``device``, ``threads``."""
+    ``episodes``, ``device``, ``threads``; PPO's ``ppo_budget`` (:func:`ppo_budget`; default the
+    same env steps)."""
     import torch
 
     if cell.get("threads"):
@@ -85,11 +128,16 @@ def run_cell(cell: dict) -> dict:
     final = evaluate_model(model, cell["env"], cell["episodes"], image_size, cell["seed"])
     row = {"env": cell["env"], "algo": cell["algo"], "seed": cell["seed"], "env_steps": int(model.num_timesteps),
            "train_s": round(train_s, 1), "success_rate": final["success_rate"], "mean_return": final["mean_return"],
-           "dataset_steps": int(getattr(model, "dataset_steps", 0) or 0), "curve": read_curve(logdir)}
+           "dataset_steps": int(getattr(model, "dataset_steps", 0) or 0), "curve": read_curve(logdir),
+           "shortest_solution": shortest_solution(cell["env"])}
+    if cell["algo"] in ENV_ONLY:
+        budget = cell.get("ppo_budget") or ppo_budget(cell["steps"])
+        row["ppo_budget"] = {**budget, "limited_by": ppo_limited_by(budget, row["env_steps"])}
     if cell["dataset"] is not None:
         from thick_agents.benchmarks.learning_diagnosis import diagnose
 
         row["diagnosis"] = diagnose(model, cell["dataset"])
+        row["diagnosis_trace"] = read_trace(logdir)
     write_json(done, row, indent=1)
     return row
 
@@ -98,22 +146,72 @@ def _train_world_model_agent(cell: dict, logdir: Path):
     from thick_agents.train import train_agent
 
     resume = (logdir / "run.json").exists()
+    trace = diagnosis_trace(cell["dataset"], logdir, cell["eval_every"])
     result = train_agent(cell["algo"], cell["env"], cell["preset"], cell["steps"], cell["seed"], str(logdir),
                          cell["device"], cell["overrides"], 1, cell["eval_every"], cell["eval_episodes"],
                          max(cell["eval_every"], cell["steps"] // 4), resume, progress_bar=False, verbose=0,
-                         dataset=cell["dataset"])   # a resumed run's replay holds it; one stopped before its
-                                                    # first checkpoint starts again and reads it
+                         dataset=cell["dataset"],   # a resumed run's replay holds it; one stopped before its
+                         callbacks=[trace])         # first checkpoint starts again and reads it
     if result["interrupted"]:
         raise KeyboardInterrupt
     agent = result["agent"]
     return agent, agent.cfg.data.image_size
 
 
+TRACE_FILE = "diagnosis_trace.json"
+
+
+def diagnosis_trace(dataset, logdir: Path, every: int):
+    """An SB3 callback: :func:`learning_diagnosis.diagnose` on ``dataset`` every ``every`` env
+    steps (the curve's points), kept in ``logdir/diagnosis_trace.json`` as ``[{"env_steps",
+    **diagnosis}]``; a resumed run keeps the points up to its checkpoint."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from thick_agents.benchmarks.learning_diagnosis import diagnose
+
+    class DiagnosisTrace(BaseCallback):
+        def _on_training_start(self) -> None:
+            start = self.model.num_timesteps
+            self.points = [p for p in read_trace(logdir) if p["env_steps"] <= start]
+
+        def _on_step(self) -> bool:
+            if self.model.num_timesteps % every == 0:
+                diag = diagnose(self.model, dataset)
+                if diag is not None:
+                    self.points.append({"env_steps": int(self.model.num_timesteps), **diag})
+                    write_json(Path(logdir) / TRACE_FILE, self.points)
+            return True
+
+    return DiagnosisTrace()
+
+
+def read_trace(logdir: Path) -> list[dict]:
+    """A run's :func:`diagnosis_trace` (``[]`` where there is none)."""
+    path = Path(logdir) / TRACE_FILE
+    return json.loads(path.read_text()) if path.exists() else []
+
+
+def _stop_after(seconds: float):
+    """An SB3 callback that ends ``learn`` once ``seconds`` of it have passed."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class StopAfter(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.t0 = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            return time.perf_counter() - self.t0 < seconds
+
+    return StopAfter()
+
+
 def _train_ppo(cell: dict, logdir: Path):
     """SB3 PPO on the env alone (``thick_agents.trials``' settings), its learning curve recorded
-    by the same evaluation callback as the world-model agents'; a stopped PPO run starts again."""
+    by the same evaluation callback as the world-model agents', for ``cell["ppo_budget"]``'s env
+    steps and seconds (default: ``cell["steps"]``, no time limit); a stopped PPO run starts again."""
     import gymnasium as gym
     from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecTransposeImage
 
@@ -125,8 +223,10 @@ def _train_ppo(cell: dict, logdir: Path):
     eval_env = VecTransposeImage(DummyVecEnv([lambda: Monitor(gym.make(cell["env"]))]))   # as PPO wraps its own
     callback = ResumableEvalCallback(eval_env, logdir, n_eval_episodes=cell["eval_episodes"],
                                      eval_freq=cell["eval_every"], deterministic=True, verbose=0)
+    budget = cell.get("ppo_budget") or ppo_budget(cell["steps"])
+    callbacks = [callback] + ([] if budget["max_seconds"] is None else [_stop_after(budget["max_seconds"])])
     model = PPO("CnnPolicy", cell["env"], seed=cell["seed"], device="cpu", verbose=0, **PPO_KWARGS)
-    model.learn(cell["steps"], callback=callback)
+    model.learn(budget["max_steps"], callback=CallbackList(callbacks))
     eval_env.close()
     model.save(logdir / "model.zip")
     return model
@@ -145,7 +245,8 @@ def read_curve(logdir: Path) -> dict:
 
 def summarise(rows: list[dict]) -> tuple[list[dict], dict]:
     """Per (task, algorithm): mean ± s.e. of the runs' success rates, their IQM with its 95 % CI,
-    and per task P(THICK Dreamer > DreamerV2) on the runs' success rates."""
+    the task's ``shortest_solution``, for PPO its ``ppo_budget`` (``max_seconds`` and
+    ``limited_by`` per seed), and per task P(THICK Dreamer > DreamerV2) on the runs' success rates."""
     from thick_agents import stats
     from thick_agents.evaluate import stderr
 
@@ -162,7 +263,13 @@ def summarise(rows: list[dict]) -> tuple[list[dict], dict]:
                             **iqm.get(algo, {"iqm": None, "iqm_ci95": None}),
                             "return_mean": float(np.mean([r["mean_return"] for r in runs])),
                             "env_steps": int(np.mean([r["env_steps"] for r in runs])),
-                            "train_s": round(float(np.mean([r["train_s"] for r in runs])), 1)})
+                            "train_s": round(float(np.mean([r["train_s"] for r in runs])), 1),
+                            "shortest_solution": runs[0].get("shortest_solution")})
+            if all("ppo_budget" in r for r in runs):
+                b = runs[0]["ppo_budget"]
+                results[-1]["ppo_budget"] = {"rule": b["rule"], "factor": b["factor"], "max_steps": b["max_steps"],
+                                             "max_seconds": [r["ppo_budget"]["max_seconds"] for r in runs],
+                                             "limited_by": [r["ppo_budget"]["limited_by"] for r in runs]}
         if stats.available() and {"thick-dreamer", "dreamer"} <= set(scores):
             poi[env] = stats.improvement_probabilities(scores, pairs=[("thick-dreamer", "dreamer")])
     return results, poi
@@ -200,14 +307,96 @@ def plot_curves(rows: list[dict], env: str, out: Path) -> Path:
     return out
 
 
+def mechanism(rows: list[dict], steps_to_go=MECHANISM_STEPS) -> dict:
+    """Per task and world-model algorithm, mean over seeds (None where no seed has a value): the
+    actor's ``p_scripted``, the critic's ``value`` and THICK Dreamer's ``v_long`` at ``steps_to_go``
+    steps before the goal, and the % of key pickups with a context change within ±1 step with its
+    chance level, at the end (``final``) and at every curve point (``trace``)."""
+    def point(diags: list[dict]) -> dict:
+        mean = lambda xs: round(float(np.mean(xs)), 4) if xs else None  # noqa: E731
+        out = {}
+        for key in ("p_scripted", "value", "v_long"):
+            out[key] = {str(k): mean([d["on_path"][str(k)][key] for d in diags
+                                      if d["on_path"][str(k)].get(key) is not None]) for k in steps_to_go}
+        pickups = [d["pickup"] for d in diags if d.get("pickup")]
+        out["pickup_change_pct"] = mean([p["change_pct"] for p in pickups])
+        out["pickup_chance_pct"] = mean([p["chance_pct"] for p in pickups])
+        return out
+
+    result: dict = {}
+    for r in rows:
+        if r.get("diagnosis"):
+            result.setdefault(r["env"], {}).setdefault(r["algo"], []).append(r)
+    for env, by_algo in result.items():
+        for algo, runs in by_algo.items():
+            steps = sorted({p["env_steps"] for r in runs for p in r.get("diagnosis_trace", [])})
+            trace = [{"env_steps": s, "seeds": len(ds), **point(ds)}
+                     for s in steps if (ds := [p for r in runs for p in r["diagnosis_trace"] if p["env_steps"] == s])]
+            by_algo[algo] = {"seeds": len(runs), "final": point([r["diagnosis"] for r in runs]), "trace": trace}
+    return result
+
+
+def budget_search(rows: list[dict], threshold: float = BUDGET_THRESHOLD) -> dict:
+    """Per task and algorithm, from the runs' learning curves (their common points): the first
+    ``env_steps`` at which the success, mean over seeds, reaches ``threshold`` (``first_mean``),
+    and at which every seed's does (``first_every_seed``); None where none does."""
+    out: dict = {}
+    for env in dict.fromkeys(r["env"] for r in rows):
+        for algo in dict.fromkeys(r["algo"] for r in rows if r["env"] == env):
+            curves = [r["curve"] for r in rows if r["env"] == env and r["algo"] == algo and r["curve"]["success"]]
+            n = min((len(c["success"]) for c in curves), default=0)
+            x = curves[0]["env_steps"][:n] if curves else []
+            ys = np.asarray([c["success"][:n] for c in curves]).reshape(len(curves), n)
+            first = lambda ok: next((int(s) for s, hit in zip(x, ok) if hit), None)  # noqa: E731
+            out.setdefault(env, {})[algo] = {"threshold": threshold, "seeds": len(curves),
+                                             "first_mean": first(ys.mean(0) >= threshold) if n else None,
+                                             "first_every_seed": first(ys.min(0) >= threshold) if n else None}
+    return out
+
+
+def plot_series(results: list[dict], out: Path, horizon: int | None = None) -> tuple[Path | None, dict]:
+    """Final success against the shortest solution, mean ± s.e. over seeds, one line per algorithm,
+    the imagination ``horizon`` as a line; drawn with two tasks or more of known shortest
+    solution (else None). Also returns the points, ``{algo: [[shortest_solution, mean, se], ...]}``."""
+    known = [r for r in results if r.get("shortest_solution") is not None]
+    points: dict[str, list[list[float]]] = {}
+    for r in sorted(known, key=lambda r: r["shortest_solution"]):
+        points.setdefault(r["algo"], []).append([r["shortest_solution"], r["success_mean"], r["success_se"]])
+    if len({r["env"] for r in known}) < 2:
+        return None, points
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.4), dpi=100)
+    for algo, pts in points.items():
+        x, mean, se = (np.asarray(c, float) for c in zip(*pts, strict=True))
+        seeds = max(r["seeds"] for r in known if r["algo"] == algo)
+        ax.errorbar(x, mean, yerr=se, marker="o", ms=4, capsize=3, label=f"{algo} ({seeds} seeds)")
+    if horizon:
+        ax.axvline(horizon, color="grey", ls="--", lw=1, label=f"imagination horizon ({horizon})")
+    ax.set_xlabel("shortest solution (steps)")
+    ax.set_ylabel("final success, mean ± s.e.")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, out)
+    plt.close(fig)
+    return out, points
+
+
 def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3, dataset_steps: int = 3000,
           eval_every: int = 1000, eval_episodes: int = 10, episodes: int = 20, preset: str = "cpu-small",
           overrides: dict | None = None, out: str = "runs/horizon", device: str = "cpu", workers: int | None = None,
-          progress: bool = True, recipe: bool = True) -> dict:
+          progress: bool = True, recipe: bool = True, ppo_factor: int | None = None,
+          budget_threshold: float = BUDGET_THRESHOLD) -> dict:
     """Train and score every (task, algorithm, seed) (module docstring). The world-model agents
     use ``preset`` with :data:`thick_agents.config.MINIHACK_CPU_RECIPE` (``recipe=False``: without
     it) and ``overrides`` over both.
-    ``workers``: runs at once, one process and one thread each (default: one per core)."""
+    ``workers``: runs at once, one process and one thread each (default: one per core).
+    ``ppo_factor``: PPO's budget (:func:`ppo_budget`); None, the same env steps as the others; a
+    number needs DreamerV2 among ``algos``, whose runs then go first."""
     from thick_agents.config import MINIHACK_CPU_RECIPE, load_preset
     from thick_agents.registry import algo_names
     from thick_envs import check_env_id
@@ -218,6 +407,9 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
         raise ValueError(f"algos: unknown {bad}; choose from {', '.join(known)}")
     for env_id in env_ids:
         check_env_id(env_id)
+    if ppo_factor is not None and "ppo" in algos and PPO_TIMED_BY not in algos:
+        raise ValueError(f"ppo_factor={ppo_factor}: PPO's time limit is {PPO_TIMED_BY}'s seconds; add {PPO_TIMED_BY} "
+                         f"to the algorithms")
     overrides = {**(MINIHACK_CPU_RECIPE if recipe else {}), **(overrides or {})}
     image_size = load_preset(preset, **overrides).image_size
     out = Path(out)
@@ -225,7 +417,9 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
              "dataset_steps": dataset_steps, "dataset": {"explorer": "scripted", "noise": DATASET_NOISE,
                                                           "detour_fraction": DATASET_DETOUR_FRACTION},
              "eval_every": eval_every, "eval_episodes": eval_episodes, "episodes": episodes, "preset": preset,
-             "overrides": overrides, "env_only": [a for a in algos if a in ENV_ONLY]}
+             "overrides": overrides, "env_only": [a for a in algos if a in ENV_ONLY],
+             "ppo_factor": ppo_factor, "ppo_budget": ppo_budget(steps, ppo_factor, timed_s=0.0)["rule"],
+             "imag_horizon": load_preset(preset, **overrides).imag_horizon, "budget_threshold": budget_threshold}
     cells = []
     for env_id in env_ids:
         for seed in range(seeds):
@@ -236,12 +430,30 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
                               "episodes": episodes, "device": device,
                               "dataset": None if algo in ENV_ONLY else str(data),
                               "logdir": str(out / _slug(env_id) / algo / f"seed{seed}")})
-    rows = run_cells(cells, workers, progress)
+    timed = ppo_factor is not None
+    first = [c for c in cells if not (timed and c["algo"] in ENV_ONLY)]
+    rows = {c["logdir"]: r for c, r in zip(first, run_cells(first, workers, progress), strict=True)}
+    if timed:                                   # PPO's seconds: DreamerV2's on the same task and seed
+        by = {(r["env"], r["seed"]): r["train_s"] for r in rows.values() if r["algo"] == PPO_TIMED_BY}
+        later = [{**c, "ppo_budget": ppo_budget(steps, ppo_factor, by[c["env"], c["seed"]])}
+                 for c in cells if c["algo"] in ENV_ONLY]
+        rows.update({c["logdir"]: r for c, r in zip(later, run_cells(later, workers, progress), strict=True)})
+    rows = [rows[c["logdir"]] for c in cells]
     results, poi = summarise(rows)
     curves = {env: str(plot_curves(rows, env, out / f"{_slug(env)}_curve.png")) for env in env_ids}
-    report = {"results": results, "probability_of_improvement": poi, "runs": rows, "curves": curves, "setup": setup}
+    figure, points = plot_series(results, out / "horizon_series.png", setup["imag_horizon"])
+    report = {"results": results, "probability_of_improvement": poi, "runs": rows, "curves": curves,
+              "figure": str(figure) if figure else None, "figure_points": points, "mechanism": mechanism(rows),
+              "budget_search": budget_search(rows, budget_threshold), "setup": setup}
     write_json(out / "horizon.json", report, indent=1)
     return report
+
+
+def series(steps: int, seeds: int = 3, out: str = "runs/horizon_series", **kwargs) -> dict:
+    """The KeyCorridor series (module docstring): :func:`bench` on :data:`SERIES` with
+    :data:`SERIES_ALGOS` and PPO's budget :data:`PPO_FACTOR`; ``kwargs`` as :func:`bench`'s."""
+    kwargs = {"env_ids": SERIES, "algos": SERIES_ALGOS, "ppo_factor": PPO_FACTOR, **kwargs}
+    return bench(steps=steps, seeds=seeds, out=out, **kwargs)
 
 
 def run_cells(cells: list[dict], workers: int | None = None, progress: bool = True) -> list[dict]:

@@ -142,7 +142,16 @@ def register(sub) -> None:
     bhz.add_argument("--eval-episodes", type=count_arg, default=10, help="episodes per curve point (default 10)")
     bhz.add_argument("--episodes", type=count_arg, default=20, help="final scoring episodes per run (default 20)")
     bhz.add_argument("--workers", type=count_arg, default=None, help="runs at once, one thread each (default: cores)")
-    bhz.add_argument("--out", default="runs/horizon", metavar="DIR", help="datasets and run folders (resumed)")
+    bhz.add_argument("--out", default=None, metavar="DIR",
+                     help="datasets and run folders (resumed; default runs/horizon, with --series runs/horizon_series)")
+    bhz.add_argument("--series", action="store_true",
+                     help="the KeyCorridor series: thick/KeyCorridor-L{2,4,6,8}-v0, dreamer, thick-dreamer and ppo, "
+                          "--ppo-factor 50 (--env, --algo and --ppo-factor still choose)")
+    bhz.add_argument("--ppo-factor", type=count_arg, default=None, dest="ppo_factor", metavar="F",
+                     help="PPO learns min(F x --steps env steps, DreamerV2's seconds on the same task and seed), "
+                          "whichever comes first (needs --algo dreamer; default: the same env steps)")
+    bhz.add_argument("--budget-threshold", type=fraction_arg, default=0.8, dest="budget_threshold",
+                     help="budget_search: the first curve point with success at least this (default 0.8)")
     add_preset(bhz)
     add_overrides(bhz, "override a preset field of the world-model agents, over the MiniHack CPU recipe "
                        "(thick_agents.config.MINIHACK_CPU_RECIPE) unless --no-recipe (repeatable)")
@@ -301,13 +310,20 @@ def bench_director_goal(args) -> int:
 
 
 def bench_horizon(args) -> int:
-    from thick_agents.benchmarks.horizon_bench import ALGOS, DEFAULT_ENVS, bench
+    from thick_agents.benchmarks import horizon_bench as hb
 
-    result = bench(args.env_ids or DEFAULT_ENVS, args.algos or ALGOS, args.steps or 10_000, args.seeds,
-                   args.dataset_steps, args.eval_every, args.eval_episodes, args.episodes, args.preset,
-                   parse_set(args.overrides), args.out, args.device, args.workers, progress=not args.json,
-                   recipe=not args.no_recipe)
-    return emit(args, result, "results", lambda r: f"{r['env']:28s} {r['algo']:14s} success {r['success_mean']:.2f} "
-                                                    f"± {r['success_se']:.2f} over seeds {r['seed_ids']}, return "
-                                                    f"{r['return_mean']:.2f}, {r['env_steps']} env steps, "
-                                                    f"{r['train_s']:.0f} s")
+    envs, algos, factor = ((hb.SERIES, hb.SERIES_ALGOS, hb.PPO_FACTOR) if args.series else (hb.DEFAULT_ENVS, hb.ALGOS, None))
+    out = args.out or ("runs/horizon_series" if args.series else "runs/horizon")
+    result = hb.bench(args.env_ids or envs, args.algos or algos, args.steps or 10_000, args.seeds,
+                      args.dataset_steps, args.eval_every, args.eval_episodes, args.episodes, args.preset,
+                      parse_set(args.overrides), out, args.device, args.workers, progress=not args.json,
+                      recipe=not args.no_recipe, ppo_factor=args.ppo_factor or factor,
+                      budget_threshold=args.budget_threshold)
+
+    def line(r: dict) -> str:
+        budget = r.get("ppo_budget")
+        limited = f" (limited by {'/'.join(budget['limited_by'])})" if budget and budget["factor"] > 1 else ""
+        return (f"{r['env']:28s} {r['algo']:14s} success {r['success_mean']:.2f} ± {r['success_se']:.2f} over seeds "
+                f"{r['seed_ids']}, return {r['return_mean']:.2f}, {r['env_steps']} env steps{limited}, "
+                f"{r['train_s']:.0f} s")
+    return emit(args, result, "results", line)
