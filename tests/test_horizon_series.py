@@ -204,5 +204,6 @@ def test_cli_series_defaults(monkeypatch):
     assert seen["env_ids"] == hb.SERIES == tuple(f"thick/KeyCorridor-L{n}-v0" for n in (2, 4, 6, 8))
     assert seen["algos"] == ("dreamer", "thick-dreamer", "ppo") and seen["ppo_factor"] == 50
     assert seen["out"] == "runs/horizon_series" and seen["steps"] == 500
+    assert seen["budget_threshold"] == hb.BUDGET_THRESHOLD          # the CLI repeats the bench's default
     main(["bench", "horizon", "--env", L2, "--algo", "dreamer", "--json"])
     assert seen["ppo_factor"] is None and seen["out"] == "runs/horizon" and seen["env_ids"] == (L2,)

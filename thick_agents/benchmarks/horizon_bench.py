@@ -370,13 +370,14 @@ def plot_series(results: list[dict], out: Path, horizon: int | None = None) -> t
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.5, 3.4), dpi=100)
-    for algo, pts in points.items():
+    for i, (algo, pts) in enumerate(points.items()):
         x, mean, se = (np.asarray(c, float) for c in zip(*pts, strict=True))
         seeds = max(r["seeds"] for r in known if r["algo"] == algo)
-        ax.errorbar(x, mean, yerr=se, marker="o", ms=4, capsize=3, label=f"{algo} ({seeds} seeds)")
+        dodge = 0.15 * (i - (len(points) - 1) / 2)       # equal scores stay visible side by side
+        ax.errorbar(x + dodge, mean, yerr=se, marker="o", ms=4, capsize=3, label=f"{algo} ({seeds} seeds)")
     if horizon:
         ax.axvline(horizon, color="grey", ls="--", lw=1, label=f"imagination horizon ({horizon})")
-    ax.set_xlabel("shortest solution (steps)")
+    ax.set_xlabel("shortest solution (steps; algorithms drawn 0.15 apart)")
     ax.set_ylabel("final success, mean ± s.e.")
     ax.set_ylim(-0.02, 1.02)
     ax.legend(fontsize=7)
