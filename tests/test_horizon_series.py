@@ -207,3 +207,20 @@ def test_cli_series_defaults(monkeypatch):
     assert seen["budget_threshold"] == hb.BUDGET_THRESHOLD          # the CLI repeats the bench's default
     main(["bench", "horizon", "--env", L2, "--algo", "dreamer", "--json"])
     assert seen["ppo_factor"] is None and seen["out"] == "runs/horizon" and seen["env_ids"] == (L2,)
+
+
+def test_the_diagnosis_trace_does_not_change_what_the_agent_learns(series_report, tmp_path):
+    import torch
+
+    from thick_agents.train import train_agent
+
+    out, _ = series_report
+    data = out / "thick_KeyCorridor-L2-v0" / "datasets" / "seed0"
+    weights = {}
+    for name, callbacks in (("plain", []), ("traced", [hb.diagnosis_trace(data, tmp_path / "traced", 16)])):
+        result = train_agent("thick-dreamer", L2, "cpu-small", 48, 0, str(tmp_path / name), "cpu", TINY,
+                             eval_every=48, eval_episodes=1, checkpoint_every=48, progress_bar=False, verbose=0,
+                             dataset=str(data), callbacks=callbacks)
+        weights[name] = torch.cat([p.detach().flatten() for p in result["agent"].policy.parameters()])
+    assert torch.equal(weights["plain"], weights["traced"])
+    assert [p["env_steps"] for p in hb.read_trace(tmp_path / "traced")] == [16, 32, 48]

@@ -164,7 +164,9 @@ TRACE_FILE = "diagnosis_trace.json"
 def diagnosis_trace(dataset, logdir: Path, every: int):
     """An SB3 callback: :func:`learning_diagnosis.diagnose` on ``dataset`` every ``every`` env
     steps (the curve's points), kept in ``logdir/diagnosis_trace.json`` as ``[{"env_steps",
-    **diagnosis}]``; a resumed run keeps the points up to its checkpoint."""
+    **diagnosis}]``; a resumed run keeps the points up to its checkpoint. It draws on a copy of
+    torch's random state, so the run learns what it would without it."""
+    import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
     from thick_agents.benchmarks.learning_diagnosis import diagnose
@@ -176,7 +178,8 @@ def diagnosis_trace(dataset, logdir: Path, every: int):
 
         def _on_step(self) -> bool:
             if self.model.num_timesteps % every == 0:
-                diag = diagnose(self.model, dataset)
+                with torch.random.fork_rng(devices=[]):
+                    diag = diagnose(self.model, dataset)
                 if diag is not None:
                     self.points.append({"env_steps": int(self.model.num_timesteps), **diag})
                     write_json(Path(logdir) / TRACE_FILE, self.points)
