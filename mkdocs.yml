@@ -97,6 +97,7 @@ nav:
       - Exploration coverage (thick bench coverage): results/coverage.md
       - PinPad protocol: results/pinpad-protocol.md
       - Learning MiniHack tasks (thick bench horizon): results/horizon.md
+      - Release fidelity (issue 43): results/release-fidelity.md
       - KeyCorridor horizon series (thick bench horizon --series): results/horizon-series.md
       - Director: results/director.md
       - Ray Tune backend: results/ray.md
