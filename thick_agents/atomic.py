@@ -5,7 +5,9 @@ datasets, JSON results) goes through ``atomic_path``: the content is written to 
 temporary file in the same folder, flushed and fsynced, then renamed over the target
 (``os.replace`` is atomic on POSIX and Windows), and the folder is fsynced so the rename
 itself survives a power cut. A process killed at any moment (``kill -9``) leaves at most a
-stray ``.*.tmp*`` file, which readers ignore and ``remove_stale_temporaries`` deletes.
+stray ``.*.tmp*`` file, which readers ignore and ``remove_stale_temporaries`` deletes. A write
+that finds no space (ENOSPC, EFBIG, EDQUOT: whatever the writer wraps it in) removes its
+temporary file and raises ``errors.DiskFullError`` naming the target: the target is untouched.
 """
 from __future__ import annotations
 
@@ -16,6 +18,8 @@ import signal
 import threading
 from pathlib import Path
 from typing import Any, Iterator
+
+from thick_agents.errors import DiskFullError, as_disk_full
 
 TMP_MARK = ".tmp-"
 
@@ -39,7 +43,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
     The temporary name keeps the target's suffix (``x.zip`` -> ``.x.zip.tmp-<pid>.zip``), so
     writers that append or check a suffix (SB3's ``save``, ``np.savez``) write exactly there.
-    On an exception the temporary file is removed and ``path`` is untouched.
+    On an exception the temporary file is removed and ``path`` is untouched; one that says
+    the disk is full comes out as ``DiskFullError`` naming ``path``.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -47,9 +52,12 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     try:
         yield tmp
         commit(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(OSError):
             tmp.unlink()
+        full = None if isinstance(exc, DiskFullError) else as_disk_full(exc, path)
+        if full is not None:
+            raise full from None    # one line; the writer's chain of wrapped errors says no more
         raise
 
 
@@ -89,8 +97,10 @@ def torch_save(obj: Any, path: str | Path) -> Path:
     """``torch.save``, atomically."""
     import torch
 
-    with atomic_path(path) as tmp:
-        torch.save(obj, str(tmp))
+    # a Python file, not the path: torch's own C++ writer reports a failed write as a bare
+    # "unexpected pos" RuntimeError, a Python file's as the OSError it is (a full disk's errno)
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        torch.save(obj, f)
     return Path(path)
 
 

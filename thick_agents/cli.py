@@ -28,7 +28,8 @@ import argparse
 import sys
 
 from thick_agents.commands import COMMANDS
-from thick_agents.commands.common import USER_ERRORS, Parser, command_line_warnings, fail
+from thick_agents.commands.common import USER_ERRORS, Parser, command_line_warnings, fail, fail_disk_full
+from thick_agents.errors import as_disk_full
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -48,8 +49,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with command_line_warnings():
             return args.run(args)
-    except USER_ERRORS as exc:
-        return fail(name, exc)
+    except Exception as exc:
+        full = as_disk_full(exc)
+        if full is not None:   # a write found no space, whichever writer wrapped it: one line
+            return fail_disk_full(name, full)
+        if isinstance(exc, USER_ERRORS):
+            return fail(name, exc)
+        raise
     except BrokenPipeError:  # `thick ... | head`: the reader went away
         sys.stderr.close()
         return 0

@@ -9,6 +9,7 @@ A run folder (``logdir``) holds::
     replay/              every finished episode, written when it ends, plus the unfinished
                          ones of the newest checkpoint (ongoing-<worker>-<steps>.npz)
     evaluations.npz      SB3 EvalCallback history (kept across resumes)
+    .lock                the pid of the process that runs in the folder (``RunDir.locked``)
 
 A checkpoint is a pair: the agent at env step N and the replay as it was at step N. It is
 written in an order that a kill at any instant cannot break: (1) the replay's unfinished
@@ -16,9 +17,18 @@ episodes under the tag N, (2) the agent zip, (3) ``run.json`` naming both, (4) t
 snapshot's files removed. Until (3) lands, ``run.json`` still names the previous pair,
 whose files are all still there. ``resume`` reads ``run.json``, drops whatever was recorded
 after its checkpoint (episodes finished later, interrupted writes) and continues from N.
+
+One process at a time: ``RunDir.locked`` takes an exclusive ``flock`` on ``.lock`` before
+anything is read or written, and holds it for the run's life; the kernel drops it when the
+process ends, however it ends, so a ``kill -9`` leaves no lock behind, only its pid in the
+file (the next run takes over, and says so). A second run into the folder is refused with one
+line naming the holder's pid. A disk that fills mid-run stops it with one line
+(``RunDir.disk_full``): the newest checkpoint in ``run.json`` is whole, and ``resume`` goes on
+from it.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -31,13 +41,51 @@ from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from thick_agents.atomic import commit, remove_stale_temporaries, write_json
 from thick_agents.data.replay import SequenceReplay
-from thick_agents.errors import RunWarning
+from thick_agents.errors import DiskFullError, RunWarning
+
+try:
+    import fcntl
+except ImportError:  # Windows: no flock; a run folder is not locked there
+    fcntl = None
 
 RUN_FORMAT = "thick-run"
 RUN_VERSION = 1
 # What a resumed run must agree on (refused otherwise) and what it only warns about.
 _MUST_MATCH = ("algo", "env_id")
 _WARN_IF_DIFFERENT = ("preset", "overrides", "seed")
+
+
+LOCK_NAME = ".lock"
+_HELD_LOCKS: set[int] = set()  # the lock fds this process holds (closed in forked children)
+
+
+def _close_inherited_locks() -> None:
+    """In a forked child (SubprocVecEnv's workers, a fork-started Ray or multiprocessing
+    worker): drop its copies of the parent's lock fds. The lock stays the parent's (flock
+    belongs to the open file, which the parent still has open), but a child that outlives a
+    killed parent no longer keeps the folder locked."""
+    for fd in list(_HELD_LOCKS):
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _HELD_LOCKS.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_close_inherited_locks)
+
+
+class RunInUse(ValueError):
+    """Another process runs in this run folder (it holds its ``.lock``)."""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True
 
 
 def warn(message: str) -> None:
@@ -78,6 +126,67 @@ class RunDir:
         if not isinstance(manifest, dict) or manifest.get("format") != RUN_FORMAT:
             raise ValueError(f"{self.manifest_path} was not written by a training run; use another logdir=...")
         return manifest
+
+    # ---- one process at a time ----------------------------------------------------------
+    @contextlib.contextmanager
+    def locked(self):
+        """Hold the folder's lock for the block (see the module docstring): ``RunInUse``, one
+        line naming the holder's pid, if another process holds it; a lock left by a process
+        that is gone is taken over with a ``RunWarning`` saying so. A folder this call had to
+        create and that holds nothing else afterwards is removed again."""
+        if fcntl is None:
+            yield
+            return
+        created = not self.logdir.exists()
+        self.logdir.mkdir(parents=True, exist_ok=True)
+        path = self.logdir / LOCK_NAME
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise RunInUse(f"{self.logdir} is in use: another run (pid {holder}) is writing to it and holds "
+                           f"{path}; wait for it to end, or choose another logdir=...") from None
+        try:
+            left = os.pread(fd, 32, 0).decode(errors="replace").strip()
+            if left.isdigit() and int(left) != os.getpid():
+                gone = "which is gone" if not _pid_alive(int(left)) else "which no longer holds it"
+                warn(f"{self.logdir}: took over the lock left by pid {left}, {gone} (a run that was killed); "
+                     f"this run (pid {os.getpid()}) holds it now")
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        except BaseException:
+            os.close(fd)
+            raise
+        _HELD_LOCKS.add(fd)
+        try:
+            yield
+        finally:
+            _HELD_LOCKS.discard(fd)
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, 0)        # released: the next run finds no pid, takes over nothing
+            if created and [p.name for p in self.logdir.iterdir()] == [LOCK_NAME]:
+                with contextlib.suppress(OSError):
+                    path.unlink()
+                    self.logdir.rmdir()
+            os.close(fd)                   # closing it releases the flock
+
+    # ---- a full disk -----------------------------------------------------------------------
+    def disk_full(self, exc: DiskFullError) -> DiskFullError:
+        """``exc`` with what the run kept (its newest checkpoint, which ``run.json`` names) and
+        how to go on."""
+        try:
+            checkpoint = (self.read_manifest() or {}).get("checkpoint")
+        except ValueError:
+            checkpoint = None
+        if checkpoint:
+            return exc.with_context(
+                kept=f"the run's checkpoint at step {checkpoint['step']} ({self.logdir / checkpoint['model']} and "
+                     f"its replay), whole",
+                then=f"free some space, then resume=True goes on from step {checkpoint['step']}")
+        return exc.with_context(kept="no checkpoint yet (the run had not reached its first)",
+                                then="free some space, then resume=True starts the run again from step 0")
 
     # ---- starting -----------------------------------------------------------------------
     def start(self, settings: dict, overwrite: bool = False) -> dict:

@@ -25,6 +25,7 @@ from thick_envs import check_env_id  # noqa: F401  (also re-exported as thick_ag
 from thick_agents.atomic import deferred_interrupt, save_figure, write_json
 from thick_agents.config import load_preset
 from thick_agents.data.datasets import read_metadata
+from thick_agents.errors import as_disk_full
 from thick_agents.registry import ALGORITHMS, algo_class, class_by_name, spec  # noqa: F401 (algo_class re-exported)
 from thick_agents.runs import RUN_FORMAT, RUN_VERSION, ResumableEvalCallback, RunCheckpoint, RunDir, warn
 
@@ -107,71 +108,85 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
         if not resume:            # a resumed run's replay/ holds the dataset already
             check_online_dataset(dataset, env_id, logdir)
         settings["dataset"] = str(dataset)
-    manifest = run.read_manifest() if resume else None
-    agent = checkpoint = None
-    if resume:
-        run.remove_temporaries()
-        if manifest is None:
-            if not run.model_path.exists():
-                raise FileNotFoundError(f"resume=True: {logdir} holds no run (no run.json); start one without "
-                                        f"resume=True")
-            agent, checkpoint = _resume_legacy(cls, run, settings, n_envs, device)
-        else:
-            run.check_resume(manifest, settings)
-            image_size = _config_image_size(manifest)
-            agent, checkpoint, dropped = run.restore(
-                cls, manifest, lambda: _make_train_env(env_id, image_size, n_envs, seed), device)
-            if agent is None:
-                status(f"resume: {logdir} has no checkpoint yet; starting its run again from step 0")
-                preset, overrides, seed = manifest["preset"], manifest["overrides"], manifest["seed"]
-                run.start({**settings, "preset": preset, "overrides": overrides, "seed": seed}, overwrite=True)
+    with run.locked():  # held for the run's life: a second run into this folder is refused
+        manifest = run.read_manifest() if resume else None
+        agent = checkpoint = None
+        if resume:
+            run.remove_temporaries()
+            if manifest is None:
+                if not run.model_path.exists():
+                    raise FileNotFoundError(f"resume=True: {logdir} holds no run (no run.json); start one without "
+                                            f"resume=True")
+                agent, checkpoint = _resume_legacy(cls, run, settings, n_envs, device)
             else:
-                lost = f"; dropped {dropped['steps']} steps recorded after it" if dropped["steps"] else ""
-                status(f"resume: continuing {logdir} from its checkpoint at step {checkpoint['step']} "
-                      f"({checkpoint['model']}){lost}")
-    else:
-        run.start(settings, overwrite=overwrite)
-    if agent is None:
-        agent = cls(env_id, preset=preset, n_envs=n_envs, seed=seed, device=device, tensorboard_log=str(logdir),
-                    verbose=verbose, **(overrides or {}))
-        if dataset is not None:      # read the dataset (never attached), then copy it into the run's replay/
-            agent.load_replay_buffer(dataset, attach=False)
-            status(f"replay initialised from {dataset}: {agent.replay.num_episodes} episodes, "
-                  f"{agent.dataset_steps} transitions")
-        agent.replay.attach(run.replay_dir)
-    else:
-        agent.tensorboard_log, agent.verbose = str(logdir), verbose
-        if dataset is not None:
-            status(f"resume: the run's replay/ already holds the dataset it started from; dataset={dataset} is not "
-                  f"read again")
-    if agent.num_timesteps >= steps:
-        status(f"the run already has {agent.num_timesteps} of the {steps} steps asked for; nothing to do")
-    remaining = max(steps - agent.num_timesteps, 0)
-    eval_env = Monitor(gym.make(env_id, image_size=agent.cfg.data.image_size))
-    callbacks = CallbackList([
-        ResumableEvalCallback(eval_env, logdir, history_upto=agent.num_timesteps if checkpoint else None,
-                              n_eval_episodes=eval_episodes, eval_freq=max(eval_every // n_envs, 1),
-                              best_model_save_path=None, deterministic=True, verbose=0),
-        RunCheckpoint(run, save_freq=max(checkpoint_every // n_envs, 1), name_prefix=algo),
-    ])
-    interrupted = False
-    try:
-        if remaining:
-            agent.learn(remaining, callback=callbacks, progress_bar=progress_bar, reset_num_timesteps=checkpoint is None,
-                        tb_log_name=algo)
-    except KeyboardInterrupt:
-        interrupted = True
-        status(f"\ninterrupted at {agent.num_timesteps} steps: saving the agent and its replay")
-    finally:
-        with deferred_interrupt() as pending:       # a second Ctrl-C must not cut the final save short
-            run.save_checkpoint(agent, run.model_path)
-        interrupted = interrupted or bool(pending)
-        eval_env.close()
-    curve = plot_learning_curve(run.evaluations, run.logdir / "learning_curve.png",
-                                f"{type(agent).__name__} on {env_id} ({agent.cfg.name})")
-    return {"model": str(run.model_path), "replay": str(run.replay_dir), "steps": agent.num_timesteps,
-            "updates": agent._n_updates, "learning_curve": str(curve) if curve else None,
-            "interrupted": interrupted, "agent": agent}
+                run.check_resume(manifest, settings)
+                image_size = _config_image_size(manifest)
+                agent, checkpoint, dropped = run.restore(
+                    cls, manifest, lambda: _make_train_env(env_id, image_size, n_envs, seed), device)
+                if agent is None:
+                    status(f"resume: {logdir} has no checkpoint yet; starting its run again from step 0")
+                    preset, overrides, seed = manifest["preset"], manifest["overrides"], manifest["seed"]
+                    run.start({**settings, "preset": preset, "overrides": overrides, "seed": seed}, overwrite=True)
+                else:
+                    lost = f"; dropped {dropped['steps']} steps recorded after it" if dropped["steps"] else ""
+                    status(f"resume: continuing {logdir} from its checkpoint at step {checkpoint['step']} "
+                          f"({checkpoint['model']}){lost}")
+        else:
+            run.start(settings, overwrite=overwrite)
+        if agent is None:
+            agent = cls(env_id, preset=preset, n_envs=n_envs, seed=seed, device=device, tensorboard_log=str(logdir),
+                        verbose=verbose, **(overrides or {}))
+            if dataset is not None:      # read the dataset (never attached), then copy it into the run's replay/
+                agent.load_replay_buffer(dataset, attach=False)
+                status(f"replay initialised from {dataset}: {agent.replay.num_episodes} episodes, "
+                      f"{agent.dataset_steps} transitions")
+            agent.replay.attach(run.replay_dir)
+        else:
+            agent.tensorboard_log, agent.verbose = str(logdir), verbose
+            if dataset is not None:
+                status(f"resume: the run's replay/ already holds the dataset it started from; dataset={dataset} is not "
+                      f"read again")
+        if agent.num_timesteps >= steps:
+            status(f"the run already has {agent.num_timesteps} of the {steps} steps asked for; nothing to do")
+        remaining = max(steps - agent.num_timesteps, 0)
+        eval_env = Monitor(gym.make(env_id, image_size=agent.cfg.data.image_size))
+        callbacks = CallbackList([
+            ResumableEvalCallback(eval_env, logdir, history_upto=agent.num_timesteps if checkpoint else None,
+                                  n_eval_episodes=eval_episodes, eval_freq=max(eval_every // n_envs, 1),
+                                  best_model_save_path=None, deterministic=True, verbose=0),
+            RunCheckpoint(run, save_freq=max(checkpoint_every // n_envs, 1), name_prefix=algo),
+        ])
+        interrupted, failure = False, None
+        try:
+            if remaining:
+                agent.learn(remaining, callback=callbacks, progress_bar=progress_bar, reset_num_timesteps=checkpoint is None,
+                            tb_log_name=algo)
+        except KeyboardInterrupt:
+            interrupted = True
+            status(f"\ninterrupted at {agent.num_timesteps} steps: saving the agent and its replay")
+        except BaseException as exc:
+            failure = exc
+        try:
+            # the final save, also after a failure, except a full disk's: there the newest checkpoint
+            # stays the run's, as it is (another save would only fail again)
+            if failure is None or as_disk_full(failure) is None:
+                with deferred_interrupt() as pending:       # a second Ctrl-C must not cut the final save short
+                    run.save_checkpoint(agent, run.model_path)
+                interrupted = interrupted or bool(pending)
+            if failure is not None:
+                raise failure
+            curve = plot_learning_curve(run.evaluations, run.logdir / "learning_curve.png",
+                                        f"{type(agent).__name__} on {env_id} ({agent.cfg.name})")
+        except Exception as exc:
+            full = as_disk_full(exc)
+            if full is None:
+                raise
+            raise run.disk_full(full) from None
+        finally:
+            eval_env.close()
+        return {"model": str(run.model_path), "replay": str(run.replay_dir), "steps": agent.num_timesteps,
+                "updates": agent._n_updates, "learning_curve": str(curve) if curve else None,
+                "interrupted": interrupted, "agent": agent}
 
 
 def check_online_dataset(dataset, env_id: str, logdir=None) -> None:
@@ -229,33 +244,47 @@ def train_offline(algo: str, env_id: str, dataset: str, preset: str = "cpu-small
         raise ValueError(f"dataset {dataset} was collected on {meta['env_id']}, not {env_id}")
     logdir = Path(logdir)
     model_path = logdir / "model.zip"
-    if model_path.exists() and not overwrite:
-        raise ValueError(f"{logdir} already holds an agent (model.zip); pass overwrite=True to replace it, or "
-                         f"choose another logdir=...")
-    (logdir / "checkpoints").mkdir(parents=True, exist_ok=True)
-    agent = cls(env_id, preset=preset, seed=seed, device=device, tensorboard_log=str(logdir), verbose=verbose,
-                **(overrides or {}))
+    with RunDir(logdir).locked():  # one process at a time in the folder
+        if model_path.exists() and not overwrite:
+            raise ValueError(f"{logdir} already holds an agent (model.zip); pass overwrite=True to replace it, or "
+                             f"choose another logdir=...")
+        (logdir / "checkpoints").mkdir(parents=True, exist_ok=True)
+        agent = cls(env_id, preset=preset, seed=seed, device=device, tensorboard_log=str(logdir), verbose=verbose,
+                    **(overrides or {}))
 
-    class OfflineCheckpoint(BaseCallback):
-        """Save the agent every ``checkpoint_every`` updates (SB3's CheckpointCallback names
-        files by env steps, which stay 0 offline)."""
+        class OfflineCheckpoint(BaseCallback):
+            """Save the agent every ``checkpoint_every`` updates (SB3's CheckpointCallback names
+            files by env steps, which stay 0 offline)."""
 
-        def _on_step(self) -> bool:
-            if checkpoint_every and self.n_calls % checkpoint_every == 0:
-                self.model.save(logdir / "checkpoints" / f"{algo}_{self.n_calls}_updates.zip")
-            return True
+            def _on_step(self) -> bool:
+                if checkpoint_every and self.n_calls % checkpoint_every == 0:
+                    self.model.save(logdir / "checkpoints" / f"{algo}_{self.n_calls}_updates.zip")
+                return True
 
-    interrupted = False
-    try:
-        agent.learn_offline(dataset, updates, callback=OfflineCheckpoint(), log_interval=max(min(updates // 20, 100), 1),
-                            tb_log_name=f"{algo}_offline", progress_bar=progress_bar)
-    except KeyboardInterrupt:
-        interrupted = True
-        status(f"\ninterrupted after {agent._n_updates} updates: saving the agent")
-    finally:
-        agent.save(model_path)
-    return {"model": str(model_path), "updates": agent._n_updates, "dataset": str(dataset),
-            "interrupted": interrupted, "agent": agent}
+        interrupted, failure = False, None
+        try:
+            agent.learn_offline(dataset, updates, callback=OfflineCheckpoint(), log_interval=max(min(updates // 20, 100), 1),
+                                tb_log_name=f"{algo}_offline", progress_bar=progress_bar)
+        except KeyboardInterrupt:
+            interrupted = True
+            status(f"\ninterrupted after {agent._n_updates} updates: saving the agent")
+        except BaseException as exc:
+            failure = exc
+        try:
+            if failure is None or as_disk_full(failure) is None:   # a full disk: the checkpoints stay as they are
+                agent.save(model_path)
+            if failure is not None:
+                raise failure
+        except Exception as exc:
+            full = as_disk_full(exc)
+            if full is None:
+                raise
+            saved = sorted((logdir / "checkpoints").glob(f"{algo}_*_updates.zip"), key=lambda p: int(p.stem.split("_")[-2]))
+            kept = f"the newest checkpoint, {saved[-1]}, whole" if saved else "no checkpoint yet"
+            raise full.with_context(kept=kept, then="free some space, then the same command with overwrite=True "
+                                                    "trains again") from None
+        return {"model": str(model_path), "updates": agent._n_updates, "dataset": str(dataset),
+                "interrupted": interrupted, "agent": agent}
 
 
 def _make_train_env(env_id: str, image_size: int, n_envs: int, seed: int):

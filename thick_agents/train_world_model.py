@@ -27,6 +27,7 @@ from stable_baselines3.common.utils import get_device  # 'auto': CUDA when prese
 from thick_envs import check_env_id
 
 from thick_agents.atomic import deferred_interrupt, uninterrupted, write_json
+from thick_agents.errors import as_disk_full
 from thick_agents.config import ThickConfig, load_preset, parse_overrides  # noqa: F401 (re-exported)
 from thick_agents.data.replay import SequenceReplay
 
@@ -74,6 +75,15 @@ class WorldModelRun:
                 shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
             return 0
         return int(saved.get("updates", 0))
+
+    def disk_full(self, exc, updates: int | None):
+        """``exc`` (a ``DiskFullError``) with the checkpoint that was kept and how to go on."""
+        if updates is None:
+            return exc.with_context(kept=f"no world-model checkpoint yet in {self.logdir}",
+                                    then="free some space, then the same command again starts the run")
+        return exc.with_context(kept=f"{self.logdir / 'world_model.pt'} at update {updates}, whole (progress.json "
+                                     f"says so)", then=f"free some space, then the same command again goes on "
+                                                       f"from update {updates}")
 
     def build_replay(self, env, resuming: bool) -> SequenceReplay:
         """A dataset is read where it lies (a resumed run reads it again); a random
@@ -132,13 +142,17 @@ class WorldModelRun:
             done = 0
         logger = configure(str(self.logdir), ["stdout", "csv", "tensorboard"] if self.progress else ["csv", "tensorboard"])
 
+        saved = {"updates": done if resuming else None}        # the newest checkpoint on disk
+
         def checkpoint():
             model.save(ckpt)                                        # atomic, then the count that matches it
             write_json(progress_file, {"updates": done, **self.settings})
+            saved["updates"] = done
 
         start, metrics = time.perf_counter(), {}
         bar = tqdm(total=self.updates, initial=min(done, self.updates), desc="world model",
                    disable=not self.progress)
+        failure = None
         try:
             while done < self.updates:
                 with uninterrupted("update"):       # stepped and counted, or neither: the checkpoint matches
@@ -155,11 +169,26 @@ class WorldModelRun:
                     checkpoint()
         except KeyboardInterrupt:
             print(f"\ninterrupted after {done} updates; checkpoint written to {ckpt}")
-        finally:
+        except BaseException as exc:
+            failure = exc
+        try:
             bar.close()
-            with deferred_interrupt():
-                checkpoint()
-            logger.close()
+            if failure is None or as_disk_full(failure) is None:  # a full disk: the newest checkpoint stays
+                with deferred_interrupt():
+                    checkpoint()
+            if failure is not None:
+                raise failure
+        except Exception as exc:
+            full = as_disk_full(exc)
+            if full is None:
+                raise
+            raise self.disk_full(full, saved["updates"]) from None
+        finally:
+            try:
+                logger.close()
+            except Exception as exc:   # a full disk: only log lines are lost, the checkpoint is whole
+                if as_disk_full(exc) is None:
+                    raise
             env.close()
         return {"updates": done, "checkpoint": str(ckpt), "logdir": str(self.logdir),
                 "replay_steps": len(replay), **{k: float(v) for k, v in metrics.items()}}

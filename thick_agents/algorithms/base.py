@@ -285,8 +285,10 @@ class WorldModelAgent(BaseAlgorithm):
         path = Path(path)
         if not path.suffix:
             path = path.with_suffix(".zip")  # SB3's convention
-        with atomic_path(path) as tmp:  # a kill mid-save leaves the previous file whole
-            super().save(tmp, exclude=exclude, include=include)
+        # a kill mid-save leaves the previous file whole; the file is ours to close, so that a
+        # write that fails (a full disk) leaves no open handle for SB3's zip to flush at exit
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            super().save(f, exclude=exclude, include=include)
 
     def set_env(self, env, force_reset: bool = True) -> None:
         """SB3's ``set_env``; the number of envs may differ from the one trained with (the

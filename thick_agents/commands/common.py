@@ -150,6 +150,26 @@ def fail(command: str, exc: Exception) -> int:
     return 2
 
 
+def fail_disk_full(command: str, exc: Exception) -> int:
+    """A write found no space: its one line, exit code 2. Whatever a library left open and
+    unflushed (a writer cut short) fails again when Python closes it at exit; those second
+    failures say nothing new, and are not printed."""
+    import gc
+
+    from thick_agents.errors import disk_full_cause
+
+    previous = sys.unraisablehook
+
+    def quiet(unraisable):
+        if disk_full_cause(unraisable.exc_value) is None:
+            previous(unraisable)
+
+    sys.unraisablehook = quiet
+    code = fail(command, exc)
+    gc.collect()
+    return code
+
+
 @contextlib.contextmanager
 def command_line_warnings():
     """Within it, every ``RunWarning`` of the library prints as one line, each time, in the

@@ -39,6 +39,7 @@ import numpy as np
 from thick_envs import check_env_id
 
 from thick_agents.atomic import write_json
+from thick_agents.errors import as_disk_full
 from thick_agents.data.collect import action_dim, collect, random_policy
 from thick_agents.data.minari_format import (MinariCollection, find_minari_data, minari_metadata,
                                              read_minari_episodes)
@@ -147,15 +148,27 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer="sticky-r
         def flush(step, info):
             _flush(replay, out)
     written: dict = {}
+    failure = None
     try:
         collect(stepped, steps, policy=policy, replay=replay, seed=seed + before, progress=progress, on_step=flush)
     except KeyboardInterrupt:
         interrupted = True
+    except BaseException as exc:
+        failure = exc
+    try:
+        if failure is None or as_disk_full(failure) is None:   # a full disk: what is on disk stays as it is
+            if minari_out is not None:           # the unfinished episode too, then the Minari dataset
+                written = minari_out.finish(env)
+            else:
+                replay.save(out)                 # the unfinished episode too (ongoing-*.npz)
+        if failure is not None:
+            raise failure
+    except Exception as exc:
+        full = as_disk_full(exc)
+        if full is None:
+            raise
+        raise _collect_disk_full(full, out, minari_out) from None
     finally:
-        if minari_out is not None:           # the unfinished episode too, then the Minari dataset
-            written = minari_out.finish(env)
-        else:
-            replay.save(out)                 # the unfinished episode too (ongoing-*.npz)
         env.close()
     new = replay.episodes[before:]
     returns = [float(e["reward"].sum()) for e in new]
@@ -169,6 +182,18 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer="sticky-r
             "interrupted": interrupted, "format": format, **written}
     write_json(out / "dataset.json" if minari_out is None else minari_out.work / "collection.json", meta)
     return {**meta, "path": str(out)}
+
+
+def _collect_disk_full(exc, out: Path, minari_out):
+    """``exc`` (a ``DiskFullError``) with what the collection kept and how to go on."""
+    if minari_out is not None:
+        staged = len(list(minari_out.work.glob("[0-9]*.npz")))
+        return exc.with_context(kept=f"{staged} finished episodes staged in {minari_out.work}, each whole; the "
+                                     f"Minari dataset in {out} as it was",
+                                then="free some space, then the same command again adds to them and builds it")
+    episodes = len([p for p in out.glob("[0-9]*.npz")])
+    return exc.with_context(kept=f"{episodes} finished episodes in {out}, each whole",
+                            then="free some space, then the same command again appends to them")
 
 
 def check_not_minari(out: Path) -> None:

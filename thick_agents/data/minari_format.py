@@ -53,6 +53,7 @@ import numpy as np
 from gymnasium import spaces
 
 from thick_agents.atomic import is_temporary, remove_stale_temporaries, save_npz, write_json
+from thick_agents.errors import as_disk_full
 from thick_agents.data.collect import action_dim, encode_action
 
 WORKING_COPY = ".thick-episodes"
@@ -400,6 +401,11 @@ class MinariCollection:
                         steps += len(ep["rewards"])
                     dataset.update_dataset_from_buffer(buffers)
             self._swap_in(build_root)
+        except Exception as exc:     # h5py names no file: name the dataset that could not be built
+            full = as_disk_full(exc, self.out / self.dataset_id)
+            if full is None:
+                raise
+            raise full from None
         finally:
             shutil.rmtree(build_root, ignore_errors=True)
         return {"minari_episodes": len(paths), "minari_steps": steps}
