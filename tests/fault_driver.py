@@ -1,4 +1,5 @@
-"""Fill the disk under ``thick`` commands and check what survives (used by test_crash_safety.py).
+"""Fill the disk under ``thick`` commands, start runs at the same instant, and check what
+survives (used by test_crash_safety.py).
 
     python tests/fault_driver.py CASE DIR      -> one JSON object on stdout
 
@@ -17,6 +18,11 @@ touches):
 Between 2 and 3 the driver looks for partial files: every file under a final name must read
 back (``.npz``, ``.json``, ``.zip``, ``.png``, ``.pt``), and the temporaries of the failed write
 must be gone (a resume deletes any that a kill left; a full disk must not leave any).
+
+Two cases of one run folder, not of a full disk: ``race`` forks three ``thick train`` into one
+new folder and releases them with one barrier (after the imports, so that nothing but the
+lock keeps them apart); ``stale`` kills (SIGKILL) a process that holds a folder's lock, then
+starts a run there.
 """
 from __future__ import annotations
 
@@ -98,20 +104,55 @@ def _child(argv: list[str], limit: int | None, err_fd: int) -> None:
         os._exit(code)
 
 
-def run_phase(argv: list[str], limit: int | None = None) -> dict:
+def _start(argv: list[str], limit: int | None = None, barrier=None) -> tuple[int, int]:
+    """Fork a child that runs ``thick argv`` (after ``barrier``, if any); (pid, its stderr's pipe)."""
     read, write = os.pipe()
     pid = os.fork()
     if pid == 0:
         os.close(read)
+        if barrier is not None:
+            barrier.wait()
         _child(argv, limit, write)
     os.close(write)
+    return pid, read
+
+
+def _finish(pid: int, read: int) -> dict:
     chunks = []
     while chunk := os.read(read, 65536):
         chunks.append(chunk)
     os.close(read)
     _, status = os.waitpid(pid, 0)
-    code = os.waitstatus_to_exitcode(status)
-    return {"rc": code, "stderr": b"".join(chunks).decode(errors="replace")}
+    return {"pid": pid, "rc": os.waitstatus_to_exitcode(status), "stderr": b"".join(chunks).decode(errors="replace")}
+
+
+def run_phase(argv: list[str], limit: int | None = None) -> dict:
+    return _finish(*_start(argv, limit))
+
+
+def race(out: Path, n: int = 3) -> dict:
+    """``n`` runs into one new folder, released by one barrier."""
+    import multiprocessing
+
+    barrier = multiprocessing.get_context("fork").Barrier(n)
+    started = [_start(_train(out, 20), barrier=barrier) for _ in range(n)]
+    runs = [_finish(pid, read) for pid, read in started]
+    return {"case": "race", "runs": runs, "partial": partial_files(out)}
+
+
+def stale(out: Path) -> dict:
+    """A process that holds the run folder's lock is killed; then a run starts there."""
+    pid = os.fork()
+    if pid == 0:
+        from thick_agents.runs import RunDir
+
+        with RunDir(out / "run").locked():
+            os.kill(os.getpid(), signal.SIGKILL)
+        os._exit(3)
+    _, status = os.waitpid(pid, 0)
+    holder = (out / "run" / ".lock").read_text().strip()
+    return {"case": "stale", "killed": pid, "killed_status": status, "lock_held_pid": holder,
+            "run": run_phase(_train(out, 20))}
 
 
 def partial_files(root: Path) -> list[str]:
@@ -146,7 +187,7 @@ def partial_files(root: Path) -> list[str]:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("case", choices=sorted(CASES))
+    parser.add_argument("case", choices=sorted(CASES) + ["race", "stale"])
     parser.add_argument("out")
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -155,8 +196,12 @@ def main() -> None:
     import thick_agents.train  # noqa: F401
     import thick_envs  # noqa: F401
 
-    case, out = CASES[args.case], Path(args.out)
+    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.case in ("race", "stale"):
+        print(json.dumps(race(out) if args.case == "race" else stale(out)))
+        return
+    case = CASES[args.case]
     report = {"case": args.case, "names": case["names"]}
     if case["prepare"] is not None:
         report["prepare"] = run_phase(case["prepare"](out))

@@ -144,7 +144,12 @@ class RunDir:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
-            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            holder, deadline = "", time.monotonic() + 1.0
+            while not holder and time.monotonic() < deadline:   # the holder writes its pid just after locking
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip()
+                if not holder:
+                    time.sleep(0.01)
+            holder = holder or "unknown"
             os.close(fd)
             raise RunInUse(f"{self.logdir} is in use: another run (pid {holder}) is writing to it and holds "
                            f"{path}; wait for it to end, or choose another logdir=...") from None
