@@ -103,6 +103,32 @@ def test_a_killed_trial_resumes_from_its_checkpoint_and_finished_ones_are_not_re
     assert {d["path"]: len(_reports(Path(d["path"]))) for d in again} == before
 
 
+def test_a_trial_killed_inside_its_checkpoint_save_fails_with_its_last_good_step_and_resumes_from_it(
+        tmp_path, local_ray, monkeypatch):
+    from thick_agents.ray_tune import KILL_IN_SAVE_ENV, TrialsUnfinished, run_trials
+
+    monkeypatch.setenv(KILL_IN_SAVE_ENV, str(tmp_path / "killed"))
+    setup = {"env": ENV, "steps": 150, "episodes": 2, "preset": "cpu-small", "overrides": TINY}
+    trials = [("random", 0, {}), ("thick-dreamer", 0, {})]
+    rows = []
+    kw = dict(device="cpu", checkpoint_every=50, max_failures=0, progress=False)
+    with pytest.raises(TrialsUnfinished) as failed:
+        run_trials(trials, setup, tmp_path / "out", rows.append, **kw)
+    assert (tmp_path / "killed" / "thick-dreamer-s0").read_text() == "100"   # SIGKILLed in the save of step 100
+    message = str(failed.value)
+    assert "\n" not in message and "1 failed after 0 retries: thick-dreamer-s0 (" in message, message
+    assert "last good step 50)" in message and "the same command again resumes them" in message, message
+    assert [r["algo"] for r in rows] == ["random"]                           # the other trial finished
+    # the same call again (Tune's restore): the killed trial goes on from step 50, its last good checkpoint
+    done = run_trials(trials, setup, tmp_path / "out", rows.append, **kw)
+    thick = next(d for d in done if d["row"]["algo"] == "thick-dreamer")
+    assert thick["metrics"]["resumed_from_step"] == 50 and thick["metrics"]["start_step"] == 50
+    assert thick["metrics"]["step"] == 150
+    assert sorted(r["algo"] for r in rows) == ["random", "random", "thick-dreamer"]   # random: its row again
+    random_trial = next(d for d in done if d["row"]["algo"] == "random")
+    assert len(_reports(Path(random_trial["path"]))) == 1                    # ...but it did not run again
+
+
 def test_sweep_file_runs_a_grid_and_rows_carry_their_overrides(tmp_path, one_thread, capsys):
     sweep = tmp_path / "sweep.yaml"
     sweep.write_text(f"env: {ENV}\nalgos: [random, thick-dreamer]\nseeds: 1\nsteps: 120\nepisodes: 2\n"

@@ -38,9 +38,18 @@ times (``FailureConfig``); the restart copies the checkpoint into a fresh run fo
 (cheap at the corridor's budgets, large at the paper's: raise ``checkpoint_every`` there).
 PPO checkpoints its SB3 zip (a resumed PPO starts a fresh rollout); ``random`` trains nothing.
 
+A trial that fails for good (more than ``max_failures`` times) is named in ``TrialsUnfinished``
+with the first line of its error and its last good step: the highest step among its complete
+checkpoints in Tune's storage (``_complete_state``), from which the same command run again
+(Tune's restore, ``resume_errored=True``) continues it. The other trials finish and their rows
+are recorded first.
+
 Fault injection (for tests): with ``THICK_TUNE_KILL_ONCE=DIR`` in the driver's environment,
 every trial that trains kills its own worker (SIGKILL) right after its first checkpoint, once
-(a marker file per trial in DIR remembers it).
+(a marker file per trial in DIR remembers it). With ``THICK_TUNE_KILL_IN_SAVE=DIR``, every
+world-model trial kills its worker inside ``RunDir.save_checkpoint`` of its second checkpoint,
+once: the replay's snapshot is written, the agent zip half (a temporary file), ``run.json``
+not yet; the marker holds the step it died at.
 """
 from __future__ import annotations
 
@@ -62,12 +71,14 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from thick_envs.common import require
 
+from thick_agents.atomic import atomic_path
 from thick_agents.config import load_preset
 from thick_agents.registry import algo_class
 from thick_agents.runs import RunCheckpoint, RunDir
 from thick_agents.trials import PPO_KWARGS, WORLD_MODEL_ALGOS, evaluate_model, result_row
 
 KILL_ONCE_ENV = "THICK_TUNE_KILL_ONCE"
+KILL_IN_SAVE_ENV = "THICK_TUNE_KILL_IN_SAVE"
 
 
 class TrialsUnfinished(RuntimeError):
@@ -114,10 +125,12 @@ def run_trials(trials, setup: dict, out: Path, record, device: str = "auto", add
     specs = [json.dumps({"algo": a, "seed": s, "overrides": p}, sort_keys=True) for a, s, p in trials]
     storage = (Path(out) / "ray").resolve()
     name = experiment_name(setup, trials)
-    kill_once = os.environ.get(KILL_ONCE_ENV)
+    kill_once, kill_in_save = os.environ.get(KILL_ONCE_ENV), os.environ.get(KILL_IN_SAVE_ENV)
     config = {**setup, "device": device, "cpus_per_trial": cpus_per_trial, "checkpoint_every": every,
               "storage": str(storage / name),
-              "kill_once": str(Path(kill_once).resolve()) if kill_once else None, "trial": tune.grid_search(specs)}
+              "kill_once": str(Path(kill_once).resolve()) if kill_once else None,
+              "kill_in_save": str(Path(kill_in_save).resolve()) if kill_in_save else None,
+              "trial": tune.grid_search(specs)}
     started_here = not ray.is_initialized()
     if started_here:
         # no --address: a fresh local instance ("local"), never one that `ray start` left behind (Ray's
@@ -145,9 +158,12 @@ def run_trials(trials, setup: dict, out: Path, record, device: str = "auto", add
                 record(row)
                 finished.append({"row": row, "path": result.path,
                                  "metrics": {k: v for k, v in result.metrics.items() if k != "row"}})
-            elif result.error is not None:
+            elif result.error is not None:   # one line each: Ray's own message runs to many
                 spec = json.loads(result.config["trial"])
-                failed.append(f"{trial_name(spec)} ({type(result.error).__name__}: {result.error})")
+                first = (str(result.error).strip().splitlines() or [""])[0][:200]
+                step = last_good_step(result.path)
+                good = f"last good step {step}" if step is not None else "no complete checkpoint yet"
+                failed.append(f"{trial_name(spec)} ({type(result.error).__name__}: {first}; {good})")
             else:  # stopped before its end (Ctrl-C)
                 unfinished.append(trial_name(json.loads(result.config["trial"])))
         if failed or unfinished:
@@ -174,6 +190,7 @@ class _Reporter:
         self.start_step = 0                # the agent's own step count when this attempt began
         self.change_rates: list[float] = []
         self.last_change_rate = math.nan
+        self.reports = 0                   # the checkpoints this attempt handed to Tune
 
     def restore_into(self, folder: Path) -> dict | None:
         """Copy the trial's newest checkpoint into ``folder``; its ``trial.json`` or None.
@@ -238,6 +255,7 @@ class _Reporter:
         tune.report({"step": int(step), "wm/change_rate": self.change_rate(),
                      "time/wall_s": time.perf_counter() - self.start}, checkpoint=tune.Checkpoint.from_directory(stage))
         shutil.rmtree(stage, ignore_errors=True)  # Tune persisted its own copy during report
+        self.reports += 1
         marker_dir = self.config.get("kill_once")
         if marker_dir:
             marker = Path(marker_dir) / trial_name(self.spec)
@@ -245,6 +263,14 @@ class _Reporter:
                 marker.parent.mkdir(parents=True, exist_ok=True)
                 marker.write_text(str(step))
                 os.kill(os.getpid(), signal.SIGKILL)
+
+
+def last_good_step(trial_dir) -> int | None:
+    """The highest step among the complete checkpoints in a trial's folder (None if none)."""
+    if not trial_dir or not Path(trial_dir).is_dir():
+        return None
+    steps = [state["step"] for state in map(_complete_state, Path(trial_dir).glob("checkpoint_*")) if state]
+    return max(steps) if steps else None
 
 
 def _complete_state(folder: Path) -> dict | None:
@@ -309,10 +335,32 @@ def _train_world_model(algo: str, seed: int, overrides: dict, config: dict, repo
 
     callback = _track_callback(RunCheckpoint, reporter, fill, run=run, save_freq=config["checkpoint_every"],
                                name_prefix=algo)
+    if config.get("kill_in_save"):
+        _die_in_second_save(run, reporter, Path(config["kill_in_save"]) / trial_name(reporter.spec))
     # log_interval=0: no log dumps, so train_metrics keeps every update's wm/change_rate
     agent.learn(max(steps - agent.num_timesteps, 0), callback=callback, log_interval=0,
                 reset_num_timesteps=not resumed)
     return agent, agent.cfg.data.image_size
+
+
+def _die_in_second_save(run: RunDir, reporter: _Reporter, marker: Path) -> None:
+    """Fault injection (``THICK_TUNE_KILL_IN_SAVE``): SIGKILL inside the save of the checkpoint
+    after the first that Tune holds, once per trial (``marker``)."""
+    if marker.exists():
+        return
+    save = run.save_checkpoint
+
+    def save_then_die(agent, model_path):
+        if reporter.reports == 0:
+            return save(agent, model_path)
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        marker.write_text(str(agent.num_timesteps))
+        agent.replay.snapshot(agent.num_timesteps)           # (1) of RunDir.save_checkpoint
+        with atomic_path(model_path) as tmp:                  # (2), cut short
+            tmp.write_bytes(b"PK\x03\x04 half an agent")
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    run.save_checkpoint = save_then_die
 
 
 def _train_ppo(seed: int, config: dict, reporter: _Reporter):
