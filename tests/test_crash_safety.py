@@ -1,5 +1,6 @@
-"""kill -9 at random instants and in the middle of saves, then --resume: the run ends at exactly
-the requested steps with nothing lost, and its model kept its optimiser state.
+"""kill -9 at random instants and in the middle of saves, a disk that fills, runs started at the
+same instant into one folder, then --resume: the run ends at exactly the requested steps with
+nothing lost, its model kept its optimiser state, and each fault is at most one line on stderr.
 
 The driver (tests/crash_driver.py) forks real ``thick train`` runs and kills them with
 SIGKILL (or a double Ctrl-C); see its docstring for what each trial checks."""
@@ -43,6 +44,10 @@ def test_runs_killed_anywhere_resume_with_nothing_lost_and_the_exact_step_count(
             assert t["final_step"] == 40 and t["final_transitions"] == 40 and t["stale_temporaries"] == 0
     tracebacks = [p.name for p in tmp_path.glob("*-resume.stderr") if "Traceback" in p.read_text()]
     assert not tracebacks
+    # a SIGKILLed run leaves its pid in the folder's lock; its resume takes the lock over and says so
+    killed = [k for k, t in enumerate(trials) if t["mode"] != "double-sigint" and "resume_status" in t]
+    assert killed and all("took over the lock left by pid" in (tmp_path / f"trial{k:02d}-resume.stderr").read_text()
+                          for k in killed)
 
 
 # ---- a full disk, same-instant starts, a killed lock holder ----------------------------------

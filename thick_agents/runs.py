@@ -41,7 +41,7 @@ from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from thick_agents.atomic import commit, remove_stale_temporaries, write_json
 from thick_agents.data.replay import SequenceReplay
-from thick_agents.errors import DiskFullError, RunWarning
+from thick_agents.errors import DiskFullError, RunWarning, as_disk_full
 
 try:
     import fcntl
@@ -178,6 +178,18 @@ class RunDir:
             os.close(fd)                   # closing it releases the flock
 
     # ---- a full disk -----------------------------------------------------------------------
+    @contextlib.contextmanager
+    def on_full_disk(self):
+        """Within it, a write that finds no space (wherever: restoring, training, saving) comes
+        out as one ``DiskFullError`` that says what the run kept (``disk_full``)."""
+        try:
+            yield
+        except Exception as exc:
+            full = as_disk_full(exc)
+            if full is None:
+                raise
+            raise self.disk_full(full) from None
+
     def disk_full(self, exc: DiskFullError) -> DiskFullError:
         """``exc`` with what the run kept (its newest checkpoint, which ``run.json`` names) and
         how to go on."""
@@ -299,7 +311,15 @@ class ResumableEvalCallback(EvalCallback):
 
     def _on_step(self) -> bool:
         before = len(self.evaluations_timesteps)
-        keep_going = super()._on_step()
-        if len(self.evaluations_timesteps) != before and os.path.exists(self.log_path + ".npz"):
-            commit(self.log_path + ".npz", self._final)
+        try:
+            keep_going = super()._on_step()
+            if len(self.evaluations_timesteps) != before and os.path.exists(self.log_path + ".npz"):
+                commit(self.log_path + ".npz", self._final)
+        except Exception as exc:   # SB3's np.savez found no space: name our file, leave no temporary
+            full = as_disk_full(exc, self._final)
+            if full is None:
+                raise
+            with contextlib.suppress(OSError):
+                os.unlink(self.log_path + ".npz")
+            raise full from None
         return keep_going

@@ -108,7 +108,9 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
         if not resume:            # a resumed run's replay/ holds the dataset already
             check_online_dataset(dataset, env_id, logdir)
         settings["dataset"] = str(dataset)
-    with run.locked():  # held for the run's life: a second run into this folder is refused
+    # the lock is held for the run's life (a second run into this folder is refused); a full disk
+    # anywhere in it is one line naming the checkpoint that was kept
+    with run.locked(), run.on_full_disk():
         manifest = run.read_manifest() if resume else None
         agent = checkpoint = None
         if resume:
@@ -177,11 +179,6 @@ def train_agent(algo: str, env_id: str, preset: str = "cpu-small", steps: int = 
                 raise failure
             curve = plot_learning_curve(run.evaluations, run.logdir / "learning_curve.png",
                                         f"{type(agent).__name__} on {env_id} ({agent.cfg.name})")
-        except Exception as exc:
-            full = as_disk_full(exc)
-            if full is None:
-                raise
-            raise run.disk_full(full) from None
         finally:
             eval_env.close()
         return {"model": str(run.model_path), "replay": str(run.replay_dir), "steps": agent.num_timesteps,
