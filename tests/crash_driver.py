@@ -17,7 +17,9 @@ of a fresh interpreter per run). Each trial:
    the run holds exactly the requested steps, that the replay holds exactly one transition
    per env step, and that every episode recorded up to the checkpoint is still there,
    unchanged (the unfinished ones as the first steps of a finished episode);
-4. the models: a child reads the checkpoint's zip before the resume and the final model after
+4. the lock: a run killed while it held its folder's lock leaves its pid in ``.lock``
+   (``lock_left``); the resume must take it over and say so on stderr;
+5. the models: a child reads the checkpoint's zip before the resume and the final model after
    it; in both, every optimiser's Adam step count must equal the zip's update count (each
    optimiser steps once per update), the checkpoint's that run.json records and, at the end,
    the EXPECTED_UPDATES of an uninterrupted run. A resume that lost Adam's state (or the
@@ -205,6 +207,8 @@ def trial(k: int, out: Path, mode: str, seed: int) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     rng = random.Random(seed * 1000 + k)
     result = _kill(_fork(logdir, resume=False), mode, logdir, rng)
+    lock = logdir / ".lock"          # the pid a killed run left in its lock (empty once released)
+    result["lock_left"] = lock.read_text().strip() if lock.is_file() else ""
     if not (logdir / "run.json").exists():  # killed before the run had started writing
         result.update(ok=None, note="killed before run.json")
         return result

@@ -45,9 +45,11 @@ def test_runs_killed_anywhere_resume_with_nothing_lost_and_the_exact_step_count(
     tracebacks = [p.name for p in tmp_path.glob("*-resume.stderr") if "Traceback" in p.read_text()]
     assert not tracebacks
     # a SIGKILLed run leaves its pid in the folder's lock; its resume takes the lock over and says so
-    killed = [k for k, t in enumerate(trials) if t["mode"] != "double-sigint" and "resume_status" in t]
-    assert killed and all("took over the lock left by pid" in (tmp_path / f"trial{k:02d}-resume.stderr").read_text()
-                          for k in killed)
+    killed = [(k, t["lock_left"]) for k, t in enumerate(trials) if t["lock_left"] and "resume_status" in t]
+    assert len(killed) >= 4 and all(
+        f"took over the lock left by pid {pid}, which is gone" in (tmp_path / f"trial{k:02d}-resume.stderr").read_text()
+        for k, pid in killed), killed
+    assert not any(t["lock_left"] for t in trials if t["mode"] == "double-sigint")   # a Ctrl-C'd run releases it
 
 
 # ---- a full disk, same-instant starts, a killed lock holder ----------------------------------

@@ -194,9 +194,13 @@ class RunDir:
         """``exc`` with what the run kept (its newest checkpoint, which ``run.json`` names) and
         how to go on."""
         try:
-            checkpoint = (self.read_manifest() or {}).get("checkpoint")
+            manifest = self.read_manifest()
         except ValueError:
-            checkpoint = None
+            manifest = None
+        if manifest is None:    # the run had not written run.json yet
+            return exc.with_context(kept=f"nothing of this run yet in {self.logdir}",
+                                    then="free some space, then run the same command again")
+        checkpoint = manifest.get("checkpoint")
         if checkpoint:
             return exc.with_context(
                 kept=f"the run's checkpoint at step {checkpoint['step']} ({self.logdir / checkpoint['model']} and "
