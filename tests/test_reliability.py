@@ -52,6 +52,32 @@ def test_a_failed_write_leaves_the_old_file_whole_and_no_temporary(tmp_path):
     assert remove_stale_temporaries(tmp_path) == 1 and [p.name for p in tmp_path.iterdir()] == ["result.json"]
 
 
+def test_a_write_that_finds_no_space_names_its_file_and_leaves_the_old_one_whole(tmp_path):
+    import errno
+    import pickle
+
+    from thick_agents.errors import DiskFullError, as_disk_full
+
+    target = tmp_path / "model.zip"
+    target.write_bytes(b"the old agent")
+    with pytest.raises(DiskFullError) as caught:
+        with atomic_path(target) as tmp:
+            tmp.write_bytes(b"half")
+            try:   # as torch and zipfile report it: their own error, the OSError in its context
+                raise OSError(errno.EFBIG, "File too large")
+            except OSError:
+                raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 128 vs 0")
+    assert target.read_bytes() == b"the old agent" and [p.name for p in tmp_path.iterdir()] == ["model.zip"]
+    text = str(caught.value)
+    assert "\n" not in text and str(target) in text and "(EFBIG: File too large)" in text and "kept: " in text
+    again = pickle.loads(pickle.dumps(caught.value.with_context(kept="the checkpoint at step 20")))
+    assert again.errno == errno.EFBIG and "kept: the checkpoint at step 20;" in str(again)
+    # h5py puts the errno into its message only; other errors are no full disk
+    assert as_disk_full(OSError("Can't write data (file write failed: errno = 28, error message = 'No space left "
+                                "on device')"), "x.hdf5").errno == errno.ENOSPC
+    assert as_disk_full(OSError(errno.EACCES, "Permission denied")) is None and as_disk_full(ValueError("x")) is None
+
+
 def _episode(T: int, reward: float = 0.0, size: int = 8, actions: int = 2) -> dict:
     return {"image": np.full((T, size, size, 3), 7, np.uint8), "action": np.zeros((T, actions), np.float32),
             "reward": np.full(T, reward, np.float32), "is_first": np.eye(1, T, dtype=bool)[0],

@@ -65,8 +65,12 @@ class DiskFullError(OSError):
         then = self.then or "free some space, then run the same command again"
         return f"no space left on the device: {where} could not be written ({self.reason}); kept: {kept}; {then}"
 
-    def __reduce__(self):  # picklable (Ray sends a trial's error to the driver)
-        return DiskFullError, (self.path, None, self.kept, self.then)
+    def __reduce__(self):  # picklable (Ray sends a trial's error to the driver), errno and all
+        return _disk_full_error, (self.path, self.errno, self.kept, self.then)
+
+
+def _disk_full_error(path, code: int, kept: str | None, then: str | None) -> DiskFullError:
+    return DiskFullError(path, OSError(code, os.strerror(code)), kept, then)
 
 
 def as_disk_full(exc: BaseException, path=None) -> DiskFullError | None:
