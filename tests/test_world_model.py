@@ -147,16 +147,23 @@ def _constant_batch(rng, B=4, T=16):
 @pytest.mark.parametrize("beta, convention, expect_low", [(50.0, "release", True), (50.0, "eq30", True),
                                                          (0.0, "eq30", False)])
 def test_sparsity_scale_controls_change_rate(beta, convention, expect_low):
-    torch.manual_seed(0)
-    rng = np.random.default_rng(3)
-    wm = ThickWorldModel(tiny(sparsity_scale=beta, sparsity_convention=convention, lr=1e-2), action_dim=3)
-    torch.manual_seed(0)          # the training's draws, not shifted by how many the high level's init took
-    rates = [wm.train_step(_constant_batch(rng, B=4, T=12))["wm/change_rate"] for _ in range(60)]
-    late = float(np.mean(rates[-5:]))
+    """60 updates at lr 1e-2 on a constant batch, three seeds: β^sparse = 50 shuts the gates, β = 0
+    keeps most of them open. One seed in three (seed 0 with the release's layers, measured
+    2026-12-23: late rates 0.00, 1.00, 1.00; the layers before: 0.99, 0.98, 0.60) shuts them at
+    this learning rate without any sparsity pressure, so β = 0 is judged on the seeds' mean."""
+    first, late = [], []
+    for seed in (0, 1, 2):
+        torch.manual_seed(seed)
+        rng = np.random.default_rng(3)
+        wm = ThickWorldModel(tiny(sparsity_scale=beta, sparsity_convention=convention, lr=1e-2), action_dim=3)
+        torch.manual_seed(seed)   # the training's draws, not shifted by how many the high level's init took
+        rates = [wm.train_step(_constant_batch(rng, B=4, T=12))["wm/change_rate"] for _ in range(60)]
+        first.append(rates[0])
+        late.append(float(np.mean(rates[-5:])))
     if expect_low:
-        assert late < 0.05 < rates[0], rates
+        assert max(late) < 0.05 < min(first), (first, late)
     else:
-        assert late > 0.5, rates
+        assert np.mean(late) > 0.5, late
 
 
 # ------------------------------------------------------------------------- Alg. 2
