@@ -150,11 +150,14 @@ RECORDED_HL_INIT = dict(hl_head_layers=0, hl_state_head_layers=0, hl_time_dist="
 
 
 def shut_gates(model, bias: float = -1.0) -> None:
-    """Push every GateL0RD gate bias to ``bias``: all gates closed (the state a fixed β^sparse
-    drives a young model into, and that the exact ReTanh gradient can never leave)."""
+    """Every GateL0RD gate closed: the gate layer's weights zeroed and its bias pushed to ``bias``, so
+    every pre-activation is ``bias`` plus the gate noise (the state a fixed β^sparse drives a young
+    model into, and that the exact ReTanh gradient can never leave). A bias alone left some gates
+    open under Glorot weights (``init: tf``: 4 % of the first update's steps changed)."""
     import torch
 
     with torch.no_grad():
+        model.rssm.cell.gate.net[-1].weight.zero_()
         model.rssm.cell.gate.net[-1].bias.fill_(bias)
 
 

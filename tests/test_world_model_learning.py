@@ -61,6 +61,7 @@ def _within_one(mask: np.ndarray) -> np.ndarray:
 @torch.no_grad()
 def evaluate(model, seed: int = SEED) -> dict:
     batch = sw.make_batch(np.random.default_rng(10_000 + seed), EVAL_B, EVAL_T, N_CELLS)
+    was_training = model.training            # the session's switch_world_model is shared: leave it as found
     model.eval()
     try:
         posts, _ = model.observe(batch, sample=False, noise=False)
@@ -93,7 +94,7 @@ def evaluate(model, seed: int = SEED) -> dict:
                  hl_chance=float(max(true_right.mean(), 1 - true_right.mean())) if sel.any() else 1.0,
                  hl_same_side=float((now_right == true_right).mean()) if sel.any() else 1.0)  # info only
     finally:
-        model.train()
+        model.train(was_training)
     return m
 
 
