@@ -171,6 +171,7 @@ class SubgoalMPC(FlatMPC):
     completion: str
     max_depth: int | None = None
     rng: np.random.Generator | None = None
+    gate_noise: bool | None = None   # the abstract roll-outs' gate noise (None: the preset's; False: none)
 
     def __post_init__(self):
         if self.completion not in COMPLETIONS:
@@ -184,7 +185,8 @@ class SubgoalMPC(FlatMPC):
 
         def expand(state):
             sc, sz = state
-            return Expansion.from_abstract_step(abstract_step_all(wm, sc[None], sz[None], sample=False))
+            return Expansion.from_abstract_step(abstract_step_all(wm, sc[None], sz[None], sample=False,
+                                                                  noise=self.gate_noise))
 
         best, info = mcts_search((c, z), expand, wm.high_level.n_actions, self.simulations, self.discount,
                                  exploration_fraction=0.25 if noise else 0.0, max_depth=self.max_depth,
@@ -192,6 +194,7 @@ class SubgoalMPC(FlatMPC):
         aux = info["root_expansion"].aux
         info["subgoal_z"] = aux["z_before"][0, best]
         info["subgoal_action"] = aux["a_before"][0, best]                 # â_{τ-1}
+        info["subgoal_dt"] = aux["delta"][0, best]                        # Δτ̂
         return best, aux["z_before_logits"][0, best], info
 
     def completes(self, post: dict, goal_action: torch.Tensor) -> torch.Tensor:
@@ -208,14 +211,16 @@ class SubgoalMPC(FlatMPC):
         chosen = (opens & (goal_action > 0.5)).any(-1)
         return chosen & ~opens.all(-1)
 
-    def act(self, post: dict, state: SubgoalState, starts: np.ndarray | None = None,
-            deterministic: bool = True, allowed: np.ndarray | None = None) -> tuple[torch.Tensor, SubgoalState, list[dict]]:
-        """One MPC step for B envs. ``starts (B,)``: episode starts (a new episode always plans a
-        subgoal, as t^plan = -I in Alg. 3); ``allowed (B, A)`` bool: the actions this step may take
-        (discrete; None: all). Returns model actions ``(B, A)``, the new subgoal
-        state and, per env that replanned, ``{"env", "action", "subgoal_z", "c", ...}`` events."""
+    def update_subgoals(self, post: dict, state: SubgoalState, starts: np.ndarray | None = None,
+                        deterministic: bool = True) -> tuple[SubgoalState, np.ndarray, list[dict]]:
+        """THICK PlaNet's subgoal rule for B envs (Alg. 3 lines 6-8), without acting: a new subgoal
+        at an episode start (``starts (B,)``), when there is none, when the context changed
+        (c_t ≠ c_{t-1}, from ``post["gate"]``) and the subgoal is at least I = ``inhibit`` steps old,
+        and when ``state.passed`` says the last one was passed or reached. ``state.age`` counts
+        the steps since each subgoal was set. Returns the subgoal state (age 0 and ``passed``
+        False where a new subgoal was planned), the ``(B,)`` bool mask of the envs that replanned
+        and one event per replan (as ``act``'s; ``subgoal_dt`` is its Δτ̂)."""
         B = post["h"].shape[0]
-        dev = post["h"].device
         starts = np.zeros(B, bool) if starts is None else np.asarray(starts, bool).reshape(B)
         changed = context_changed(post["gate"]).cpu().numpy() if "gate" in post else np.zeros(B, bool)
         age = np.where(starts, 0, state.age)
@@ -232,9 +237,21 @@ class SubgoalMPC(FlatMPC):
             age[i] = 0                                                          # Alg. 3 line 8
             events.append({"env": int(i), "step_age": int(state.age[i]), "action": a_hl,
                            "subgoal_z": info["subgoal_z"], "subgoal_action": info["subgoal_action"],
+                           "subgoal_dt": float(info["subgoal_dt"]),
                            "c": post["c"][i], "visit_counts": info["visit_counts"], "q_values": info["q_values"],
                            "prior": info["prior"]})
-        has_goal = has_goal | replan
+        return SubgoalState(goal_logits, age, has_goal | replan, goal_action, passed & ~replan), replan, events
+
+    def act(self, post: dict, state: SubgoalState, starts: np.ndarray | None = None,
+            deterministic: bool = True, allowed: np.ndarray | None = None) -> tuple[torch.Tensor, SubgoalState, list[dict]]:
+        """One MPC step for B envs. ``starts (B,)``: episode starts (a new episode always plans a
+        subgoal, as t^plan = -I in Alg. 3); ``allowed (B, A)`` bool: the actions this step may take
+        (discrete; None: all). Returns model actions ``(B, A)``, the new subgoal
+        state and, per env that replanned, ``{"env", "action", "subgoal_z", "c", ...}`` events."""
+        B = post["h"].shape[0]
+        dev = post["h"].device
+        memory, _, events = self.update_subgoals(post, state, starts, deterministic)
+        goal_logits, age, has_goal, goal_action = memory.goal_logits, memory.age, memory.has_goal, memory.goal_action
         goal = torch.as_tensor(goal_logits, device=dev)
         take = np.zeros(B, bool)
         if self.completion == "gate" and self.wm.discrete:                      # pass the subgoal: take â_{τ-1}

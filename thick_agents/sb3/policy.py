@@ -60,6 +60,35 @@ def check_images(obs) -> np.ndarray:
                      f"space gives them; got {seen}{hint}")
 
 
+def model_images(obs, size: int) -> np.ndarray:
+    """``(n, H, W, 3)`` uint8 frames (``check_images``) at the model's ``size`` x ``size``, resized
+    with OpenCV (INTER_AREA) where they differ."""
+    from thick_envs.common import resize_frame
+
+    obs = check_images(obs)
+    if obs.shape[1:3] != (size, size):
+        obs = np.stack([resize_frame(o, size) for o in obs])
+    return obs
+
+
+@torch.no_grad()
+def filter_step(world_model: ThickWorldModel, images: np.ndarray, state: AgentState, starts: np.ndarray,
+                deterministic: bool = False) -> dict[str, torch.Tensor]:
+    """One posterior filter step for n envs at once (Eqs. 2-4): ``images (n, S, S, 3)`` uint8 at the
+    model's size, ``state`` the ``AgentState`` after the previous step (its ``action`` is a_{t-1}),
+    ``starts (n,)`` bool resets those envs (``is_first``). ``deterministic``: the mode of z and no
+    gate noise; else a sample and the preset's gate noise. Returns the posterior ``{c, h, z, logits,
+    ...}`` of ``(n, ...)`` tensors."""
+    wm, dev = world_model, world_model.device
+    latent = {"h": torch.as_tensor(state.h, device=dev), "c": torch.as_tensor(state.c, device=dev),
+              "z": torch.as_tensor(state.z, device=dev)}
+    embed = wm.encoder(preprocess_image(torch.as_tensor(images, device=dev)))
+    post, _ = wm.rssm.obs_step(latent, torch.as_tensor(state.action, device=dev), embed,
+                               torch.as_tensor(np.asarray(starts, bool), device=dev), sample=not deterministic,
+                               noise=False if deterministic else None)  # None: the preset's gate noise
+    return post
+
+
 class ThickPolicy(BasePolicy):
     """World-model filter + actor as an SB3 policy (see the module docstring)."""
 
@@ -110,31 +139,15 @@ class ThickPolicy(BasePolicy):
 
     def preprocess(self, obs: np.ndarray) -> np.ndarray:
         """``(n, H, W, 3)`` uint8 -> ``(n, S, S, 3)`` at the model's image size."""
-        from thick_envs.common import resize_frame
+        return model_images(obs, self.cfg.data.image_size)
 
-        S = self.cfg.data.image_size
-        obs = check_images(obs)
-        if obs.shape[1:3] != (S, S):
-            obs = np.stack([resize_frame(o, S) for o in obs])
-        return obs
-
-    @torch.no_grad()
     def filter(self, obs: np.ndarray, state: State | None, episode_start: np.ndarray | None,
                deterministic: bool = False) -> dict[str, torch.Tensor]:
         """Observe one frame per env: posterior latent ``{c, h, z, ...}`` of ``(n, ...)``."""
-        wm = self.world_model
         n = len(obs)
         s = AgentState.of(self.initial_state(n) if state is None else state)
-        dev = wm.device
-        latent = {"h": torch.as_tensor(s.h, device=dev), "c": torch.as_tensor(s.c, device=dev),
-                  "z": torch.as_tensor(s.z, device=dev)}
         starts = np.zeros(n, bool) if episode_start is None else np.asarray(episode_start, bool).reshape(n)
-        image = torch.as_tensor(self.preprocess(obs), device=dev)
-        embed = wm.encoder(preprocess_image(image))
-        post, _ = wm.rssm.obs_step(latent, torch.as_tensor(s.action, device=dev), embed,
-                                   torch.as_tensor(starts, device=dev), sample=not deterministic,
-                                   noise=False if deterministic else None)  # None: the preset's gate noise
-        return post
+        return filter_step(self.world_model, self.preprocess(obs), s, starts, deterministic)
 
     @torch.no_grad()
     def act(self, post: dict[str, torch.Tensor], deterministic: bool = False) -> torch.Tensor:

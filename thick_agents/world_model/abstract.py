@@ -21,17 +21,19 @@ def _sample_action(hl, pred: dict, sample: bool) -> torch.Tensor:
 
 
 @torch.no_grad()
-def abstract_predict(wm, c: torch.Tensor, z: torch.Tensor, A: torch.Tensor, sample: bool = False) -> dict:
+def abstract_predict(wm, c: torch.Tensor, z: torch.Tensor, A: torch.Tensor, sample: bool = False,
+                     noise: bool | None = None) -> dict:
     """Alg. 1 for given one-hot high-level actions ``A (..., n_A)`` and ``c (..., C)``,
     ``z (..., n_cat, n_cls)`` with the same leading dims. Returns a dict of ``(...)``-led tensors:
     ``c`` = c_τ, ``z`` = ẑ^c_τ, ``z_before`` = ẑ_{τ-1} (``z_before_logits`` its logits, the subgoal
     l^goal of Eq. 24), ``a_before`` = â_{τ-1}, ``delta`` = Δτ̂,
-    ``reward_gamma`` = r̂^γ_{t:τ}, ``reward`` = r̂^c_τ and ``discount`` = γ̂^c_τ (where predicted)."""
+    ``reward_gamma`` = r̂^γ_{t:τ}, ``reward`` = r̂^c_τ and ``discount`` = γ̂^c_τ (where predicted).
+    ``noise``: the gate noise of c_τ's step (None: the preset's, see ``GateL0RDCell``)."""
     hl, rssm = wm.high_level, wm.rssm
     pred = hl.predict(A, c, z)                                    # Alg. 1 lines 3-6
     z_before = onehot_st(pred["z_logits"], sample)               # ẑ_{τ-1}
     a_before = _sample_action(hl, pred, sample)                  # â_{τ-1}
-    c_tau, _ = rssm.context_step(a_before, c, z_before)   # line 7, Eq. 2 (gate noise: the preset's)
+    c_tau, _ = rssm.context_step(a_before, c, z_before, noise)   # line 7, Eq. 2
     zc_logits = rssm.coarse_prior(a_before, c_tau, z_before)     # line 8, Eq. 5
     z_tau = onehot_st(zc_logits, sample)
     out = {"c": c_tau, "z": z_tau, "z_before": z_before, "z_before_logits": pred["z_logits"], "a_before": a_before,
@@ -41,14 +43,14 @@ def abstract_predict(wm, c: torch.Tensor, z: torch.Tensor, A: torch.Tensor, samp
 
 
 @torch.no_grad()
-def abstract_step_all(wm, c: torch.Tensor, z: torch.Tensor, sample: bool = False) -> dict:
+def abstract_step_all(wm, c: torch.Tensor, z: torch.Tensor, sample: bool = False, noise: bool | None = None) -> dict:
     """Alg. 1 for every high-level action: ``c (N, C)``, ``z (N, n_cat, n_cls)`` -> dict of
     ``(N, n_A, ...)`` tensors (as ``abstract_predict``) plus ``prior`` = P(Â | c, z) ``(N, n_A)``."""
     nA = wm.high_level.n_actions
     N = c.shape[0]
     A = torch.eye(nA, device=c.device).expand(N, nA, nA)
     out = abstract_predict(wm, c.unsqueeze(1).expand(N, nA, c.shape[-1]),
-                           z.unsqueeze(1).expand(N, nA, *z.shape[1:]), A, sample)
+                           z.unsqueeze(1).expand(N, nA, *z.shape[1:]), A, sample, noise)
     out["prior"] = wm.high_level.prior_logits(c, z).softmax(-1)     # Eq. 15
     return out
 
