@@ -315,3 +315,29 @@ def test_model_may_be_an_agent_zip_or_a_logdir(tmp_path):
     assert ThickFeatures(Walk(), tmp_path).source["kind"] == "world-model checkpoint"
     with pytest.raises(FileNotFoundError, match="world_model.pt"):
         ThickFeatures(Walk(), tmp_path / "nothing")
+
+
+def test_thick_compare_gives_ppo_rows_on_features_and_subgoals_beside_ppo(tmp_path, capsys):
+    import json
+
+    from thick_agents.cli import main
+
+    torch.manual_seed(0)
+    ThickWorldModel(load_preset("cpu-small", **SMALL), action_dim=3).save(tmp_path / "keyroom.pt")
+    assert main(["compare", "--env", "thick/Corridor-v0", "--algo", "ppo", "--features", str(tmp_path / "keyroom.pt"),
+                 "--out", str(tmp_path / "bad")]) != 0                    # Discrete(2) task, 3-action model
+    assert "does not fit the world model" in capsys.readouterr().err
+    assert not (tmp_path / "bad" / "compare.json").exists()             # refused before any run
+    ThickWorldModel(load_preset("cpu-small", **SMALL), action_dim=2).save(tmp_path / "world_model.pt")
+    argv = ["compare", "--env", "thick/Corridor-v0", "--algo", "ppo", "--features", str(tmp_path), "--subgoals",
+            "--subgoal-bonus", "0.1", "--mcts-simulations", "2", "--steps", "32", "--seeds", "1", "--episodes", "2",
+            "--out", str(tmp_path / "cmp"), "--json"]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [s["algo"] for s in out["summary"]] == ["ppo", "ppo:features", "ppo:subgoals"]
+    saved = json.loads((tmp_path / "cmp" / "compare.json").read_text())
+    assert saved["wrapper"]["model"] == str((tmp_path / "world_model.pt").resolve())
+    assert saved["wrapper"]["subgoal_bonus"] == 0.1 and saved["wrapper"]["simulations"] == 2
+    assert all(0.0 <= s["success_rate"] <= 1.0 for s in out["summary"])
+    assert main(["compare", "--algo", "ppo", "--subgoals", "--out", str(tmp_path / "x")]) != 0  # no --features
+    assert "--features MODEL" in capsys.readouterr().err

@@ -7,7 +7,9 @@ from __future__ import annotations
 import thick_envs as _envs  # noqa: F401  (registers thick/* ids)
 
 __version__ = "0.1.0"
-__all__ = ["__version__", "DreamerV2", "ThickDreamer", "PlaNet", "ThickPlaNet", "Plan2Explore", "ThickPolicy", "PlannerPolicy"]
+__all__ = ["__version__", "DreamerV2", "ThickDreamer", "PlaNet", "ThickPlaNet", "Plan2Explore", "ThickPolicy", "PlannerPolicy",
+           "ThickFeatures", "ThickSubgoals"]
+WRAPPERS = ("ThickFeatures", "ThickSubgoals", "VecThickFeatures", "VecThickSubgoals")
 
 
 def __getattr__(name):  # lazy: `import thick_agents` only registers envs, torch loads on use
@@ -19,6 +21,10 @@ def __getattr__(name):  # lazy: `import thick_agents` only registers envs, torch
         from thick_agents.sb3 import ThickPolicy
 
         return ThickPolicy
+    if name in WRAPPERS:
+        from thick_agents.sb3 import wrappers
+
+        return getattr(wrappers, name)
     if name == "PlannerPolicy":
         from thick_agents.sb3.planner_policy import PlannerPolicy
 

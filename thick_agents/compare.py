@@ -23,7 +23,11 @@ trained by rl-zoo3 from ``thick_agents/zoo/ppo.yml``, or read from a zoo log fol
 ``thick_agents.zoo``; not in the default list, it needs the ``zoo`` extra), ``ppo``
 (``stable_baselines3.PPO("CnnPolicy")`` at SB3's defaults except ``n_steps = 128`` and
 ``batch_size = 64``, so that it updates at all within small budgets; it sees the env's
-default 64x64 images, NatureCNN's minimum is 36x36), ``random`` (uniform actions, no training).
+default 64x64 images, NatureCNN's minimum is 36x36), ``ppo:features`` and ``ppo:subgoals`` (the
+same PPO with ``"MlpPolicy"`` on ``ThickFeatures`` / ``ThickSubgoals`` observations of the world
+model ``wrapper["model"]``, a ``thick train-world-model`` checkpoint or an agent zip; with
+``wrapper`` given, ``ppo`` brings its ``ppo:features`` row, and ``ppo:subgoals`` where
+``wrapper["subgoals"]``), ``random`` (uniform actions, no training).
 
 ``CPU_RECIPE`` (``thick_agents.config``): the overrides of ``cpu-small`` that make the world-model agents learn within
 a few hundred steps on 2 cores (``make demo`` and the corridor comparison in docs/results/compare.md use them): update every
@@ -50,7 +54,7 @@ from thick_agents.data.datasets import read_metadata
 from thick_agents.evaluate import stderr
 from thick_agents.ray_tune import run_trials
 from thick_agents.train import check_online_dataset
-from thick_agents.trials import ALGOS, WORLD_MODEL_ALGOS, run_one
+from thick_agents.trials import ALGOS, WORLD_MODEL_ALGOS, WRAPPED_PPO, WRAPPER_OPTIONS, run_one
 # re-exported: compare's names for one trial's code, which lives in trials.py (shared with the Ray backend)
 from thick_agents.trials import EVAL_SEED, PPO_KWARGS, UniformRandom, evaluate_model, result_row, train_one  # noqa: F401
 from thick_agents.zoo import ZOO_ALGOS, check_options
@@ -59,6 +63,29 @@ from thick_agents.zoo import ZOO_ALGOS, check_options
 # director and plan2explore (an explorer: it ignores the task reward) run when named.
 DEFAULT_ALGOS = ("thick-dreamer", "dreamer", "ppo", "random")
 BACKENDS = ("local", "ray")
+
+def with_wrapped_ppo(algos, wrapper: dict | None) -> tuple[str, ...]:
+    """``algos`` with, where a ``wrapper`` (world model) is given and ``ppo`` is listed, the rows on its
+    observations right after it: ``ppo:features`` and, with ``wrapper["subgoals"]``, ``ppo:subgoals``."""
+    out = []
+    for algo in algos:
+        out.append(algo)
+        if algo == "ppo" and wrapper and wrapper.get("model"):
+            out += ["ppo:features"] + (["ppo:subgoals"] if wrapper.get("subgoals") else [])
+    return tuple(dict.fromkeys(out))
+
+
+def wrapper_setup(wrapper: dict | None) -> dict | None:
+    """compare.json's ``wrapper``: the world model (resolved path and sha256) and the subgoal
+    options, so that rows of another model are never mixed in."""
+    if not wrapper or not wrapper.get("model"):
+        return None
+    from thick_agents.sb3.wrappers import load_world_model
+
+    _, source = load_world_model(wrapper["model"])
+    return {"model": source["path"], "sha256": source["sha256"],
+            **{k: wrapper[k] for k in WRAPPER_OPTIONS if wrapper.get(k) is not None}}
+
 
 def overrides_key(overrides: dict | None) -> str:
     """A run's grid point as one canonical string (rows of one (algo, overrides) group match)."""
@@ -182,7 +209,8 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
             episodes: int = 20, preset: str = "cpu-small", overrides: dict | None = None, out: str = "runs/compare",
             device: str = "auto", progress: bool = True, grid: list[dict] | None = None, backend: str = "local",
             address: str | None = None, cpus_per_trial: int = 1, checkpoint_every: int | None = None,
-            zoo_logs: str | None = None, zoo_conf: str | None = None, dataset: str | None = None) -> dict:
+            zoo_logs: str | None = None, zoo_conf: str | None = None, dataset: str | None = None,
+            wrapper: dict | None = None) -> dict:
     """Train and evaluate every (algo, seed, grid point); ``grid``: a list of preset overrides
     (``thick sweep``), each applied on top of ``overrides`` for the world-model agents.
     ``backend="local"`` runs them one after another in this process; ``"ray"`` runs each as one
@@ -193,8 +221,15 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
     shipped ``thick_agents/zoo/ppo.yml``), logging under ``<out>/zoo``, or, with ``zoo_logs``,
     evaluate the finished zoo runs found there. ``dataset`` (a ``thick collect`` folder of
     ``env_id``): every world-model agent's replay starts with it (see ``train_one``); it is part
-    of the setup, so rows from another dataset are never mixed in."""
+    of the setup, so rows from another dataset are never mixed in. ``wrapper``: ``{"model": PATH,
+    "subgoals": bool, "subgoal_bonus", "reach_threshold", "simulations"}`` for ``ppo:features`` /
+    ``ppo:subgoals`` (module docstring); the model and options are part of the setup too."""
     from tqdm import tqdm
+
+    algos = with_wrapped_ppo(algos, wrapper)
+    if set(algos) & set(WRAPPED_PPO) and not (wrapper or {}).get("model"):
+        raise ValueError(f"{', '.join(a for a in algos if a in WRAPPED_PPO)} need a world model: wrapper={{'model': "
+                         "PATH}} (thick compare --features PATH)")
 
     bad = sorted(set(algos) - set(ALGOS) - set(ZOO_ALGOS))
     if bad:
@@ -207,6 +242,8 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
         raise ValueError("zoo_logs=... and zoo_conf=... are for algos=['zoo:ppo']")
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; choose {' or '.join(BACKENDS)}")
+    if backend == "ray" and set(algos) & set(WRAPPED_PPO):
+        raise ValueError("ppo:features / ppo:subgoals run with backend='local'")
     overrides = dict(CPU_RECIPE if overrides is None else overrides)
     if dataset is not None:
         check_online_dataset(dataset, env_id)
@@ -218,6 +255,12 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
     path = out / "compare.json"
     setup = {"env": env_id, "steps": steps, "episodes": episodes, "preset": preset, "overrides": overrides,
              "dataset": dataset}
+    if set(algos) & set(WRAPPED_PPO):
+        from thick_agents.trials import wrapped_ppo_env
+
+        setup["wrapper"] = wrapper_setup(wrapper)
+        for algo in (a for a in algos if a in WRAPPED_PPO):   # a model of another task fails here, before any run
+            wrapped_ppo_env(algo, env_id, wrapper).close()
     runs, previous = [], {}
     if path.exists():
         previous = json.loads(path.read_text())
@@ -236,7 +279,8 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
     else:
         for algo, seed, point in tqdm(todo, desc=f"compare on {env_id}", disable=not progress or not todo):
             record(run_one(algo, env_id, steps, seed, preset, {**overrides, **point}, episodes, device, point,
-                           zoo=dict(log_dir=out / "zoo", logs=zoo_logs, conf=zoo_conf), dataset=dataset))
+                           zoo=dict(log_dir=out / "zoo", logs=zoo_logs, conf=zoo_conf), dataset=dataset,
+                           wrapper=wrapper if algo in WRAPPED_PPO else None))
     wanted = {trial_key(t) for t in trials}
     mine = [r for r in runs if run_key(r) in wanted]
     result = report(setup, mine)

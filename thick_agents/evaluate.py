@@ -56,10 +56,13 @@ def action_name(env, action) -> str:
 
 def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: int = 0, out: str | Path | None = None,
                    deterministic: bool = True, device: str = "auto", max_steps: int | None = None,
-                   tensorboard: str | Path | None = None, progress: bool = False, image_size: int | None = None) -> dict:
+                   tensorboard: str | Path | None = None, progress: bool = False, image_size: int | None = None,
+                   wrap=None) -> dict:
     """Play ``episodes`` episodes (seeds ``seed + k``) with ``model``: a path, an agent of the
     toolkit or anything with SB3's ``predict`` (e.g. ``PPO``); see the module docstring.
-    ``image_size``: make the env at that size (default: the env's own; agents resize)."""
+    ``image_size``: make the env at that size (default: the env's own; agents resize).
+    ``wrap``: env -> the env the model sees (e.g. a ``ThickFeatures``); the returns stay the env's
+    own (``info["thick"]["extrinsic_reward"]`` where a subgoal bonus is added)."""
     import gymnasium as gym
     from tqdm import tqdm
 
@@ -77,6 +80,8 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
         policy.subgoal_log.clear()
     check_env_id(env_id)
     env = gym.make(env_id, **({"image_size": image_size} if image_size else {}))
+    if wrap is not None:
+        env = wrap(env)
     expected = getattr(agent, "action_space", None)
     if expected is not None and env.action_space != expected:
         env.close()
@@ -99,7 +104,8 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
             while True:
                 n_before = len(policy.subgoal_log) if planner_thick else 0
                 tic = time.perf_counter()
-                action, state = agent.predict(obs[None], state=state, episode_start=start, deterministic=deterministic)
+                batched = {k: v[None] for k, v in obs.items()} if isinstance(obs, dict) else obs[None]
+                action, state = agent.predict(batched, state=state, episode_start=start, deterministic=deterministic)
                 action_time += time.perf_counter() - tic
                 actions_taken += 1
                 if planner_thick:
@@ -111,7 +117,7 @@ def evaluate_agent(model, env_id: str | None = None, episodes: int = 5, seed: in
                         taken.append(action_name(env, action[0]))
                 obs, reward, terminated, truncated, info = env.step(action[0])
                 start = np.zeros(1, bool)
-                ret, t = ret + float(reward), t + 1
+                ret, t = ret + float(info.get("thick", {}).get("extrinsic_reward", reward)), t + 1
                 success = success or bool(info.get("success", False))
                 if "noop" in info:                      # MiniHack: the step did not advance the game clock
                     noop_reported = True

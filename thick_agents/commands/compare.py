@@ -12,9 +12,20 @@ def register(sub) -> None:
     cp = sub.add_parser("compare", help="THICK Dreamer vs DreamerV2 vs SB3 PPO (vs random), same env-step budget")
     cp.add_argument("--env", default="thick/Corridor-v0", metavar="ID")
     cp.add_argument("--algo", action="append", dest="algos", metavar="ALGO",
-                    help="thick-dreamer, dreamer, director, plan2explore, ppo, random (repeatable; default: "
-                         "thick-dreamer, dreamer, ppo and random), or zoo:ppo (SB3 PPO "
+                    help="thick-dreamer, dreamer, director, plan2explore, ppo, ppo:features, ppo:subgoals, random "
+                         "(repeatable; default: thick-dreamer, dreamer, ppo and random), or zoo:ppo (SB3 PPO "
                          "trained by rl-zoo3 from thick_agents/zoo/ppo.yml; needs pip install thick-toolkit[zoo])")
+    cp.add_argument("--features", default=None, metavar="MODEL",
+                    help="a trained world model (thick train-world-model's world_model.pt or logdir, or an agent "
+                         "zip): ppo also runs on its ThickFeatures observations (row ppo:features)")
+    cp.add_argument("--subgoals", action="store_true",
+                    help="with --features: and on its ThickSubgoals observations (row ppo:subgoals)")
+    cp.add_argument("--subgoal-bonus", type=float, default=None, metavar="B",
+                    help="ppo:subgoals: reward B x sim(s_t, subgoal) once per reached subgoal (default 0)")
+    cp.add_argument("--reach-threshold", type=float, default=None, metavar="S",
+                    help="ppo:subgoals: a subgoal is reached at Eq. 24 similarity >= S (default 0.9)")
+    cp.add_argument("--mcts-simulations", type=count_arg, default=None, metavar="N",
+                    help="ppo:subgoals: MCTS simulations per subgoal plan (default: the world model's preset)")
     cp.add_argument("--steps", type=count_arg, default=800, help="env steps per run (default 800)")
     cp.add_argument("--seeds", type=count_arg, default=3, help="seeds 0..K-1 per algorithm (default 3)")
     cp.add_argument("--episodes", type=count_arg, default=20, help="evaluation episodes per run (default 20)")
@@ -66,10 +77,22 @@ def run(args) -> int:
         r = compare(args.env, args.algos or DEFAULT_ALGOS, args.steps, tuple(range(args.seeds)), args.episodes, args.preset,
                     {**CPU_RECIPE, **parse_set(args.overrides)}, args.out, args.device, progress=not args.json,
                     backend=backend, address=args.address, cpus_per_trial=args.cpus_per_trial or 1,
-                    zoo_logs=args.zoo_logs, zoo_conf=args.zoo_conf, dataset=args.dataset)
+                    zoo_logs=args.zoo_logs, zoo_conf=args.zoo_conf, dataset=args.dataset, wrapper=wrapper_args(args))
     except (MissingExtra, TrialsUnfinished) as exc:  # no ray extra; trials failed or stopped (rows kept)
         return fail("compare", exc)
     return report(args, r)
+
+
+def wrapper_args(args) -> dict | None:
+    """``compare``'s ``wrapper`` from --features, --subgoals and the subgoal options."""
+    options = {"subgoal_bonus": args.subgoal_bonus, "reach_threshold": args.reach_threshold,
+               "simulations": args.mcts_simulations}
+    if args.features is None:
+        given = [f"--{k.replace('_', '-')}" for k, v in options.items() if v is not None] + ["--subgoals"] * args.subgoals
+        if given:
+            raise ValueError(f"{', '.join(given)}: give the world model with --features MODEL")
+        return None
+    return {"model": args.features, "subgoals": args.subgoals, **{k: v for k, v in options.items() if v is not None}}
 
 
 def report(args, r: dict) -> int:
