@@ -142,6 +142,21 @@ def register(sub) -> None:
     add_device(bhz)
     bhz.add_argument("--json", action="store_true", help="print one JSON object (no progress bars)")
     bhz.set_defaults(run=bench_horizon)
+    bwr = bench_sub.add_parser("wrappers", help="steps/s of a VecEnv with and without VecThickFeatures / "
+                                                "VecThickSubgoals (the wrapper's cost per env step)")
+    bwr.add_argument("--env", default="thick/KeyRoom-Fixed-S5-v0", metavar="ID")
+    bwr.add_argument("--n-envs", type=count_arg, default=8, help="envs in the VecEnv (default 8)")
+    add_preset(bwr)
+    bwr.add_argument("--model", default=None, metavar="PATH",
+                     help="a trained world model (world_model.pt, logdir or agent zip; default: an untrained --preset "
+                          "model)")
+    bwr.add_argument("--steps", type=count_arg, default=200, help="VecEnv steps per round (default 200)")
+    bwr.add_argument("--rounds", type=count_arg, default=3, help="alternating rounds; best kept (default 3)")
+    bwr.add_argument("--mcts-simulations", type=count_arg, default=None, metavar="N",
+                     help="MCTS simulations per subgoal plan (default: the model's preset)")
+    bwr.add_argument("--threads", type=count_arg, default=1, help="torch threads (default 1)")
+    bwr.add_argument("--json", action="store_true", help="print one JSON object")
+    bwr.set_defaults(run=bench_wrappers)
     benv.set_defaults(run=bench_env)
     bwm.set_defaults(run=bench_world_model)
     bup.set_defaults(run=bench_update)
@@ -151,6 +166,24 @@ def register(sub) -> None:
     bzs.set_defaults(run=bench_zero_shot)
     bcov.set_defaults(run=bench_coverage)
     bdg.set_defaults(run=bench_director_goal)
+
+
+def bench_wrappers(args) -> int:
+    from thick_agents.benchmarks.wrapper_bench import bench
+
+    r = bench(args.env, args.n_envs, args.preset, args.steps, args.rounds, model=args.model,
+              simulations=args.mcts_simulations, threads=args.threads)
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    print(f"{r['env']}, {r['n_envs']} envs, {r['model']}, {r['torch_threads']} torch thread(s):")
+    for kind in ("plain", "features", "subgoals"):
+        row = r[kind]
+        extra = (f"  +{row['added_ms_per_vec_step']:.2f} ms per VecEnv step (+{row['added_ms_per_env_step']:.3f} "
+                 f"ms per env step)" if kind != "plain" else "")
+        print(f"  {kind:9s} {row['env_steps_per_s']:9.1f} env steps/s  {row['ms_per_vec_step']:.2f} ms per VecEnv "
+              f"step{extra}")
+    return 0
 
 
 def bench_env(args) -> int:

@@ -71,7 +71,7 @@ def model_images(obs, size: int) -> np.ndarray:
     return obs
 
 
-@torch.no_grad()
+@torch.inference_mode()
 def filter_step(world_model: ThickWorldModel, images: np.ndarray, state: AgentState, starts: np.ndarray,
                 deterministic: bool = False) -> dict[str, torch.Tensor]:
     """One posterior filter step for n envs at once (Eqs. 2-4): ``images (n, S, S, 3)`` uint8 at the
@@ -85,7 +85,8 @@ def filter_step(world_model: ThickWorldModel, images: np.ndarray, state: AgentSt
     embed = wm.encoder(preprocess_image(torch.as_tensor(images, device=dev)))
     post, _ = wm.rssm.obs_step(latent, torch.as_tensor(state.action, device=dev), embed,
                                torch.as_tensor(np.asarray(starts, bool), device=dev), sample=not deterministic,
-                               noise=False if deterministic else None)  # None: the preset's gate noise
+                               noise=False if deterministic else None,  # None: the preset's gate noise
+                               priors=not deterministic)  # p^h, p^c (Eqs. 5-6): the loss's; a sample draws from p^h
     return post
 
 

@@ -180,10 +180,14 @@ class _Core:
 
     def take(self, actions) -> None:
         """The env actions just taken (one per env): a_{t-1} of the next filter step."""
-        acts = np.stack([encode_action(self.action_space, a) for a in actions]).astype(np.float32)
+        if isinstance(self.action_space, spaces.Discrete):      # one-hot rows in one go
+            acts = np.eye(self.action_space.n, dtype=np.float32)[np.asarray(actions, np.int64).reshape(-1)
+                                                                 - int(self.action_space.start)]
+        else:
+            acts = np.stack([encode_action(self.action_space, a) for a in actions]).astype(np.float32)
         self.state = self.state._replace(action=acts)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def observe(self, images: np.ndarray, starts: np.ndarray, rows: np.ndarray | None = None,
                 keep: np.ndarray | None = None) -> tuple[np.ndarray, list[dict]]:
         """One batched step: image row j (``images (m, S, S, 3)`` at the model's size) is a frame of
@@ -193,22 +197,30 @@ class _Core:
         resets): it is scored against the current subgoal and leaves the state as it was.
         Returns the observations ``(m, width)`` and each row's ``info["thick"]``."""
         m = len(images)
+        plain = rows is None and keep is None and m == self.n      # one frame per env, all kept: no copies
         rows = np.arange(m) if rows is None else np.asarray(rows, np.int64)
         keep = np.ones(m, bool) if keep is None else np.asarray(keep, bool)
         starts = np.asarray(starts, bool).reshape(m)
-        post = filter_step(self.wm, images, AgentState(*(x[rows] for x in self.state)), starts, deterministic=True)
-        feats = self.wm.rssm.features(post).cpu().numpy().astype(np.float32)
+        state = self.state if plain else AgentState(*(x[rows] for x in self.state))
+        post = filter_step(self.wm, images, state, starts, deterministic=True)
+        feats = self.wm.rssm.features(post).cpu().numpy()                       # [c, h, z] (Eq. 1), float32
         changed = (context_changed(post["gate"]).cpu().numpy() if "gate" in post else np.zeros(m, bool)) & ~starts
-        infos = [{"context_changed": bool(changed[j])} for j in range(m)]
-        kept, envs = np.flatnonzero(keep), rows[keep]
-        as_np = {k: post[k].cpu().numpy() for k in ("h", "c", "z")}
-        fields = self.state._asdict()
-        for k, v in as_np.items():
-            fields[k] = fields[k].copy()
-            fields[k][envs] = v[kept]
-        self.state = AgentState(**fields)
+        infos = [{"context_changed": bool(x)} for x in changed]
+        rssm = self.wm.rssm
+        C, H = rssm.C, rssm.H
+        c, h, z = feats[:, :C], feats[:, C:C + H], feats[:, C + H:].reshape(m, rssm.n_cat, rssm.n_cls)
+        if plain:
+            self.state = AgentState(h=h, c=c, z=z, action=self.state.action)
+        else:
+            kept, envs = np.flatnonzero(keep), rows[keep]
+            fields = self.state._asdict()
+            for k, v in (("h", h), ("c", c), ("z", z)):
+                fields[k] = fields[k].copy()
+                fields[k][envs] = v[kept]
+            self.state = AgentState(**fields)
         if not self.subgoals:
             return feats, infos
+        kept, envs = np.flatnonzero(keep), rows[keep]
         old = self.memory
         age = np.where(starts, 0, old.age[rows] + 1)
         goal_logits = torch.as_tensor(old.goal_logits[rows], device=post["logits"].device)

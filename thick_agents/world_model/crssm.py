@@ -191,13 +191,15 @@ class CRSSM(nn.Module):
 
     def obs_step(self, state: State, action: torch.Tensor, embed: torch.Tensor,
                  is_first: torch.Tensor | None = None, sample: bool = True,
-                 noise: bool | None = None) -> tuple[State, State]:
+                 noise: bool | None = None, priors: bool = True) -> tuple[State, State]:
         """Filter step. ``action (B, A)`` = a_{t-1}, ``embed (B, E)``, ``is_first (B,)`` resets the
-        previous state and action to zero. Returns ``(posterior s_t, prior s_t)``."""
+        previous state and action to zero. Returns ``(posterior s_t, prior s_t)``. ``priors=False``
+        skips the priors p^h and p^c (Eqs. 5-6), which only the loss needs, not acting: the prior
+        then holds c, h (and the gate) alone, and the posterior no ``coarse_logits``."""
         if is_first is not None:
             keep = (~is_first.bool()).to(action.dtype)
             state, action = self._reset(state, keep), action * keep[:, None]
-        return self._filter(state, action, embed, sample, noise)
+        return self._filter(state, action, embed, sample, noise, priors)
 
     @staticmethod
     def _reset(state: State, keep: torch.Tensor) -> State:
@@ -206,13 +208,18 @@ class CRSSM(nn.Module):
         return {k: state[k] * keep.view(-1, *([1] * (state[k].dim() - 1))) for k in ("c", "h", "z")}
 
     def _filter(self, state: State, action: torch.Tensor, embed: torch.Tensor, sample: bool,
-                noise: bool | None) -> tuple[State, State]:
+                noise: bool | None, priors: bool = True) -> tuple[State, State]:
         """``obs_step`` after the reset: prior step, then the posterior (Eq. 4)."""
-        prior = self.img_step(state, action, sample, noise)
+        if priors:
+            prior = self.img_step(state, action, sample, noise)
+        else:                                                    # the recurrence alone (Eqs. 2-3)
+            c, gate, h = self._recurrence(state, action, state["z"].flatten(-2), noise)
+            prior = {"c": c, "h": h, **({"gate": gate} if self.use_context else {})}
         post = self._posterior(prior["c"], prior["h"], embed, sample)
         if self.use_context:
             post["gate"] = prior["gate"]
-            post["coarse_logits"] = prior["coarse_logits"]
+            if priors:
+                post["coarse_logits"] = prior["coarse_logits"]
         return post, prior
 
     def _posterior(self, c: torch.Tensor, h: torch.Tensor, embed: torch.Tensor, sample: bool) -> State:
