@@ -19,6 +19,11 @@ Output (``out/horizon.json``, and the command's ``--json``): ``{"results": [{"en
 ``iqm`` is the interquartile mean of the runs' success rates with its 95 % stratified-bootstrap
 interval (rliable; null without the ``stats`` extra).
 ``out/<task>_curve.png``: success over env steps, mean ± s.e. over seeds, one line per algorithm.
+``ppo:features`` and ``ppo:subgoals`` (not in the default list): the same PPO on ``ThickFeatures`` /
+``ThickSubgoals`` observations (``thick_agents.sb3.wrappers``) of a world model trained offline
+(``thick train-world-model``, ``wm_updates`` updates) on that seed's dataset, once per task and
+seed under ``out/<task>/world_models/seed<S>`` (resumed, reused); ``subgoal_bonus`` and
+``mcts_simulations`` are ``ThickSubgoals``' options. PPO itself still learns from the env alone.
 Each world-model run's row carries ``diagnosis`` (``learning_diagnosis``): on the dataset's solved
 episodes, the actor's probability of the next scripted action and the critic's value by steps to
 the goal, and the imagined reward per step against the dataset's.
@@ -37,6 +42,7 @@ from thick_agents.atomic import save_figure, write_json
 DEFAULT_ENVS = ("thick/KeyRoom-Fixed-S5-v0", "thick/EscapeRoom-v0")
 ALGOS = ("thick-dreamer", "dreamer", "director", "ppo")
 ENV_ONLY = ("ppo",)                 # learn from the env alone: the dataset is not theirs to use
+WRAPPED = ("ppo:features", "ppo:subgoals")   # PPO on a world model trained offline on the dataset
 DATASET_NOISE = 0.2                 # the contexts benchmark's scripted mix
 DATASET_DETOUR_FRACTION = 0.5
 
@@ -51,6 +57,18 @@ def dataset_for(env_id: str, seed: int, steps: int, out: Path, image_size: int, 
         collect_dataset(env_id, steps, folder, "scripted", image_size=image_size, seed=seed, progress=progress,
                         noise=DATASET_NOISE, detour_fraction=DATASET_DETOUR_FRACTION)
     return folder
+
+
+def world_model_for(env_id: str, seed: int, dataset: Path, out: Path, preset: str, overrides: dict, updates: int,
+                    progress: bool = False) -> Path:
+    """The world model of ``env_id`` and ``seed``, trained offline on ``dataset`` for ``updates``
+    updates under ``out/<task>/world_models/seed<S>`` (resumed if stopped, reused when done)."""
+    from thick_agents.train_world_model import train_world_model
+
+    logdir = out / _slug(env_id) / "world_models" / f"seed{seed}"
+    train_world_model(env_id, preset, updates, str(logdir), dataset=str(dataset), seed=seed, device="cpu",
+                      overrides=overrides, progress=progress)
+    return logdir / "world_model.pt"
 
 
 def _slug(env_id: str) -> str:
@@ -73,7 +91,7 @@ def run_cell(cell: dict) -> dict:
     timing = logdir / "train_seconds.json"
     before = json.loads(timing.read_text())["seconds"] if timing.exists() else 0.0
     tic = time.perf_counter()
-    if cell["algo"] in ENV_ONLY:
+    if cell["algo"] in ENV_ONLY + WRAPPED:
         model = _train_ppo(cell, logdir)
         image_size = None
     else:
@@ -111,7 +129,9 @@ def _train_world_model_agent(cell: dict, logdir: Path):
 
 def _train_ppo(cell: dict, logdir: Path):
     """SB3 PPO on the env alone (``thick_agents.trials``' settings), its learning curve recorded
-    by the same evaluation callback as the world-model agents'; a stopped PPO run starts again."""
+    by the same evaluation callback as the world-model agents'; a stopped PPO run starts again.
+    ``ppo:features`` / ``ppo:subgoals``: on the wrapped observations of ``cell["world_model"]``,
+    evaluated on the same wrapper (Monitor inside: the env's own returns)."""
     import gymnasium as gym
     from stable_baselines3 import PPO
     from stable_baselines3.common.monitor import Monitor
@@ -122,6 +142,18 @@ def _train_ppo(cell: dict, logdir: Path):
     from thick_agents.runs import ResumableEvalCallback
 
     logdir.mkdir(parents=True, exist_ok=True)
+    if cell["algo"] in WRAPPED:
+        from thick_agents.trials import train_wrapped_ppo, wrapped_ppo_env
+
+        wrapper = {"model": cell["world_model"], "subgoal_bonus": cell.get("subgoal_bonus"),
+                   "simulations": cell.get("mcts_simulations")}
+        eval_env = wrapped_ppo_env(cell["algo"], cell["env"], wrapper)
+        callback = ResumableEvalCallback(eval_env, logdir, n_eval_episodes=cell["eval_episodes"],
+                                         eval_freq=cell["eval_every"], deterministic=True, verbose=0)
+        model = train_wrapped_ppo(cell["algo"], cell["env"], cell["steps"], cell["seed"], wrapper, callback)
+        eval_env.close()
+        model.save(logdir / "model.zip")
+        return model
     eval_env = VecTransposeImage(DummyVecEnv([lambda: Monitor(gym.make(cell["env"]))]))   # as PPO wraps its own
     callback = ResumableEvalCallback(eval_env, logdir, n_eval_episodes=cell["eval_episodes"],
                                      eval_freq=cell["eval_every"], deterministic=True, verbose=0)
@@ -203,16 +235,19 @@ def plot_curves(rows: list[dict], env: str, out: Path) -> Path:
 def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3, dataset_steps: int = 3000,
           eval_every: int = 1000, eval_episodes: int = 10, episodes: int = 20, preset: str = "cpu-small",
           overrides: dict | None = None, out: str = "runs/horizon", device: str = "cpu", workers: int | None = None,
-          progress: bool = True, recipe: bool = True) -> dict:
+          progress: bool = True, recipe: bool = True, wm_updates: int = 2000, subgoal_bonus: float = 0.1,
+          mcts_simulations: int | None = None) -> dict:
     """Train and score every (task, algorithm, seed) (module docstring). The world-model agents
     use ``preset`` with :data:`thick_agents.config.MINIHACK_CPU_RECIPE` (``recipe=False``: without
     it) and ``overrides`` over both.
-    ``workers``: runs at once, one process and one thread each (default: one per core)."""
+    ``workers``: runs at once, one process and one thread each (default: one per core).
+    ``wm_updates``, ``subgoal_bonus``, ``mcts_simulations``: ``ppo:features`` / ``ppo:subgoals``'
+    (module docstring)."""
     from thick_agents.config import MINIHACK_CPU_RECIPE, load_preset
     from thick_agents.registry import algo_names
     from thick_envs import check_env_id
 
-    known = (*algo_names("dreamer"), *ENV_ONLY)
+    known = (*algo_names("dreamer"), *ENV_ONLY, *WRAPPED)
     bad = sorted(set(algos) - set(known))
     if bad:
         raise ValueError(f"algos: unknown {bad}; choose from {', '.join(known)}")
@@ -226,16 +261,22 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
                                                           "detour_fraction": DATASET_DETOUR_FRACTION},
              "eval_every": eval_every, "eval_episodes": eval_episodes, "episodes": episodes, "preset": preset,
              "overrides": overrides, "env_only": [a for a in algos if a in ENV_ONLY]}
+    if set(algos) & set(WRAPPED):
+        setup.update(wm_updates=wm_updates, subgoal_bonus=subgoal_bonus, mcts_simulations=mcts_simulations)
     cells = []
     for env_id in env_ids:
         for seed in range(seeds):
             data = dataset_for(env_id, seed, dataset_steps, out, image_size, progress)
+            wm = (world_model_for(env_id, seed, data, out, preset, overrides, wm_updates, progress)
+                  if set(algos) & set(WRAPPED) else None)
             for algo in algos:
                 cells.append({"env": env_id, "algo": algo, "seed": seed, "steps": steps, "preset": preset,
                               "overrides": overrides, "eval_every": eval_every, "eval_episodes": eval_episodes,
                               "episodes": episodes, "device": device,
-                              "dataset": None if algo in ENV_ONLY else str(data),
-                              "logdir": str(out / _slug(env_id) / algo / f"seed{seed}")})
+                              "dataset": None if algo in ENV_ONLY + WRAPPED else str(data),
+                              "logdir": str(out / _slug(env_id) / algo.replace(":", "-") / f"seed{seed}"),
+                              **({"world_model": str(wm), "subgoal_bonus": subgoal_bonus,
+                                  "mcts_simulations": mcts_simulations} if algo in WRAPPED else {})})
     rows = run_cells(cells, workers, progress)
     results, poi = summarise(rows)
     curves = {env: str(plot_curves(rows, env, out / f"{_slug(env)}_curve.png")) for env in env_ids}

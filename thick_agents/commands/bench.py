@@ -125,7 +125,9 @@ def register(sub) -> None:
     bhz.add_argument("--env", action="append", dest="env_ids", metavar="ID",
                      help="task (repeatable; default thick/KeyRoom-Fixed-S5-v0 and thick/EscapeRoom-v0)")
     bhz.add_argument("--algo", action="append", dest="algos", metavar="A",
-                     help="thick-dreamer, dreamer, director, ppo (repeatable; default all four)")
+                     help="thick-dreamer, dreamer, director, ppo (repeatable; default all four), or ppo:features / "
+                          "ppo:subgoals (PPO on ThickFeatures / ThickSubgoals of a world model trained offline on the "
+                          "dataset)")
     bhz.add_argument("--steps", type=count_arg, default=None, help="online env steps per run (default 10000)")
     bhz.add_argument("--seeds", type=count_arg, default=3, help="seeds 0..K-1 (default 3)")
     bhz.add_argument("--dataset-steps", type=count_arg, default=3000,
@@ -139,6 +141,12 @@ def register(sub) -> None:
     add_overrides(bhz, "override a preset field of the world-model agents, over the MiniHack CPU recipe "
                        "(thick_agents.config.MINIHACK_CPU_RECIPE) unless --no-recipe (repeatable)")
     bhz.add_argument("--no-recipe", action="store_true", help="the preset alone (with --set), without the recipe")
+    bhz.add_argument("--wm-updates", type=count_arg, default=2000,
+                     help="ppo:features / ppo:subgoals: offline world-model updates on each seed's dataset (default 2000)")
+    bhz.add_argument("--subgoal-bonus", type=float, default=0.1, metavar="B",
+                     help="ppo:subgoals: reward B x sim(s_t, subgoal) once per reached subgoal (default 0.1)")
+    bhz.add_argument("--mcts-simulations", type=count_arg, default=None, metavar="N",
+                     help="ppo:subgoals: MCTS simulations per subgoal plan (default: the preset's)")
     add_device(bhz)
     bhz.add_argument("--json", action="store_true", help="print one JSON object (no progress bars)")
     bhz.set_defaults(run=bench_horizon)
@@ -330,7 +338,8 @@ def bench_horizon(args) -> int:
     result = bench(args.env_ids or DEFAULT_ENVS, args.algos or ALGOS, args.steps or 10_000, args.seeds,
                    args.dataset_steps, args.eval_every, args.eval_episodes, args.episodes, args.preset,
                    parse_set(args.overrides), args.out, args.device, args.workers, progress=not args.json,
-                   recipe=not args.no_recipe)
+                   recipe=not args.no_recipe, wm_updates=args.wm_updates, subgoal_bonus=args.subgoal_bonus,
+                   mcts_simulations=args.mcts_simulations)
     return emit(args, result, "results", lambda r: f"{r['env']:28s} {r['algo']:14s} success {r['success_mean']:.2f} "
                                                     f"± {r['success_se']:.2f} over seeds {r['seed_ids']}, return "
                                                     f"{r['return_mean']:.2f}, {r['env_steps']} env steps, "
