@@ -22,8 +22,8 @@ from nbclient import NotebookClient
 
 NOTEBOOK_DIR = Path(__file__).parent.parent / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
-# the four notebooks that teach the method
-EXPECTED = ("comparison", "inside-the-world-model", "planning", "quickstart")
+# the notebooks that teach the method
+EXPECTED = ("comparison", "inside-the-world-model", "planning", "quickstart", "thick-wrappers")
 TINY = {"THICK_NOTEBOOK_STEPS": "60", "THICK_NOTEBOOK_UPDATES": "2", "THICK_NOTEBOOK_SEEDS": "2", "OMP_NUM_THREADS": "1"}
 # what each notebook must print (besides at least one picture): its own end-of-notebook check
 MUST_PRINT = {
@@ -31,11 +31,13 @@ MUST_PRINT = {
     "inside-the-world-model": ["context changes at", "high-level predictions"],
     "planning": ["THICK PlaNet subgoal", "PlaNet plan"],
     "comparison": ["compare.json", "IQM", "95 % CI", "P(thick-dreamer > dreamer)"],   # rliable's numbers
+    "thick-wrappers": ["ThickFeatures observation", "ThickSubgoals observation", "PPO on ThickSubgoals",
+                       "loaded PPO acts as the saved one"],
 }
 SENTINEL = "import sys; print('KERNEL-PREFIX', sys.prefix)"
 
 
-def test_the_four_notebooks_are_there():
+def test_the_notebooks_are_there():
     assert tuple(p.stem for p in NOTEBOOKS) == EXPECTED
 
 

@@ -341,3 +341,16 @@ def test_thick_compare_gives_ppo_rows_on_features_and_subgoals_beside_ppo(tmp_pa
     assert all(0.0 <= s["success_rate"] <= 1.0 for s in out["summary"])
     assert main(["compare", "--algo", "ppo", "--subgoals", "--out", str(tmp_path / "x")]) != 0  # no --features
     assert "--features MODEL" in capsys.readouterr().err
+
+
+def test_changing_a_handed_out_observation_leaves_the_filter_alone(wm):
+    a, b = VecThickFeatures(DummyVecEnv([Walk] * 2), wm), VecThickFeatures(DummyVecEnv([Walk] * 2), wm)
+    for e in (a, b):
+        e.seed(0)
+    a.reset()[:] = 0.0                                   # whoever receives it may write into it
+    b.reset()
+    for _ in range(3):
+        obs_a, *_ = a.step(np.array([2, 0]))
+        obs_b, *_ = b.step(np.array([2, 0]))
+        np.testing.assert_array_equal(obs_a, obs_b)
+        obs_a *= 7.0

@@ -208,7 +208,8 @@ class _Core:
         infos = [{"context_changed": bool(x)} for x in changed]
         rssm = self.wm.rssm
         C, H = rssm.C, rssm.H
-        c, h, z = feats[:, :C], feats[:, C:C + H], feats[:, C + H:].reshape(m, rssm.n_cat, rssm.n_cls)
+        # copies: the observations handed out may be changed in place by whoever receives them
+        c, h, z = feats[:, :C].copy(), feats[:, C:C + H].copy(), feats[:, C + H:].reshape(m, rssm.n_cat, rssm.n_cls).copy()
         if plain:
             self.state = AgentState(h=h, c=c, z=z, action=self.state.action)
         else:
