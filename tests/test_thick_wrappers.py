@@ -354,3 +354,23 @@ def test_changing_a_handed_out_observation_leaves_the_filter_alone(wm):
         obs_b, *_ = b.step(np.array([2, 0]))
         np.testing.assert_array_equal(obs_a, obs_b)
         obs_a *= 7.0
+
+
+def test_bench_wrappers_prints_steps_per_second_with_and_without_the_wrappers(capsys):
+    import json
+
+    from thick_agents.cli import main
+
+    assert main(["bench", "wrappers", "--env", "thick/Corridor-v0", "--n-envs", "2", "--steps", "5", "--rounds", "1",
+                 "--mcts-simulations", "2", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["n_envs"] == 2 and r["torch_threads"] == 1 and r["mcts_simulations"] == 2 and r["image_size"] == 32
+    for kind in ("plain", "features", "subgoals"):
+        row = r[kind]
+        assert row["env_steps_per_s"] == pytest.approx(2 * row["vec_steps_per_s"], rel=1e-3)
+        assert row["ms_per_vec_step"] == pytest.approx(1000 / row["vec_steps_per_s"], rel=1e-2)
+    for kind in ("features", "subgoals"):
+        added = r[kind]["ms_per_vec_step"] - r["plain"]["ms_per_vec_step"]
+        assert r[kind]["added_ms_per_vec_step"] == pytest.approx(added, abs=2e-3)
+        assert r[kind]["added_ms_per_env_step"] == pytest.approx(added / 2, abs=2e-3)
+    assert 0.0 <= r["subgoals"]["replans_per_env_step"] <= 1.0
