@@ -73,6 +73,7 @@ nav:
       - Corridor: environments/corridor.md
   - Agents: agents.md
   - Planning: planning.md
+  - THICK for any SB3 agent: wrappers.md
   - Datasets: datasets.md
   - Sweeps and statistics: sweeps.md
   - Runs and reliability: runs.md
@@ -96,6 +97,7 @@ nav:
       - Exploration coverage (thick bench coverage): results/coverage.md
       - PinPad protocol: results/pinpad-protocol.md
       - Learning MiniHack tasks (thick bench horizon): results/horizon.md
+      - Wrappers for SB3 agents (thick bench wrappers): results/wrappers.md
       - Director: results/director.md
       - Ray Tune backend: results/ray.md
   - Changelog: changelog.md
