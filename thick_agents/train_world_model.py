@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -127,7 +128,7 @@ class WorldModelRun:
         if resuming:
             model.load_checkpoint(ckpt)
             print(f"resume: {self.logdir} from update {done} (data: {self.dataset or self.logdir / 'replay'}, "
-                  f"{len(replay)} frames)")
+                  f"{len(replay)} frames)", file=sys.stderr)   # stdout stays a bench's one JSON object
         else:
             done = 0
         logger = configure(str(self.logdir), ["stdout", "csv", "tensorboard"] if self.progress else ["csv", "tensorboard"])
