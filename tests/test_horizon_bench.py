@@ -153,3 +153,24 @@ def test_thick_diagnosis_adds_v_long_and_context_changes(report):
             assert row["context_change"] == pytest.approx(float(np.mean(marks)), abs=1e-4)
             assert np.isfinite(row["v_long"])
     agent.env.close()
+
+
+def test_ppo_on_the_wrappers_learns_on_a_world_model_trained_offline_on_the_seeds_dataset(tmp_path):
+    from stable_baselines3 import PPO
+
+    result = horizon_bench.bench([ENV], ("ppo:features", "ppo:subgoals"), steps=128, seeds=1, dataset_steps=60,
+                                 eval_every=64, eval_episodes=1, episodes=2, overrides=TINY, out=str(tmp_path),
+                                 workers=1, progress=False, recipe=False, wm_updates=2, mcts_simulations=2)
+    task = tmp_path / "thick_KeyRoom-Fixed-S5-v0"
+    progress = json.loads((task / "world_models" / "seed0" / "progress.json").read_text())
+    assert progress["updates"] == 2 and progress["dataset"] == str((task / "datasets" / "seed0").resolve())
+    assert result["setup"]["wm_updates"] == 2 and result["setup"]["mcts_simulations"] == 2
+    runs = {r["algo"]: r for r in result["runs"]}
+    for algo, wrapper in (("ppo:features", "ThickFeatures"), ("ppo:subgoals", "ThickSubgoals")):
+        r = runs[algo]
+        assert r["env_steps"] == 128 and r["curve"]["env_steps"] == [64, 128] and r["dataset_steps"] == 0
+        assert "diagnosis" not in r                                  # PPO itself learns from the env alone
+        saved = PPO.load(task / algo.replace(":", "-") / "seed0" / "model.zip", device="cpu")
+        assert saved.thick_wrapper["wrapper"] == wrapper
+        assert saved.thick_wrapper["world_model"]["path"] == str((task / "world_models" / "seed0" / "world_model.pt").resolve())
+    assert runs["ppo:subgoals"]["curve"]["return"] and {r["algo"] for r in result["results"]} == set(runs)

@@ -228,8 +228,8 @@ def compare(env_id: str = "thick/Corridor-v0", algos=DEFAULT_ALGOS, steps: int =
 
     algos = with_wrapped_ppo(algos, wrapper)
     if set(algos) & set(WRAPPED_PPO) and not (wrapper or {}).get("model"):
-        raise ValueError(f"{', '.join(a for a in algos if a in WRAPPED_PPO)} need a world model: wrapper={{'model': "
-                         "PATH}} (thick compare --features PATH)")
+        raise ValueError(f"{', '.join(a for a in algos if a in WRAPPED_PPO)} need a world model: "
+                         "wrapper={'model': PATH}")
 
     bad = sorted(set(algos) - set(ALGOS) - set(ZOO_ALGOS))
     if bad:

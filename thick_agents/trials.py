@@ -77,8 +77,8 @@ def wrapped_ppo_env(algo: str, env_id: str, wrapper: dict, seed: int | None = No
     if algo not in WRAPPED_PPO:
         raise ValueError(f"{algo!r} is not one of {WRAPPED_PPO}")
     if not (wrapper or {}).get("model"):
-        raise ValueError(f"{algo} learns on a trained world model's features: pass one (thick compare --features "
-                         "MODEL; a world_model.pt of thick train-world-model or an agent zip)")
+        raise ValueError(f"{algo} learns on a trained world model's features: pass wrapper={{'model': PATH}} "
+                         "(a world_model.pt of thick train-world-model, its logdir or an agent zip)")
     wm, _ = load_world_model(wrapper["model"])
     venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs={"image_size": wm.cfg.data.image_size})
     if algo == "ppo:features":

@@ -105,6 +105,7 @@ FLAGS = {
 PHRASES = {
     "thick_agents.config.field_docs() lists them": "`thick config show --docs` lists them",
     "thick_envs.ENV_IDS + thick_envs.EXTRA_IDS list them": "`thick bench env` lists them",
+    "wrapper={'model': PATH}": "--features MODEL",
 }
 # name=value, not inside a longer name or a --set/--planner pair (those are already the command line's)
 _PARAMETER = re.compile(r"(?<![\w.\-])(?<!--set )(?<!--planner )(?P<name>[a-z_]+)="

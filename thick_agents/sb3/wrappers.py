@@ -41,6 +41,7 @@ saved in the zip's JSON data); ``wrap_like(saved, env)`` wraps a new env the sam
 from __future__ import annotations
 
 import hashlib
+import json
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -75,13 +76,22 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def _is_agent_zip(path: Path) -> bool:
-    """An SB3 zip (a ``data`` entry at its top); torch's own files are zips too, without one."""
+def _agent_class(path: Path) -> str | None:
+    """The toolkit class that saved the SB3 zip ``path`` (its ``_thick_format``), or None for any
+    other file (torch's own files are zips too, without a ``data`` entry)."""
     try:
         with zipfile.ZipFile(path) as archive:
-            return "data" in archive.namelist()
-    except (zipfile.BadZipFile, OSError):
-        return False
+            if "data" not in archive.namelist():
+                return None
+            fmt = json.loads(archive.read("data")).get("_thick_format") or {}
+    except (zipfile.BadZipFile, OSError, json.JSONDecodeError) as exc:
+        if zipfile.is_zipfile(path):
+            raise ValueError(f"{path} is not a readable agent checkpoint: {exc}") from exc
+        return None
+    name = fmt.get("algo") if isinstance(fmt, dict) else None
+    if not name:
+        raise ValueError(f"{path} is an SB3 zip but not a THICK toolkit agent: give a world model or a THICK agent")
+    return name
 
 
 def load_world_model(model: Any, device: str = "cpu") -> tuple[ThickWorldModel, dict]:
@@ -106,11 +116,12 @@ def load_world_model(model: Any, device: str = "cpu") -> tuple[ThickWorldModel, 
         raise FileNotFoundError(f"no world model at {path} (give a world_model.pt, a logdir holding one, or an "
                                 "agent zip)")
     source = {"path": str(path.resolve()), "sha256": _sha256(path)}
-    if _is_agent_zip(path):
-        from thick_agents.train import load_agent
+    name = _agent_class(path)
+    if name is not None:
+        from thick_agents.registry import class_by_name
 
-        agent = load_agent(path, device=device)
-        return agent.world_model, {"kind": type(agent).__name__, **source}
+        agent = class_by_name(name).load(path, device=device)
+        return agent.world_model, {"kind": name, **source}
     return ThickWorldModel.load(path, device), {"kind": "world-model checkpoint", **source}
 
 
