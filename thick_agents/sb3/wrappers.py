@@ -63,8 +63,8 @@ from thick_agents.world_model.thick_world_model import ThickWorldModel
 WRAPPER_FORMAT = "thick-wrapper"
 WRAPPER_VERSION = 1
 
-__all__ = ["ThickFeatures", "ThickSubgoals", "VecThickFeatures", "VecThickSubgoals", "load_world_model",
-           "record_world_model", "wrap_like"]
+__all__ = ["ThickFeatures", "ThickSubgoals", "VecThickFeatures", "VecThickSubgoals", "find_wrapper",
+           "load_world_model", "record_world_model", "wrap_like"]
 
 
 # ----------------------------------------------------------------------------- the world model
@@ -387,7 +387,6 @@ class VecThickFeatures(VecEnvWrapper):
         self.core = _Core(wm, venv.num_envs, venv.action_space, subgoals=self.SUBGOALS, **subgoal_kwargs)
         super().__init__(venv, observation_space=_observation_space(
             self.core, venv.observation_space if keep_image else None))
-        self._actions = None
 
     @property
     def world_model(self) -> ThickWorldModel:
@@ -402,7 +401,6 @@ class VecThickFeatures(VecEnvWrapper):
         return _split(self.core, flat, obs if self.keep_image else None)
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = actions
         self.core.take(list(actions))
         self.venv.step_async(actions)
 
@@ -415,9 +413,12 @@ class VecThickFeatures(VecEnvWrapper):
         frames = self._frames(np.concatenate([obs, np.stack(finals)]) if len(idx) else obs)
         # one batched call: every env's frame now (a new episode's first where done) and the
         # ended episodes' last frames
-        everything, thick_all = self.core.observe(frames, np.concatenate([dones, np.zeros(len(idx), bool)]),
-                                                  np.concatenate([np.arange(n), idx]),
-                                                  np.concatenate([np.ones(n, bool), np.zeros(len(idx), bool)]))
+        if len(idx):
+            everything, thick_all = self.core.observe(frames, np.concatenate([dones, np.zeros(len(idx), bool)]),
+                                                      np.concatenate([np.arange(n), idx]),
+                                                      np.concatenate([np.ones(n, bool), np.zeros(len(idx), bool)]))
+        else:                                     # no episode ended: one frame per env
+            everything, thick_all = self.core.observe(frames, dones)
         flat, thick, final_flat, final_thick = everything[:n], thick_all[:n], everything[n:], thick_all[n:]
         rewards = np.array(rewards, copy=True)            # the VecEnv's dtype (float32 for SB3's)
         infos = [dict(info) for info in infos]
