@@ -74,6 +74,7 @@ nav:
       - KeyCorridor: environments/keycorridor.md
   - Agents: agents.md
   - Planning: planning.md
+  - THICK for any SB3 agent: wrappers.md
   - Datasets: datasets.md
   - Sweeps and statistics: sweeps.md
   - Runs and reliability: runs.md
@@ -99,6 +100,7 @@ nav:
       - Learning MiniHack tasks (thick bench horizon): results/horizon.md
       - Release fidelity (issue 43): results/release-fidelity.md
       - KeyCorridor horizon series (thick bench horizon --series): results/horizon-series.md
+      - Wrappers for SB3 agents (thick bench wrappers): results/wrappers.md
       - Director: results/director.md
       - Ray Tune backend: results/ray.md
   - Changelog: changelog.md

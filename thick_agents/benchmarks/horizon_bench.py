@@ -20,6 +20,11 @@ Output (``out/horizon.json``, and the command's ``--json``): ``{"results": [{"en
 ``iqm`` is the interquartile mean of the runs' success rates with its 95 % stratified-bootstrap
 interval (rliable; null without the ``stats`` extra).
 ``out/<task>_curve.png``: success over env steps, mean ± s.e. over seeds, one line per algorithm.
+``ppo:features`` and ``ppo:subgoals`` (not in the default list): the same PPO on ``ThickFeatures`` /
+``ThickSubgoals`` observations (``thick_agents.sb3.wrappers``) of a world model trained offline
+(``thick train-world-model``, ``wm_updates`` updates) on that seed's dataset, once per task and
+seed under ``out/<task>/world_models/seed<S>`` (resumed, reused); ``subgoal_bonus`` and
+``mcts_simulations`` are ``ThickSubgoals``' options. PPO itself still learns from the env alone.
 Each world-model run's row carries ``diagnosis`` (``learning_diagnosis``): on the dataset's solved
 episodes, the actor's probability of the next scripted action and the critic's value by steps to
 the goal, and the imagined reward per step against the dataset's; THICK Dreamer's also V^long and
@@ -54,6 +59,7 @@ from thick_agents.benchmarks.zero_shot_bench import shortest_solution
 DEFAULT_ENVS = ("thick/KeyRoom-Fixed-S5-v0", "thick/EscapeRoom-v0")
 ALGOS = ("thick-dreamer", "dreamer", "director", "ppo")
 ENV_ONLY = ("ppo",)                 # learn from the env alone: the dataset is not theirs to use
+WRAPPED = ("ppo:features", "ppo:subgoals")   # PPO on a world model trained offline on the dataset
 DATASET_NOISE = 0.2                 # the contexts benchmark's scripted mix
 DATASET_DETOUR_FRACTION = 0.5
 SERIES = tuple(f"thick/KeyCorridor-L{n}-v0" for n in (2, 4, 6, 8))   # 8, 12, 16, 20 steps
@@ -95,6 +101,18 @@ def dataset_for(env_id: str, seed: int, steps: int, out: Path, image_size: int, 
     return folder
 
 
+def world_model_for(env_id: str, seed: int, dataset: Path, out: Path, preset: str, overrides: dict, updates: int,
+                    progress: bool = False) -> Path:
+    """The world model of ``env_id`` and ``seed``, trained offline on ``dataset`` for ``updates``
+    updates under ``out/<task>/world_models/seed<S>`` (resumed if stopped, reused when done)."""
+    from thick_agents.train_world_model import train_world_model
+
+    logdir = out / _slug(env_id) / "world_models" / f"seed{seed}"
+    train_world_model(env_id, preset, updates, str(logdir), dataset=str(dataset), seed=seed, device="cpu",
+                      overrides=overrides, progress=progress)
+    return logdir / "world_model.pt"
+
+
 def _slug(env_id: str) -> str:
     return env_id.replace("/", "_")
 
@@ -116,7 +134,7 @@ def run_cell(cell: dict) -> dict:
     timing = logdir / "train_seconds.json"
     before = json.loads(timing.read_text())["seconds"] if timing.exists() else 0.0
     tic = time.perf_counter()
-    if cell["algo"] in ENV_ONLY:
+    if cell["algo"] in ENV_ONLY + WRAPPED:
         model = _train_ppo(cell, logdir)
         image_size = None
     else:
@@ -211,7 +229,9 @@ def _stop_after(seconds: float):
 def _train_ppo(cell: dict, logdir: Path):
     """SB3 PPO on the env alone (``thick_agents.trials``' settings), its learning curve recorded
     by the same evaluation callback as the world-model agents', for ``cell["ppo_budget"]``'s env
-    steps and seconds (default: ``cell["steps"]``, no time limit); a stopped PPO run starts again."""
+    steps and seconds (default: ``cell["steps"]``, no time limit); a stopped PPO run starts again.
+    ``ppo:features`` / ``ppo:subgoals``: on the wrapped observations of ``cell["world_model"]``,
+    evaluated on the same wrapper (Monitor inside: the env's own returns)."""
     import gymnasium as gym
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
@@ -223,6 +243,18 @@ def _train_ppo(cell: dict, logdir: Path):
     from thick_agents.runs import ResumableEvalCallback
 
     logdir.mkdir(parents=True, exist_ok=True)
+    if cell["algo"] in WRAPPED:
+        from thick_agents.trials import train_wrapped_ppo, wrapped_ppo_env
+
+        wrapper = {"model": cell["world_model"], "subgoal_bonus": cell.get("subgoal_bonus"),
+                   "simulations": cell.get("mcts_simulations")}
+        eval_env = wrapped_ppo_env(cell["algo"], cell["env"], wrapper)
+        callback = ResumableEvalCallback(eval_env, logdir, n_eval_episodes=cell["eval_episodes"],
+                                         eval_freq=cell["eval_every"], deterministic=True, verbose=0)
+        model = train_wrapped_ppo(cell["algo"], cell["env"], cell["steps"], cell["seed"], wrapper, callback)
+        eval_env.close()
+        model.save(logdir / "model.zip")
+        return model
     eval_env = VecTransposeImage(DummyVecEnv([lambda: Monitor(gym.make(cell["env"]))]))   # as PPO wraps its own
     callback = ResumableEvalCallback(eval_env, logdir, n_eval_episodes=cell["eval_episodes"],
                                      eval_freq=cell["eval_every"], deterministic=True, verbose=0)
@@ -394,18 +426,22 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
           eval_every: int = 1000, eval_episodes: int = 10, episodes: int = 20, preset: str = "cpu-small",
           overrides: dict | None = None, out: str = "runs/horizon", device: str = "cpu", workers: int | None = None,
           progress: bool = True, recipe: bool = True, ppo_factor: int | None = None,
-          budget_threshold: float = BUDGET_THRESHOLD) -> dict:
+          budget_threshold: float = BUDGET_THRESHOLD, wm_updates: int = 2000, subgoal_bonus: float = 0.1,
+          mcts_simulations: int | None = None) -> dict:
     """Train and score every (task, algorithm, seed) (module docstring). The world-model agents
     use ``preset`` with :data:`thick_agents.config.MINIHACK_CPU_RECIPE` (``recipe=False``: without
     it) and ``overrides`` over both.
     ``workers``: runs at once, one process and one thread each (default: one per core).
     ``ppo_factor``: PPO's budget (:func:`ppo_budget`); None, the same env steps as the others; a
-    number needs DreamerV2 among ``algos``, whose runs then go first."""
+    number needs DreamerV2 among ``algos``, whose runs then go first (``ppo:features`` /
+    ``ppo:subgoals`` keep the same env steps as the others).
+    ``wm_updates``, ``subgoal_bonus``, ``mcts_simulations``: ``ppo:features`` / ``ppo:subgoals``'
+    (module docstring)."""
     from thick_agents.config import MINIHACK_CPU_RECIPE, load_preset
     from thick_agents.registry import algo_names
     from thick_envs import check_env_id
 
-    known = (*algo_names("dreamer"), *ENV_ONLY)
+    known = (*algo_names("dreamer"), *ENV_ONLY, *WRAPPED)
     bad = sorted(set(algos) - set(known))
     if bad:
         raise ValueError(f"algos: unknown {bad}; choose from {', '.join(known)}")
@@ -424,16 +460,22 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
              "overrides": overrides, "env_only": [a for a in algos if a in ENV_ONLY],
              "ppo_factor": ppo_factor, "ppo_budget": ppo_budget(steps, ppo_factor, timed_s=0.0)["rule"],
              "imag_horizon": load_preset(preset, **overrides).imag_horizon, "budget_threshold": budget_threshold}
+    if set(algos) & set(WRAPPED):
+        setup.update(wm_updates=wm_updates, subgoal_bonus=subgoal_bonus, mcts_simulations=mcts_simulations)
     cells = []
     for env_id in env_ids:
         for seed in range(seeds):
             data = dataset_for(env_id, seed, dataset_steps, out, image_size, progress)
+            wm = (world_model_for(env_id, seed, data, out, preset, overrides, wm_updates, progress)
+                  if set(algos) & set(WRAPPED) else None)
             for algo in algos:
                 cells.append({"env": env_id, "algo": algo, "seed": seed, "steps": steps, "preset": preset,
                               "overrides": overrides, "eval_every": eval_every, "eval_episodes": eval_episodes,
                               "episodes": episodes, "device": device,
-                              "dataset": None if algo in ENV_ONLY else str(data),
-                              "logdir": str(out / _slug(env_id) / algo / f"seed{seed}")})
+                              "dataset": None if algo in ENV_ONLY + WRAPPED else str(data),
+                              "logdir": str(out / _slug(env_id) / algo.replace(":", "-") / f"seed{seed}"),
+                              **({"world_model": str(wm), "subgoal_bonus": subgoal_bonus,
+                                  "mcts_simulations": mcts_simulations} if algo in WRAPPED else {})})
     timed = ppo_factor is not None
     first = [c for c in cells if not (timed and c["algo"] in ENV_ONLY)]
     rows = {c["logdir"]: r for c, r in zip(first, run_cells(first, workers, progress), strict=True)}
