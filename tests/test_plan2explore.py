@@ -199,11 +199,9 @@ def _random_cells(steps: int, seed: int) -> int:
 
 def test_plan2explore_visits_more_states_than_uniform_random():
     """1000 env steps (100 random prefill, 450 updates): uniform random reaches 6-8 of the 16 cells,
-    Plan2Explore all 16 on most seeds. Measured on seeds 0-5 (2026-12-23): the release's layers
-    (the defaults) 8, 13, 16, 16, 16, 16 cells against random's 7, 7, 8, 7, 6, 6; the layers before
-    them (``PRE_RELEASE_LAYERS``) 16, 16, 16, 16, 16, 7 -- one seed in six stays near random either
-    way, so the test asks for a margin of 4 cells on the mean over four seeds and more cells than
-    random on each."""
+    Plan2Explore all 16 on most seeds; about one seed in six stays near random with either value of
+    the layer fields (docs/results/release-fidelity.md), so the test asks for a margin of 4 cells
+    on the mean over four seeds and more cells than random on each."""
     steps, seeds = 1000, (0, 1, 2, 3)
     p2e = [_p2e_cells(steps, s) for s in seeds]
     rand = [_random_cells(steps, s) for s in seeds]

@@ -148,9 +148,9 @@ def _constant_batch(rng, B=4, T=16):
                                                          (0.0, "eq30", False)])
 def test_sparsity_scale_controls_change_rate(beta, convention, expect_low):
     """60 updates at lr 1e-2 on a constant batch, three seeds: β^sparse = 50 shuts the gates, β = 0
-    keeps most of them open. One seed in three (seed 0 with the release's layers, measured
-    2026-12-23: late rates 0.00, 1.00, 1.00; the layers before: 0.99, 0.98, 0.60) shuts them at
-    this learning rate without any sparsity pressure, so β = 0 is judged on the seeds' mean."""
+    keeps most of them open. At this learning rate a seed can shut them without any sparsity
+    pressure (seed 0 does with the release's layers, docs/results/release-fidelity.md), so β = 0 is
+    judged on the seeds' mean."""
     first, late = [], []
     for seed in (0, 1, 2):
         torch.manual_seed(seed)
