@@ -189,9 +189,9 @@ def test_train_world_model_resumes_on_its_dataset_and_refuses_another(tmp_path, 
     capsys.readouterr()
     wm_args[wm_args.index("2")] = "4"
     assert main([*wm_args, "--dataset", str(data)]) == 0
-    out = capsys.readouterr().out
+    err = capsys.readouterr().err               # the resume line is a status line: stderr, as thick train's
     frames = SequenceReplay.from_directory(data).__len__()
-    assert f"from update 2 (data: {data}, {frames} frames)" in out and frames > 60
+    assert f"from update 2 (data: {data}, {frames} frames)" in err and frames > 60
     assert main([*wm_args, "--dataset", str(other)]) == 2
     err = capsys.readouterr().err
     assert "another dataset" in err and "--overwrite" in err

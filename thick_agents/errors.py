@@ -73,6 +73,23 @@ def _disk_full_error(path, code: int, kept: str | None, then: str | None) -> Dis
     return DiskFullError(path, OSError(code, os.strerror(code)), kept, then)
 
 
+def finish_after(failure: BaseException | None, save, on_disk_full) -> None:
+    """The end of a run whose body raised ``failure`` (None: it did not): the final ``save()``,
+    except after a full disk (another save would only fail again, and what is on disk stays as it
+    is); then ``failure`` again. A full disk, in the body or in the save, becomes
+    ``on_disk_full(DiskFullError)``'s error (one line naming what was kept), raised from None."""
+    try:
+        if failure is None or as_disk_full(failure) is None:
+            save()
+        if failure is not None:
+            raise failure
+    except Exception as exc:
+        full = as_disk_full(exc)
+        if full is None:
+            raise
+        raise on_disk_full(full) from None
+
+
 def as_disk_full(exc: BaseException, path=None) -> DiskFullError | None:
     """``exc`` as a ``DiskFullError`` (naming ``path``, or the file the OSError names) if it
     is one, else None."""

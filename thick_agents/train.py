@@ -25,7 +25,7 @@ from thick_envs import check_env_id  # noqa: F401  (also re-exported as thick_ag
 from thick_agents.atomic import deferred_interrupt, save_figure, write_json
 from thick_agents.config import load_preset
 from thick_agents.data.datasets import read_metadata
-from thick_agents.errors import as_disk_full
+from thick_agents.errors import as_disk_full, finish_after
 from thick_agents.registry import ALGORITHMS, algo_class, class_by_name, spec  # noqa: F401 (algo_class re-exported)
 from thick_agents.runs import RUN_FORMAT, RUN_VERSION, ResumableEvalCallback, RunCheckpoint, RunDir, warn
 
@@ -270,19 +270,13 @@ def train_offline(algo: str, env_id: str, dataset: str, preset: str = "cpu-small
             status(f"\ninterrupted after {agent._n_updates} updates: saving the agent")
         except BaseException as exc:
             failure = exc
-        try:
-            if failure is None or as_disk_full(failure) is None:   # a full disk: the checkpoints stay as they are
-                agent.save(model_path)
-            if failure is not None:
-                raise failure
-        except Exception as exc:
-            full = as_disk_full(exc)
-            if full is None:
-                raise
+        def disk_full(full):                   # a full disk: the checkpoints stay as they are
             saved = sorted((logdir / "checkpoints").glob(f"{algo}_*_updates.zip"), key=lambda p: int(p.stem.split("_")[-2]))
             kept = f"the newest checkpoint, {saved[-1]}, whole" if saved else "no checkpoint yet"
-            raise full.with_context(kept=kept, then="free some space, then the same command with overwrite=True "
-                                                    "trains again") from None
+            return full.with_context(kept=kept, then="free some space, then the same command with overwrite=True "
+                                                     "trains again")
+
+        finish_after(failure, lambda: agent.save(model_path), disk_full)
         return {"model": str(model_path), "updates": agent._n_updates, "dataset": str(dataset),
                 "interrupted": interrupted, "agent": agent}
 

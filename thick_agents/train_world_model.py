@@ -28,7 +28,7 @@ from stable_baselines3.common.utils import get_device  # 'auto': CUDA when prese
 from thick_envs import check_env_id
 
 from thick_agents.atomic import deferred_interrupt, uninterrupted, write_json
-from thick_agents.errors import as_disk_full
+from thick_agents.errors import as_disk_full, finish_after
 from thick_agents.config import ThickConfig, load_preset, parse_overrides  # noqa: F401 (re-exported)
 from thick_agents.data.replay import SequenceReplay
 
@@ -171,18 +171,14 @@ class WorldModelRun:
             print(f"\ninterrupted after {done} updates; checkpoint written to {ckpt}")
         except BaseException as exc:
             failure = exc
+        def final_checkpoint():
+            with deferred_interrupt():
+                checkpoint()
+
         try:
             bar.close()
-            if failure is None or as_disk_full(failure) is None:  # a full disk: the newest checkpoint stays
-                with deferred_interrupt():
-                    checkpoint()
-            if failure is not None:
-                raise failure
-        except Exception as exc:
-            full = as_disk_full(exc)
-            if full is None:
-                raise
-            raise self.disk_full(full, saved["updates"]) from None
+            # a full disk: the newest checkpoint stays
+            finish_after(failure, final_checkpoint, lambda full: self.disk_full(full, saved["updates"]))
         finally:
             try:
                 logger.close()

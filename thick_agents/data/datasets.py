@@ -39,7 +39,7 @@ import numpy as np
 from thick_envs import check_env_id
 
 from thick_agents.atomic import write_json
-from thick_agents.errors import as_disk_full
+from thick_agents.errors import finish_after
 from thick_agents.data.collect import action_dim, collect, random_policy
 from thick_agents.data.minari_format import (MinariCollection, find_minari_data, minari_metadata,
                                              read_minari_episodes)
@@ -155,19 +155,15 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer="sticky-r
         interrupted = True
     except BaseException as exc:
         failure = exc
+    def save():
+        nonlocal written
+        if minari_out is not None:           # the unfinished episode too, then the Minari dataset
+            written = minari_out.finish(env)
+        else:
+            replay.save(out)                 # the unfinished episode too (ongoing-*.npz)
+
     try:
-        if failure is None or as_disk_full(failure) is None:   # a full disk: what is on disk stays as it is
-            if minari_out is not None:           # the unfinished episode too, then the Minari dataset
-                written = minari_out.finish(env)
-            else:
-                replay.save(out)                 # the unfinished episode too (ongoing-*.npz)
-        if failure is not None:
-            raise failure
-    except Exception as exc:
-        full = as_disk_full(exc)
-        if full is None:
-            raise
-        raise _collect_disk_full(full, out, minari_out) from None
+        finish_after(failure, save, lambda full: _collect_disk_full(full, out, minari_out))
     finally:
         env.close()
     new = replay.episodes[before:]
