@@ -34,6 +34,12 @@ world_model:
   # gate: --set gate_layers=0 --set sparsity_lr=0.003 (thick_agents.config.LINEAR_GATE).
   gate_layers: 1
   sparsity_lr: 0.0015
+  # torch's GRU cell, initialisation and Adam epsilon (beyond the release, whose cell, Glorot init and
+  # Keras epsilon are the defaults and every paper preset's): measured on KeyRoom's contexts (seed 0,
+  # 2000 updates, docs/results/release-fidelity.md) the release's three give 69.8 % of the key pickups
+  # at a change rate of 0.56 (beta at its ceiling), torch's cell alone 88.3 % at 0.151, torch's init
+  # and epsilon alone 58.7 % at 0.113, and torch's three 97.8 % at 0.086.
+  gru: torch
   lr: 3.0e-4                   # faster learning for short CPU runs
 high_level:
   hl_actions: 3                # Table 1 (MH)
@@ -44,6 +50,9 @@ high_level:
   hl_head_layers: 1
   use_terminations: true       # Table 1 (MH)
   hl_lr: 3.0e-4
+optim:                         # torch's init and Adam epsilon: see gru above
+  init: torch
+  adam_eps_convention: torch
 behavior:
   actor_layers: 2
   actor_units: 128
