@@ -150,14 +150,13 @@ RECORDED_HL_INIT = dict(hl_head_layers=0, hl_state_head_layers=0, hl_time_dist="
 
 
 def shut_gates(model, bias: float = -1.0) -> None:
-    """Every GateL0RD gate closed: the gate layer's weights zeroed and its bias pushed to ``bias``, so
-    every pre-activation is ``bias`` plus the gate noise (the state a fixed β^sparse drives a young
-    model into, and that the exact ReTanh gradient can never leave). A bias alone left some gates
-    open under Glorot weights (``init: tf``: 4 % of the first update's steps changed)."""
+    """Push every GateL0RD gate bias to ``bias``: all gates closed (the state a fixed β^sparse
+    drives a young model into, and that the exact ReTanh gradient can never leave), with
+    ``cpu-small``'s torch initialisation; under Glorot weights (``init: tf``) a bias of -1 leaves
+    some gates open (4 % of the first update's steps changed)."""
     import torch
 
     with torch.no_grad():
-        model.rssm.cell.gate.net[-1].weight.zero_()
         model.rssm.cell.gate.net[-1].bias.fill_(bias)
 
 

@@ -33,6 +33,8 @@ SOLVE_STEPS = {
     "thick/WaterCrossing-Ring-v0": 60,
     "thick/KeyRoom-Fixed-S5-v0": 80,
     "thick/WandOfDeath-Advanced-v0": 60,
+    # the key corridors: the shortest solution, 2N + 4 steps (tests/test_key_corridor.py asserts it exactly)
+    **{f"thick/KeyCorridor-L{n}-v0": 2 * n + 4 for n in range(2, 13, 2)},
 }
 
 

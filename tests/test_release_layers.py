@@ -64,9 +64,10 @@ def test_release_gru_equations_on_two_units():
 def test_the_rssm_cell_follows_the_gru_field():
     tiny = dict(deter_dim=8, stoch_categoricals=2, stoch_classes=2, hidden_dim=8, cnn_depth=2, head_layers=1,
                 head_units=8, hl_ap_layers=1, hl_ap_units=8, hl_f_layers=1, hl_f_units=8, context_dim=2)
-    thick = ThickWorldModel(load_preset("cpu-small", **tiny), action_dim=2)
-    flat = ThickWorldModel(load_preset("cpu-small", use_context=False, **tiny), action_dim=2)
+    thick = ThickWorldModel(load_preset("cpu-small", gru="release", **tiny), action_dim=2)
+    flat = ThickWorldModel(load_preset("cpu-small", use_context=False, gru="release", **tiny), action_dim=2)
     old = ThickWorldModel(load_preset("cpu-small", gru="torch", **tiny), action_dim=2)
+    assert load_preset("minihack").gru == "release" and load_preset("cpu-small").gru == "torch"   # the budget preset's
     assert isinstance(thick.rssm.gru, ReleaseGRUCell) and thick.rssm.gru.norm is None    # the THICK release
     assert isinstance(flat.rssm.gru, ReleaseGRUCell) and flat.rssm.gru.norm is not None  # DreamerV2
     assert isinstance(old.rssm.gru, torch.nn.GRUCell)
