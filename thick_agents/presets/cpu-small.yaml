@@ -38,7 +38,8 @@ world_model:
   # Keras epsilon are the defaults and every paper preset's): measured on KeyRoom's contexts (seed 0,
   # 2000 updates, docs/results/release-fidelity.md) the release's three give 69.8 % of the key pickups
   # at a change rate of 0.56 (beta at its ceiling), torch's cell alone 88.3 % at 0.151, torch's init
-  # and epsilon alone 58.7 % at 0.113, and torch's three 97.8 % at 0.086.
+  # and epsilon alone 58.7 % at 0.113, and torch's three 95.5 % at 0.148 (97.8 % at 0.086 before
+  # the other fields of that issue).
   gru: torch
   lr: 3.0e-4                   # faster learning for short CPU runs
 high_level:
