@@ -46,11 +46,12 @@ TINY = dict(batch_size=4, seq_len=8, prefill=12, train_every=6, cnn_depth=4, det
             stoch_categoricals=2, stoch_classes=4, context_dim=2, head_units=16, head_layers=1,
             hl_ap_units=16, hl_ap_layers=1, hl_f_units=16, hl_f_layers=1, actor_units=16, actor_layers=1,
             critic_units=16, critic_layers=1, lh_critic_units=16, lh_critic_layers=1, imag_horizon=3,
-            image_size=32)
+            image_size=32, pretrain=1)
 STEPS, CHECKPOINT_EVERY, ENV = 40, 6, "thick/Corridor-v0"
-# updates of an uninterrupted run: every train_every env steps from step prefill on (12 .. 17 is
-# the first 6); a resumed one makes as many (its checkpoints fall every train_every steps)
-EXPECTED_UPDATES = (STEPS - TINY["prefill"] + 1) // TINY["train_every"]
+# updates of an uninterrupted run: the pretrain update once the prefill is done, then every
+# train_every env steps from step prefill on (12 .. 17 is the first 6); a resumed one makes as many
+# (its checkpoints fall every train_every steps, and a resume never runs the pretrain update again)
+EXPECTED_UPDATES = TINY["pretrain"] + (STEPS - TINY["prefill"] + 1) // TINY["train_every"]
 
 
 def _train(logdir: Path, resume: bool) -> None:

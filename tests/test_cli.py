@@ -41,13 +41,13 @@ def test_bench_floor_passes_set_overrides_to_every_agent(monkeypatch, capsys):
 
 
 def test_demo_trains_evaluates_and_writes_its_outputs(tmp_path, capsys):
-    """A short demo (260 steps: prefill + 30 updates); the figures of a full one are in docs/results/demo.md."""
+    """A short demo (260 steps: prefill, the pretrain update + 30); the figures of a full one are in docs/results/demo.md."""
     ids = ["thick/PinPadThree-v0", "thick/PinPadFour-v0"]
     assert main(["demo", "--out", str(tmp_path), "--steps", "260", "--eval-episodes", "4", "--max-steps", "40",
                  "--contexts-steps", "200", "--contexts-updates", "3", "--planning-episodes", "1"] + sum([["--env", i] for i in ids], [])) == 0
     out = capsys.readouterr().out
     summary = json.loads((tmp_path / "demo.json").read_text())
-    assert summary["steps"] == 260 and summary["updates"] == 30 and summary["eval_episodes"] == 4
+    assert summary["steps"] == 260 and summary["updates"] == 1 + 30 and summary["eval_episodes"] == 4
     # the figures are what evaluating the saved agent and the random baseline gives (thick eval's loop)
     from thick_agents import ThickDreamer
     from thick_agents.compare import evaluate_model

@@ -221,5 +221,6 @@ def test_zero_shot_cli_defaults_are_the_series_budget():
     assert params["updates"].default == zs.UPDATES and params["episodes"].default == zs.EPISODES
     assert params["env_ids"].default == zs.SERIES and args.env_ids is None     # None: the bench's series
     assert bench_cmd.ZS_MIX == zs.MIX_NAME
-    assert [zs.eval_max_steps(e) for e in zs.SERIES] == [26, 34, 42, 50, 58, 66]
+    assert [zs.eval_max_steps(e) for e in zs.SERIES] == [26, 34, 42, 50, 58]          # N = 2 ... 10: 2(2N + 4) + 10
+    assert zs.eval_max_steps("thick/KeyCorridor-L12-v0") == 66
     assert zs.eval_max_steps("thick/Door-v0") is None and zs.resolve_explorer("auto", "thick/Door-v0") == "sticky-random"
