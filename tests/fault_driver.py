@@ -35,11 +35,8 @@ import sys
 import zipfile
 from pathlib import Path
 
-TINY = dict(batch_size=4, seq_len=8, prefill=12, train_every=6, cnn_depth=4, deter_dim=16, hidden_dim=16,
-            stoch_categoricals=2, stoch_classes=4, context_dim=2, head_units=16, head_layers=1,
-            hl_ap_units=16, hl_ap_layers=1, hl_f_units=16, hl_f_layers=1, actor_units=16, actor_layers=1,
-            critic_units=16, critic_layers=1, lh_critic_units=16, lh_critic_layers=1, imag_horizon=3,
-            image_size=32)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from crash_driver import TINY  # noqa: E402  (the crash test's tiny run, one copy for both drivers)
 ENV = "thick/Corridor-v0"
 SETS = sum((["--set", f"{k}={v}"] for k, v in TINY.items()), [])
 
