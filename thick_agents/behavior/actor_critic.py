@@ -301,7 +301,8 @@ class ActorCritic(nn.Module):
         temporal abstract prediction each (Alg. 1, Â sampled from the prior P_θ) and the slow v_χ.
         Δτ̂ is drawn with ``abstract_sample`` where the high level's Δτ head is a distribution (the
         release's ``thick_imagine``), then clamped to [1, max_delta]; ``long_discount`` picks what
-        is raised to Δτ̂: γ (Eq. 19) or the coarse discount head's γ̂^c_τ (the release). The metrics are python floats, or detached 0-d tensors with ``float_metrics=False``."""
+        is raised to Δτ̂: γ (Eq. 19) or the coarse discount head's γ̂^c_τ (the release). The metrics
+        are python floats, or detached 0-d tensors with ``float_metrics=False``."""
         cfg = self.cfg
         # (N, H, ...) views: the high level's first concatenation packs them into (N, H, C + Z) rows,
         # the same rows, in the same order, as flattening the starts to (N·H, ...) first
