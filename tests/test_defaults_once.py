@@ -39,7 +39,7 @@ COMPONENTS = {
                          "init_std": "actor_init_std"},
     actor_critic.ActorCritic: {"max_delta": "seq_len"},
     director.GoalAutoencoder: {"layers": "goal_vae_layers", "units": "goal_vae_units",
-                               "lr": "goal_vae_lr", "kl_target": "goal_kl_target", "decoupled": "decoupled_weight_decay"},
+                               "lr": "goal_vae_lr", "kl_target": "goal_kl_target"},
     disagreement.EnsembleMLP: {"members": "disag_models", "layers": "disag_layers", "units": "disag_units"},
     disagreement.disagreement: {"stat": "disag_stat"},
     cem.cem_plan: {"horizon": "cem_horizon", "candidates": "cem_candidates", "top_k": "cem_top_k",

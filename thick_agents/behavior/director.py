@@ -42,10 +42,11 @@ import torch
 from torch import nn
 
 from thick_agents.behavior.actor_critic import ActorCritic, OneHotDist
+from thick_agents.config import OptimConfig
 from thick_agents.nn.distributions import onehot_st
 from thick_agents.nn.mlp import MLP
 from thick_agents.nn.init import initialise
-from thick_agents.nn.optim import adam
+from thick_agents.nn.optim import adam_for
 from thick_agents.nn.metrics import to_floats
 
 
@@ -106,15 +107,15 @@ class GoalAutoencoder(nn.Module):
     tolerance 10 %), starting at 1."""
 
     def __init__(self, deter_dim: int, groups: int, classes: int, layers: int, units: int, lr: float,
-                 kl_target: float, adam_eps: float, weight_decay: float, decoupled: bool, grad_clip: float,
-                 adam_eps_convention: str, init: str):
+                 kl_target: float, optim: OptimConfig):
+        """``optim``: the agent's ``optim`` section (Adam's settings, the clip, the initialisation)."""
         super().__init__()
-        self.shape, self.kl_target, self.grad_clip = (groups, classes), kl_target, grad_clip
+        self.shape, self.kl_target, self.grad_clip = (groups, classes), kl_target, optim.grad_clip
         self.enc = MLP(deter_dim, groups * classes, layers, units)           # goal_encoder
         self.dec = MLP(groups * classes, deter_dim, layers, units)           # goal_decoder
-        initialise(self, init)
+        initialise(self, optim.init)
         self.register_buffer("kl_scale", torch.ones(()))
-        self.opt = adam(self.parameters(), lr, adam_eps, weight_decay, decoupled, adam_eps_convention)   # encdec_opt
+        self.opt = adam_for(self.parameters(), lr, optim)   # encdec_opt
 
     def encode(self, h: torch.Tensor) -> torch.Tensor:
         return self.enc(h).unflatten(-1, self.shape)
@@ -204,8 +205,7 @@ class Hierarchy(nn.Module):
         self.manager = ActorCritic(F, self.skill_dim, True, mcfg,               # manager_grad: reinforce
                                    actor=SkillActor(F, G, C, bcfg.actor_layers, bcfg.actor_units), **shared)
         self.goal_vae = GoalAutoencoder(D, G, C, dc.goal_vae_layers, dc.goal_vae_units, dc.goal_vae_lr,
-                                        dc.goal_kl_target, opt.adam_eps, opt.weight_decay,
-                                        opt.decoupled_weight_decay, opt.grad_clip, opt.adam_eps_convention, opt.init)
+                                        dc.goal_kl_target, opt)
 
     # ------------------------------------------------------------------------------ acting
     @torch.no_grad()
