@@ -133,7 +133,14 @@ def test_bench_zero_shot_json_contract_and_reuse(tmp_path, capsys):
     assert data["explorer"] == "sticky-random" and data["detour_fraction"] is None
     model = tmp_path / ENV.replace("/", "_") / "planet" / "model.zip"
     stamp = model.stat().st_mtime_ns
-    assert main(args) == 0                                    # datasets and agents are reused
+    assert r["seconds"][ENV].keys() >= {"planet_eval", "thick-planet_eval", "planet-on-thick_eval"}
+    assert main(args) == 0                                    # datasets, agents and evaluations are reused
+    again = json.loads(capsys.readouterr().out)
+    assert model.stat().st_mtime_ns == stamp
+    assert again["results"] == r["results"] and again["seconds"][ENV] == {}
+    assert main(args + ["--episodes", "1"]) == 0              # another evaluation asked for: it is made
+    fewer = json.loads(capsys.readouterr().out)
+    assert set(fewer["seconds"][ENV]) == {"planet_eval", "thick-planet_eval", "planet-on-thick_eval"}
     assert model.stat().st_mtime_ns == stamp
 
 

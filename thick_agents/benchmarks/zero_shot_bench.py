@@ -12,7 +12,9 @@ Output: ``{"results": [{"env", "algo", "mean_return", "stderr", "success_rate", 
 "noop_fraction", "high_level_plans_per_episode"}, ...], "ratio": {env: thick / flat mean return}, "datasets": {env:
 {"episodes", "steps", "mean_return", "rewarded_steps", "explorer", "noise", "detour_fraction", "action_repeat"}}, "setup": {...}}``: what the planners
 learnt from (a dataset without a rewarded step cannot teach a reward head anything), and
-``"seconds": {env: {"<algo>_train", "<algo>_eval"}}`` (training only where it ran this time).
+``"seconds": {env: {"<algo>_train", "<algo>_eval"}}`` (each only where it ran this time: an evaluation
+is read back from ``out/<task>/<row>/eval`` when its model file, episodes, seeds, cap and planner
+are the ones asked for, :func:`read_eval`).
 
 The KeyCorridor series (the default tasks, :data:`SERIES`): the release's corridors of
 length N = 2 … 10 (12 on request), whose shortest solution (2N + 4 steps, ``shortest_solution`` in every row; None
@@ -189,10 +191,15 @@ def bench(env_ids=SERIES, steps: int | None = None, updates: int = UPDATES,
                 agent.plan_flat()
             if name == "planet":
                 horizon = agent.policy.cfg.planner.cem_horizon
-            tic = time.perf_counter()
-            r = evaluate_agent(agent, env_id, episodes, seed + 10_000, folder / name / "eval", progress=progress,
-                               max_steps=cap)
-            train_s[env_id][f"{name}_eval"] = round(time.perf_counter() - tic, 1)
+            eval_dir = folder / name / "eval"
+            key = eval_key(folder / trained / "model.zip", episodes, seed + 10_000, cap, planner, name == FLAT_ON_THICK)
+            r = read_eval(eval_dir, key)
+            if r is None:
+                tic = time.perf_counter()
+                r = evaluate_agent(agent, env_id, episodes, seed + 10_000, eval_dir, progress=progress,
+                                   max_steps=cap)
+                write_json(eval_dir / "key.json", key)
+                train_s[env_id][f"{name}_eval"] = round(time.perf_counter() - tic, 1)
             row = {"env": env_id, "algo": name, **{k: r[k] for k in ("mean_return", "stderr", "success_rate",
                                                                       "s_per_action", "noop_fraction")},
                    "shortest_solution": shortest, "eval_max_steps": cap or gym_limit(env_id),
@@ -219,6 +226,27 @@ def bench(env_ids=SERIES, steps: int | None = None, updates: int = UPDATES,
         result["figure"] = str(plot_success_by_length(rows, horizon, Path(out) / "zero_shot_success.png"))
     write_json(Path(out) / "zero_shot.json", result, indent=1)
     return result
+
+
+def eval_key(model: Path, episodes: int, seed: int, max_steps: int | None, planner: dict, flat: bool) -> dict:
+    """What an evaluation's result depends on: the model file's sha256, the episodes and their first
+    seed, the cap, the planner's settings and whether THICK PlaNet's model was planned flat."""
+    import hashlib
+
+    return {"model_sha256": hashlib.sha256(Path(model).read_bytes()).hexdigest(), "episodes": episodes,
+            "seed": seed, "max_steps": max_steps, "planner": dict(sorted(planner.items())), "plan_flat": flat}
+
+
+def read_eval(folder: Path, key: dict) -> dict | None:
+    """The evaluation kept in ``folder`` (``eval.json``) if it was made with ``key`` (``key.json``), else None."""
+    import json
+
+    try:
+        if json.loads((folder / "key.json").read_text()) == key:
+            return json.loads((folder / "eval.json").read_text())
+    except (OSError, ValueError):
+        pass
+    return None
 
 
 def gym_limit(env_id: str) -> int | None:
