@@ -112,8 +112,18 @@ def test_scripted_noise_and_door_first_detour_like_keyroom():
     with pytest.raises(ValueError, match="probability"):
         make_scripted_policy(env_id, noise=1.5)
     env.close()
-    # door_first: APPLY twice below the door without the key (2 penalised no-ops), then 2N + 4
-    env = RecordEvents(gym.make(env_id, image_size=16), make_scripted_policy(env_id), task_events(env_id), 1.0, 0)
+    # door_first (an option): APPLY twice below the door without the key (2 penalised no-ops), then 2N + 4
+    env = RecordEvents(gym.make(env_id, image_size=16), make_scripted_policy(env_id, door_first=True),
+                       task_events(env_id), 0.0, 0)
+    acts, infos = _play(env)
+    assert env.detours == [False] and env.solved == [True]            # the mix's detour is pass_key_first
+    assert acts[:2] == [APPLY, APPLY] and infos[0]["noop"] and infos[1]["noop"] and len(acts) == 2 + 12
+    # the contexts benchmark's events: the pickup after step 2 + 4 + 1, the door at the APPLY
+    assert np.flatnonzero(env.events[0]["pickup"]).tolist() == [7]
+    assert np.flatnonzero(env.events[0]["door"]).tolist() == [2 + 4 + 1 + 3 + 1]
+
+
+def _play(env):
     obs, _ = env.reset(seed=0)
     acts, infos = [], []
     while True:
@@ -123,11 +133,28 @@ def test_scripted_noise_and_door_first_detour_like_keyroom():
         if term or trunc:
             break
     env.close()
+    return acts, infos
+
+
+@pytest.mark.parametrize("n", [2, 4, 8])
+def test_pass_key_first_detour_leaves_the_key_and_finds_the_door_shut(n):
+    """The corridor's detour (the data mix's): onto the key and off it without PICKUP, two APPLYs
+    next to the door that leave it shut, then the key and the 2N + 4 - 1 steps from there."""
+    env_id = f"thick/KeyCorridor-L{n}-v0"
+    env = RecordEvents(gym.make(env_id, image_size=16), make_scripted_policy(env_id), task_events(env_id), 1.0, 0)
+    acts, infos = _play(env)
     assert env.detours == [True] and env.solved == [True]
-    assert acts[:2] == [APPLY, APPLY] and infos[0]["noop"] and infos[1]["noop"] and len(acts) == 2 + 12
-    # the contexts benchmark's events: the pickup after step 2 + 4 + 1, the door at the APPLY
-    assert np.flatnonzero(env.events[0]["pickup"]).tolist() == [7]
-    assert np.flatnonzero(env.events[0]["door"]).tolist() == [2 + 4 + 1 + 3 + 1]
+    to_key = [E_] * (n - 1) + [S_]
+    back = [N_] + [W_] * (n - 2)                                      # to (2, 2), the door's diagonal neighbour
+    assert acts[:n] == to_key and PICKUP not in acts[:n + len(back) + 2]
+    assert acts[n:n + len(back) + 2] == back + [APPLY, APPLY]
+    assert all(infos[k]["noop"] for k in (2 * n - 1, 2 * n)) and not any(info["item_picked_up"] for info in infos[:2 * n + 1])
+    rest = acts[2 * n + 1:]                                          # from (2, 2): to the key, then the solution
+    assert rest == [E_] * (n - 2) + [S_, PICKUP, N_] + [W_] * (n - 2) + [APPLY, W_, N_, N_]
+    pickup = 3 * n                                                   # index of the PICKUP; the APPLY: + n
+    assert acts[pickup] == PICKUP and acts[pickup + n] == APPLY and len(acts) == 4 * n + 4
+    assert np.flatnonzero(env.events[0]["pickup"]).tolist() == [pickup + 1]   # events mark the step after
+    assert np.flatnonzero(env.events[0]["door"]).tolist() == [pickup + n + 1]
 
 
 def test_labels_wrap_to_the_picture_width():

@@ -42,6 +42,8 @@ API
 
   - KeyRoom ``door_first``: walk next to the closed door (exploring until it is seen)
     and APPLY there twice (no effect without the key), then fetch the key.
+  - KeyCorridor ``pass_key_first``: walk onto the key and off it without PICKUP, then KeyRoom's
+    two APPLYs next to the door, then fetch the key (``door_first`` is KeyRoom's, as an option).
   - EscapeRoom ``door_first``: the same at the locked door, before ring and key.
   - WaterCrossing ``water_first``: walk to the nearest shore cell and step into the river
     twice without the ring (the hero falls in and crawls out: no crossing), then fetch it.
@@ -342,10 +344,42 @@ class KeyCorridorPolicy(KeyRoomPolicy):
     """thick/KeyCorridor-L{N}-v0 (every length): KeyRoom's script, which on the corridor walks the
     N moves to the key, takes it, walks N - 1 moves back to the door's diagonal neighbour (2, 2),
     APPLYs there and walks W, N, N onto the staircase: 2N + 4 steps. ``door_first`` as KeyRoom's
-    (the door is in sight from the start: two APPLYs below it first)."""
+    (the door is in sight from the start: two APPLYs below it first).
+
+    ``pass_key_first``, the corridor's detour (:attr:`DETOUR`): walk onto the key and off it again
+    without PICKUP, APPLY twice next to the door (no effect without the key), then fetch the key.
+    Standing on the key hides it under the hero exactly as having taken it does, so only data in
+    which the key is passed over and the door stays shut show a world model that the PICKUP, not
+    the visit, opens the door (docs/results/zero-shot.md: models trained without it predict the
+    exit's reward for E, S, N, W, N, N at N = 2)."""
 
     ENV_ID = "thick/KeyCorridor-L{N}-v0"
     ENV_IDS = tuple(f"thick/KeyCorridor-L{n}-v0" for n in (2, 4, 6, 8, 10, 12))
+    DETOUR = "pass_key_first"
+    DETOUR_TEXT = ("walk onto the key and off it without PICKUP, APPLY twice next to the door (no effect "
+                   "without the key), then fetch the key")
+
+    def __init__(self, noise: float = 0.0, seed: int | None = None, prefer_diagonal: bool = False,
+                 door_first: bool = False, pass_key_first: bool = False):
+        self.pass_key_first = bool(pass_key_first)
+        super().__init__(noise, seed, prefer_diagonal, door_first)
+
+    def reset(self) -> None:
+        super().reset()
+        self._key_passed = False           # pass_key_first: the hero has stood on the key this episode
+
+    def _detour(self, ps) -> int | None:
+        if not self.pass_key_first:
+            return super()._detour(ps)
+        if self._detour_done >= self.DOOR_APPLIES:
+            return None
+        self._key_passed = self._key_passed or "key" in ps["here"]
+        if not self._key_passed:
+            keys = _cells_with(ps, "key")
+            return step_towards(ps, keys) if keys else explore(ps)
+        a = self._door(ps)
+        self._detour_done += a == self._index("APPLY")
+        return a
 
 
 class WaterCrossingPolicy(ScriptedPolicy):
