@@ -14,7 +14,7 @@ ENV = "thick/KeyRoom-Fixed-S5-v0"
 TINY = {"cnn_depth": 8, "deter_dim": 32, "hidden_dim": 32, "stoch_categoricals": 4, "stoch_classes": 4,
         "context_dim": 2, "head_units": 32, "head_layers": 1, "hl_f_units": 32, "hl_ap_units": 32,
         "batch_size": 4, "seq_len": 8}
-PLANNER = ["--planner", "cem_horizon=3", "--planner", "cem_candidates=12", "--planner", "cem_top_k=3",
+PLANNER = ["--planner", "cem_horizon=12", "--planner", "cem_candidates=12", "--planner", "cem_top_k=3",
            "--planner", "cem_iterations=2", "--planner", "mcts_simulations=4"]
 
 
@@ -48,6 +48,13 @@ def test_plan_diagnosis_reports_what_the_agent_did(tmp_path, capsys):
     env = gym.make(ENV, image_size=32)
     env.reset(seed=ep["seed"])
     first = make_scripted_policy(ENV, noise=0.0, seed=0)(None, env)
-    assert ep["start"]["scripted_solution"]["actions"][0] == env.unwrapped.ACTIONS[first]
+    start = ep["start"]
+    assert start["scripted_solution"]["actions"][0] == env.unwrapped.ACTIONS[first]
+    H = len(start["scripted_solution"]["imagined_rewards"])
+    assert H == r["planner"]["cem_horizon"] == 12
+    skip = start["scripted_without_pickup"]                  # KeyRoom's solution takes the key within H steps
+    solution = list(start["scripted_solution"]["actions"])
+    solution.remove("PICKUP")
+    assert skip["actions"] == solution and len(skip["imagined_rewards"]) == H
     assert len(ep["start"]["high_level"]) == agent.cfg.high_level.hl_actions
     env.close()

@@ -9,7 +9,9 @@ For a trained PlaNet or THICK PlaNet (``model.zip``) and the dataset it learnt f
   visit counts and Q-values, Â, â_{τ-1}, whether â_{τ-1} was taken), with ``noop_fraction``
   (steps that drew the penalty) and the action counts;
 * ``start``: from each traced episode's first state, the imagined return of the scripted
-  solution's first H actions against CEM's best candidate, CEM's mean score per first action
+  solution's first H actions (and its r̂ per step) against CEM's best candidate, the same actions
+  without their PICKUP (``scripted_without_pickup``: a model that cannot tell standing on the
+  item from taking it imagines the exit's reward for them too), CEM's mean score per first action
   split into Σr̂ and κ·Σsim, and (THICK) the high level's prediction per high-level action:
   prior, Δτ̂, r̂^γ, r̂^c, â_{τ-1}.
 
@@ -95,19 +97,32 @@ def start_analysis(agent, env, obs, seed: int, kappa: float | None = None) -> di
         if term or trunc:
             break
     twin.close()
-    seq = torch.zeros(1, 1, H, A)
-    for t, a in enumerate(acts):
-        seq[0, 0, t, a] = 1.0
-    if len(acts) < H:                                   # after the exit: repeat the last action
-        seq[0, 0, len(acts):, acts[-1]] = 1.0
+    def one_hot(actions):
+        seq = torch.zeros(1, 1, H, A)
+        for t, a in enumerate(actions):
+            seq[0, 0, t, a] = 1.0
+        if len(actions) < H:                            # after the exit: repeat the last action
+            seq[0, 0, len(actions):, actions[-1]] = 1.0
+        return seq
 
     def score(actions, with_goal=True):
         return imagined_returns(wm, post, actions, goal if with_goal else None, kappa, sample=False,
                                 continuation=pc.cem_continuation, similarity=pc.subgoal_similarity)
 
-    out["scripted_solution"] = {"actions": [env.unwrapped.ACTIONS[a] for a in acts], "length": len(acts),
+    names = env.unwrapped.ACTIONS
+    seq = one_hot(acts)
+    out["scripted_solution"] = {"actions": [names[a] for a in acts], "length": len(acts),
                                 "imagined_return": round(float(score(seq)[0, 0]), 4),
-                                "imagined_reward_sum": round(float(score(seq, False)[0, 0]), 4)}
+                                "imagined_reward_sum": round(float(score(seq, False)[0, 0]), 4),
+                                "imagined_rewards": imagined_rewards(wm, post, seq[0, 0])}
+    if "PICKUP" in names and names.index("PICKUP") in acts:
+        # the same actions without the PICKUP: a model that tells standing on the item from taking it
+        # imagines no exit reward for them (on a grid the item hides under the hero either way)
+        skip = list(acts)
+        skip.remove(names.index("PICKUP"))
+        out["scripted_without_pickup"] = {"actions": [names[a] for a in skip],
+                                          "imagined_reward_sum": round(float(score(one_hot(skip), False)[0, 0]), 4),
+                                          "imagined_rewards": imagined_rewards(wm, post, one_hot(skip)[0, 0])}
     gen = torch.Generator().manual_seed(seed)
     _, info = cem_plan(lambda a: score(a), A, H, pc.cem_candidates, pc.cem_top_k, pc.cem_iterations, discrete=A,
                        generator=gen, batch=1)
@@ -126,6 +141,17 @@ def start_analysis(agent, env, obs, seed: int, kappa: float | None = None) -> di
                           "kappa_sim_sum": round(float((total - rew).mean()), 4) if goal is not None else 0.0})
     out["first_action_scores"] = per_first
     return out
+
+
+@torch.no_grad()
+def imagined_rewards(wm, post: dict, actions: torch.Tensor) -> list[float]:
+    """r̂ per step of the deterministic prior roll-out (the mode of z) of ``actions (H, A)`` from ``post``."""
+    state = {k: post[k] for k in ("c", "h", "z")}
+    rewards = []
+    for action in actions:
+        state = wm.rssm.img_step(state, action[None], False, coarse=False)
+        rewards.append(round(float(wm.heads.reward(wm.rssm.features(state))[0, 0]), 4))
+    return rewards
 
 
 def trace_episode(agent, env_id: str, seed: int, max_steps: int | None = None, analyse_start: bool = True) -> dict:
