@@ -93,3 +93,16 @@ def test_without_rliable_compare_reports_mean_se_and_says_how_to_get_the_interva
     assert cv2.imread(str(plot_comparison(doc["summary"], tmp_path / "c.png", "t"))) is not None
     text = format_report({**doc, "json": "j", "png": "p"})
     assert "pip install thick-toolkit[stats]" in text and "4.50 ±" in text
+
+
+def test_success_interval_is_wilsons():
+    """Hand-computed: 17 of 20 -> centre (0.85 + 1.96²/40) / (1 + 1.96²/20) = 0.7936, half-width
+    1.96 / 1.192 * sqrt(0.85 * 0.15 / 20 + 1.96² / 1600) = 0.1540; 0 of 20 keeps a band above 0."""
+    from thick_agents.stats import success_interval
+
+    low, high = success_interval(17, 20)
+    assert abs(low - 0.6396) < 1e-4 and abs(high - 0.9476) < 1e-4
+    assert success_interval(0, 20) == (0.0, pytest.approx(0.1611, abs=1e-4))
+    assert success_interval(20, 20) == (pytest.approx(0.8389, abs=1e-4), 1.0)
+    with pytest.raises(ValueError, match="successes"):
+        success_interval(3, 2)

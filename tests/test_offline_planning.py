@@ -164,6 +164,8 @@ def test_bench_zero_shot_on_the_key_corridor_series(tmp_path, capsys):
             row = rows[(env, algo)]
             assert row["shortest_solution"] == 2 * n + 4 and row["eval_max_steps"] == 2 * (2 * n + 4) + 10
             assert 1 <= row["mean_length"] <= row["eval_max_steps"]          # the cap holds
+            low, high = row["success_ci95"]                                   # Wilson, 1 episode
+            assert low <= row["success_rate"] <= high and high - low > 0.5
         assert "high_level_plans_per_episode" not in rows[(env, "planet-on-thick")]   # planned flat: no subgoals
         assert rows[(env, "thick-planet")]["high_level_plans_per_episode"] >= 1
         assert not list((tmp_path / env.replace("/", "_") / "planet-on-thick").glob("**/model.zip"))  # not trained

@@ -119,3 +119,16 @@ def improvement_probabilities(scores: Mapping[str, np.ndarray], reps: int = REPS
         p, ci = _interval([sx, sy], metrics.probability_of_improvement, reps, seed)
         out[pair_key(x, y)] = {"p": p, "ci95": ci}
     return out
+
+
+def success_interval(successes: int, episodes: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (95 % at the default z): ``successes`` of
+    ``episodes`` independent episodes. It stays inside [0, 1] and is not empty at 0 or 1 of n,
+    where the normal approximation (rate ± z·s.e.) collapses to a point. One formula; no
+    extra needed."""
+    if episodes <= 0 or not 0 <= successes <= episodes:
+        raise ValueError(f"need 0 <= successes <= episodes and episodes > 0, got {successes} of {episodes}")
+    p, n = successes / episodes, episodes
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, float(centre - half)), min(1.0, float(centre + half))

@@ -8,7 +8,7 @@ and both are evaluated zero-shot on the same episode seeds (``thick eval``). Eve
 under ``out/<task>/`` and reused when the command is run again (delete a folder to redo it).
 ``planner`` settings (e.g. fewer CEM candidates than Table 1's 1000) apply to both agents.
 
-Output: ``{"results": [{"env", "algo", "mean_return", "stderr", "success_rate", "s_per_action",
+Output: ``{"results": [{"env", "algo", "mean_return", "stderr", "success_rate", "success_ci95" (Wilson, 95 %), "s_per_action",
 "noop_fraction", "high_level_plans_per_episode"}, ...], "ratio": {env: thick / flat mean return}, "datasets": {env:
 {"episodes", "steps", "mean_return", "rewarded_steps", "explorer", "noise", "detour_fraction", "action_repeat"}}, "setup": {...}}``: what the planners
 learnt from (a dataset without a rewarded step cannot teach a reward head anything), and
@@ -137,6 +137,7 @@ def bench(env_ids=SERIES, steps: int | None = None, updates: int = UPDATES,
     from thick_agents.config import load_preset
     from thick_agents.data.datasets import collect_dataset, read_metadata
     from thick_agents.evaluate import evaluate_agent
+    from thick_agents.stats import success_interval
     from thick_agents.train import load_agent
 
     image_size = load_preset(preset, **(overrides or {})).image_size
@@ -202,6 +203,7 @@ def bench(env_ids=SERIES, steps: int | None = None, updates: int = UPDATES,
                 train_s[env_id][f"{name}_eval"] = round(time.perf_counter() - tic, 1)
             row = {"env": env_id, "algo": name, **{k: r[k] for k in ("mean_return", "stderr", "success_rate",
                                                                       "s_per_action", "noop_fraction")},
+                   "success_ci95": success_interval(round(r["success_rate"] * r["episodes"]), r["episodes"]),
                    "shortest_solution": shortest, "eval_max_steps": cap or gym_limit(env_id),
                    "mean_length": r["mean_length"]}
             if name == "thick-planet":
@@ -256,8 +258,9 @@ def gym_limit(env_id: str) -> int | None:
 
 
 def plot_success_by_length(rows: list[dict], horizon: int | None, out: Path) -> Path:
-    """Success rate against the shortest solution's length, one line per planner (rows without a
-    known ``shortest_solution`` are left out), PlaNet's planning horizon as a dashed vertical line."""
+    """Success rate against the shortest solution's length, one line per planner with its 95 % Wilson
+    band (``success_ci95``; rows without a known ``shortest_solution`` are left out), PlaNet's
+    planning horizon as a dashed vertical line."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -268,11 +271,13 @@ def plot_success_by_length(rows: list[dict], horizon: int | None, out: Path) -> 
     fig, ax = plt.subplots(figsize=(5.5, 3.4), dpi=100)
     styles = [("o", "-", 7), ("s", "--", 5), ("^", ":", 4)]          # lines that coincide stay visible
     for k, algo in enumerate(dict.fromkeys(r["algo"] for r in rows)):
-        pts = sorted((r["shortest_solution"], r["success_rate"]) for r in rows
-                     if r["algo"] == algo and r["shortest_solution"] is not None)
+        pts = sorted((r["shortest_solution"], r["success_rate"], *r.get("success_ci95", (r["success_rate"],) * 2))
+                     for r in rows if r["algo"] == algo and r["shortest_solution"] is not None)
         marker, line, size = styles[k % len(styles)]
         if pts:
-            ax.plot(*zip(*pts), marker=marker, ls=line, ms=size, label=algo)
+            x, y, low, high = zip(*pts)
+            ax.plot(x, y, marker=marker, ls=line, ms=size, label=algo)
+            ax.fill_between(x, low, high, alpha=0.12, color=ax.lines[-1].get_color(), lw=0)   # Wilson 95 %
     if horizon:
         ax.axvline(horizon, color="grey", ls="--", lw=1)
         ax.text(horizon, 1.0, f" PlaNet's horizon H = {horizon}", fontsize=7, va="top", color="grey")
