@@ -16,6 +16,7 @@ import torch
 from thick_agents import PlaNet, ThickPlaNet
 from thick_agents.cli import main
 from thick_agents.compare import evaluate_model
+from thick_agents.train import load_agent
 from test_learning import SMALL
 
 ENV = "thick/Corridor-v0"
@@ -133,6 +134,9 @@ def test_bench_zero_shot_json_contract_and_reuse(tmp_path, capsys):
     assert data["explorer"] == "sticky-random" and data["detour_fraction"] is None
     model = tmp_path / ENV.replace("/", "_") / "planet" / "model.zip"
     stamp = model.stat().st_mtime_ns
+    assert r["setup"]["overrides"]["target_change_rate"] == 0.2               # the bench's, under --set
+    thick = load_agent(tmp_path / ENV.replace("/", "_") / "thick-planet" / "model.zip", device="cpu")
+    assert thick.cfg.world_model.target_change_rate == 0.2
     assert r["seconds"][ENV].keys() >= {"planet_eval", "thick-planet_eval", "planet-on-thick_eval"}
     assert main(args) == 0                                    # datasets, agents and evaluations are reused
     again = json.loads(capsys.readouterr().out)

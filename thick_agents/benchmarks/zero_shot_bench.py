@@ -64,6 +64,12 @@ MIX = {"steps": 3000, "sticky_share": 0.3, "noise": SCRIPTED_NOISE, "detour_frac
 # episodes per row (the issue's 20; 3-7 min per task where every episode fails) make ~2.9 h over
 # the five lengths N = 2 ... 10.
 UPDATES, EPISODES = 1500, 20
+# Preset fields the bench sets under the caller's ``overrides`` (which win). target_change_rate 0.2 (cpu-small:
+# 0.1): at 0.1 the corridors' contexts changed only where the key comes into view (the E moves), never at the
+# PICKUP, from N = 4 on; THICK PlaNet's subgoals then never held the key, and it solved L4 in 0 of 20
+# episodes. At 0.2 the PICKUP gets a change too, and L4 went to 14 of 20 (docs/results/zero-shot.md).
+# PlaNet's flat RSSM has no contexts: the field leaves it as it is.
+BENCH_OVERRIDES = {"target_change_rate": 0.2}
 EVAL_MAX_STEPS_RULE = "2 * shortest_solution + 10 (the env's own limit where none is known)"
 
 
@@ -124,7 +130,8 @@ def bench(env_ids=SERIES, steps: int | None = None, updates: int = UPDATES,
           planner: dict | None = None, overrides: dict | None = None, device: str = "auto",
           progress: bool = True, explorer: str = "auto", action_repeat: int = 1,
           sticky_share: float = MIX["sticky_share"], cap_episodes: bool = True) -> dict:
-    """``steps``: dataset env steps per task; None = 5000, or 3000 with the ``scripted`` explorer
+    """``overrides``: preset fields over :data:`BENCH_OVERRIDES`. ``steps``: dataset env steps per
+    task; None = 5000, or 3000 with the ``scripted`` explorer
     (the contexts benchmark's mix: noise 0.2, the detour in half the episodes) and the
     ``scripted+sticky-random`` mix (``sticky_share`` of them sticky-random; module docstring).
     ``explorer``: ``auto`` (default) picks the mix where the task has a scripted policy, else
@@ -140,7 +147,8 @@ def bench(env_ids=SERIES, steps: int | None = None, updates: int = UPDATES,
     from thick_agents.stats import success_interval
     from thick_agents.train import load_agent
 
-    image_size = load_preset(preset, **(overrides or {})).image_size
+    overrides = {**BENCH_OVERRIDES, **(overrides or {})}
+    image_size = load_preset(preset, **overrides).image_size
     env_ids = list(env_ids)
     planner = {**BENCH_PLANNER, **(planner or {})}
     if action_repeat != 1 and explorer != "plan2explore":
@@ -218,7 +226,7 @@ def bench(env_ids=SERIES, steps: int | None = None, updates: int = UPDATES,
                             next(iter(used_steps.values())) if len(set(used_steps.values())) == 1 else used_steps),
                         "updates": updates,
                         "episodes": episodes, "preset": preset, "seed": seed, "planner": planner,
-                        "overrides": overrides or {}, "explorer": explorer if explorer != "auto" else
+                        "overrides": overrides, "explorer": explorer if explorer != "auto" else
                         (explorers[0] if len(explorers) == 1 else "auto"),
                         "algos": list(ROWS), "planet_horizon": horizon,
                         "eval_max_steps_rule": EVAL_MAX_STEPS_RULE if cap_episodes else "the env's own limit"},

@@ -78,7 +78,10 @@ def register(sub) -> None:
     bpl.add_argument("--model", action="append", dest="models", metavar="ALGO=PATH",
                      help="time a saved agent instead of an untrained one (repeatable)")
     add_run_options(bpl)
-    bzs = bench_sub.add_parser("zero-shot", help="PlaNet vs THICK PlaNet zero-shot from one offline dataset")
+    bzs = bench_sub.add_parser("zero-shot", help="PlaNet vs THICK PlaNet zero-shot from one offline dataset",
+                               description="Both planners learn from the same dataset per task, then plan zero-shot. "
+                                           "The bench sets target_change_rate=0.2 (cpu-small: 0.1) under --set; "
+                                           "datasets, agents and evaluations under --out are reused.")
     bzs.add_argument("--env", action="append", dest="env_ids", metavar="ID",
                      help="task (repeatable; default the KeyCorridor series, thick/KeyCorridor-L{2,4,...,12}-v0)")
     bzs.add_argument("--steps", type=count_arg, default=None,
