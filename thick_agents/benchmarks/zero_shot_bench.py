@@ -204,6 +204,7 @@ def bench(env_ids=SERIES, steps: int | None = None, updates: int = UPDATES,
             key = eval_key(folder / trained / "model.zip", episodes, seed + 10_000, cap, planner, name == FLAT_ON_THICK)
             r = read_eval(eval_dir, key)
             if r is None:
+                (eval_dir / "key.json").unlink(missing_ok=True)     # an evaluation cut short leaves no valid key
                 tic = time.perf_counter()
                 r = evaluate_agent(agent, env_id, episodes, seed + 10_000, eval_dir, progress=progress,
                                    max_steps=cap)
