@@ -60,7 +60,7 @@ def test_demo_trains_evaluates_and_writes_its_outputs(tmp_path, capsys):
         assert Path(summary[key]).is_file(), key
         assert Path(summary[key]).name in out                 # the demo says where its outputs are
     ctx = summary["contexts"]                                 # the contexts figure's model, on a key corridor
-    assert ctx["env"] == "thick/KeyCorridor-L4-v0" and ctx["updates"] == 3 and ctx["table2_event"] == "pickup"
+    assert ctx["env"] == "thick/KeyCorridor-L2-v0" and ctx["updates"] == 3 and ctx["table2_event"] == "pickup"
     # the Table-2 score is the saved contexts model's, rescored on the same scripted data
     from thick_agents.benchmarks.contexts_bench import collect_scripted, score_model
     from thick_agents.world_model import ThickWorldModel
@@ -71,7 +71,7 @@ def test_demo_trains_evaluates_and_writes_its_outputs(tmp_path, capsys):
     assert (ctx["table2_pct"], ctx["chance_pct"]) == (rescored["table2_pct"], rescored["chance_pct"])
     assert Path(ctx["world_model"]).is_file()
     plan = summary["planning"]                                # THICK PlaNet on the contexts model, zero-shot
-    assert plan["env"] == "thick/KeyCorridor-L4-v0" and plan["episodes"] == 1
+    assert plan["env"] == "thick/KeyCorridor-L2-v0" and plan["episodes"] == 1
     assert plan["thick_planet"]["high_level_plans_per_episode"] >= 1          # a subgoal at the first step
     assert 0 < plan["thick_planet"]["noop_fraction"] < 1 or plan["thick_planet"]["success_rate"] == 1
     strip = cv2.imread(summary["planning_png"])

@@ -5,15 +5,16 @@
    (``thick train``'s run layout: ``model.zip``, ``replay/``, ``checkpoints/``,
    ``evaluations.npz``, ``learning_curve.png``, ``thick-dreamer_1/``);
 2. evaluates it against a uniformly random policy on the same 50 episodes (``demo.json``);
-3. trains a THICK world model on KeyCorridor-L4's scripted data (``thick bench contexts``'s data)
+3. trains a THICK world model on KeyCorridor-L2's scripted data (``thick bench contexts``'s data)
    and draws its contexts, context changes, the key pickup and the door opening and the
    high level's predictions on a solved episode (``contexts.png``, as ``thick viz contexts``;
    that model is ``world_model_contexts.pt``, the agent's own world model ``world_model.pt``);
-4. plays KeyCorridor-L4 zero-shot with THICK PlaNet on that contexts model (MCTS subgoals + CEM,
+4. plays KeyCorridor-L2 zero-shot with THICK PlaNet on that contexts model (MCTS subgoals + CEM,
    ``thick bench zero-shot``'s cheap planner) against uniform random actions, and draws one
    episode's subgoal strip: frame | decoded subgoal | the action taken (``planning.png``; each
-   row's label wrapped to the strip's width). The corridor's shortest solution is 12 steps, as
-   long as PlaNet's horizon (KeyRoom, the demo's task before, was solved in 0 of 3 episodes);
+   row's label wrapped to the strip's width). The corridor's shortest solution is 8 steps, inside
+   PlaNet's horizon; this model, trained for the demo's budget, has not solved it (0 of 10 in
+   docs/results/demo.md; ``thick bench zero-shot``'s models solve 8 to 17 of 20);
 5. plays one random episode of every registered task (``contact_sheet.png``, ``step_rates.json``;
    skip with ``--no-tasks``).
 
@@ -34,8 +35,10 @@ from thick_agents.viz import contact_sheet, pick_frames, save_png
 DEMO_ENV = "thick/Corridor-v0"
 DEMO_STEPS = 800
 # a task whose contexts have events to mark (key pickup, door) and which a planner may solve
-# zero-shot: the 4-cell key corridor, 12 steps from start to exit
-CONTEXTS_ENV = "thick/KeyCorridor-L4-v0"
+# zero-shot: the 2-cell key corridor, 8 steps from start to exit. On the 4-cell one this model's contexts
+# did not change at all within the demo's 1000 updates (change rate 0.0); here they mark every key
+# pickup (docs/results/demo.md).
+CONTEXTS_ENV = "thick/KeyCorridor-L2-v0"
 CONTEXTS_STEPS, CONTEXTS_UPDATES = 3000, 1000
 # The contexts model has ~8 of the demo's ten minutes: the release's linear gate and the faster
 # dual step, which placed KeyRoom's changes at the key pickup within 1000 updates (README, "make

@@ -1,5 +1,5 @@
 """``thick demo``: the main job (THICK Dreamer on the corridor, the contexts figure, THICK PlaNet
-zero-shot on KeyRoom, the task sheet)."""
+zero-shot on KeyCorridor-L2, the task sheet)."""
 from __future__ import annotations
 
 from thick_agents.commands.common import add_seed, count_arg
@@ -14,11 +14,11 @@ def register(sub) -> None:
     demo.add_argument("--train-env", default=None, metavar="ID", help="task to train on (default thick/Corridor-v0)")
     demo.add_argument("--eval-episodes", type=count_arg, default=50)
     demo.add_argument("--contexts-steps", type=count_arg, default=None,
-                      help="KeyRoom scripted env steps for the contexts figure (default 3000)")
+                      help="KeyCorridor-L2 scripted env steps for the contexts figure (default 3000)")
     demo.add_argument("--contexts-updates", type=count_arg, default=None,
                       help="world-model updates for the contexts figure (default 1000)")
     demo.add_argument("--planning-episodes", type=count_arg, default=None,
-                      help="zero-shot KeyRoom episodes of THICK PlaNet on the contexts model (default 3)")
+                      help="zero-shot KeyCorridor-L2 episodes of THICK PlaNet on the contexts model (default 3)")
     demo.add_argument("--no-tasks", action="store_true", help="skip the random-episode contact sheet of every task")
     demo.add_argument("--env", action="append", dest="env_ids", metavar="ID",
                       help="contact sheet: only this task (repeatable)")
