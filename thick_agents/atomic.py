@@ -111,6 +111,14 @@ def save_figure(fig, path: str | Path, **kwargs) -> Path:
     return Path(path)
 
 
+def file_sha256(path: str | Path) -> str:
+    """The hex sha256 of the file at ``path`` (read in blocks: ``hashlib.file_digest``)."""
+    import hashlib
+
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
 def is_temporary(path: Path) -> bool:
     return path.name.startswith(".") and TMP_MARK in path.name
 

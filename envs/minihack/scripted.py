@@ -313,6 +313,10 @@ class KeyRoomPolicy(ScriptedPolicy):
         """door_first: explore until the door is seen, then go there and APPLY."""
         if not self.door_first or self._detour_done >= self.DOOR_APPLIES:
             return None
+        return self._apply_at_door(ps)
+
+    def _apply_at_door(self, ps) -> int | None:
+        """One step of a detour's APPLYs next to the shut door (exploring until it is seen), counted."""
         a = self._door(ps) if ps["closed_doors"] else explore(ps)
         self._detour_done += a == self._index("APPLY")
         return a
@@ -377,9 +381,7 @@ class KeyCorridorPolicy(KeyRoomPolicy):
         if not self._key_passed:
             keys = _cells_with(ps, "key")
             return step_towards(ps, keys) if keys else explore(ps)
-        a = self._door(ps)
-        self._detour_done += a == self._index("APPLY")
-        return a
+        return self._apply_at_door(ps)
 
 
 class WaterCrossingPolicy(ScriptedPolicy):

@@ -120,9 +120,10 @@ def start_analysis(agent, env, obs, seed: int, kappa: float | None = None) -> di
         # imagines no exit reward for them (on a grid the item hides under the hero either way)
         skip = list(acts)
         skip.remove(names.index("PICKUP"))
+        skip_seq = one_hot(skip)
         out["scripted_without_pickup"] = {"actions": [names[a] for a in skip],
-                                          "imagined_reward_sum": round(float(score(one_hot(skip), False)[0, 0]), 4),
-                                          "imagined_rewards": imagined_rewards(wm, post, one_hot(skip)[0, 0])}
+                                          "imagined_reward_sum": round(float(score(skip_seq, False)[0, 0]), 4),
+                                          "imagined_rewards": imagined_rewards(wm, post, skip_seq[0, 0])}
     gen = torch.Generator().manual_seed(seed)
     _, info = cem_plan(lambda a: score(a), A, H, pc.cem_candidates, pc.cem_top_k, pc.cem_iterations, discrete=A,
                        generator=gen, batch=1)

@@ -36,7 +36,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from thick_agents.atomic import write_json
+from thick_agents.atomic import file_sha256, write_json
 from thick_agents.registry import algo_names
 
 ALGOS = tuple(reversed(algo_names("planner")))  # flat first: ("planet", "thick-planet")
@@ -191,6 +191,7 @@ def bench(env_ids=SERIES, steps: int | None = None, updates: int = UPDATES,
                 for algo in ALGOS if not (folder / algo / "model.zip").exists()]
         train_s[env_id] = train_side_by_side(jobs, progress)
         shortest = shortest_solution(env_id)
+        digests = {algo: file_sha256(folder / algo / "model.zip") for algo in ALGOS}   # what each row's eval rests on
         cap = eval_max_steps(env_id) if cap_episodes else None
         for name in ROWS:
             trained = "thick-planet" if name == FLAT_ON_THICK else name
@@ -201,7 +202,7 @@ def bench(env_ids=SERIES, steps: int | None = None, updates: int = UPDATES,
             if name == "planet":
                 horizon = agent.policy.cfg.planner.cem_horizon
             eval_dir = folder / name / "eval"
-            key = eval_key(folder / trained / "model.zip", episodes, seed + 10_000, cap, planner, name == FLAT_ON_THICK)
+            key = eval_key(digests[trained], episodes, seed + 10_000, cap, planner, name == FLAT_ON_THICK)
             r = read_eval(eval_dir, key)
             if r is None:
                 (eval_dir / "key.json").unlink(missing_ok=True)     # an evaluation cut short leaves no valid key
@@ -239,12 +240,10 @@ def bench(env_ids=SERIES, steps: int | None = None, updates: int = UPDATES,
     return result
 
 
-def eval_key(model: Path, episodes: int, seed: int, max_steps: int | None, planner: dict, flat: bool) -> dict:
+def eval_key(model_sha256: str, episodes: int, seed: int, max_steps: int | None, planner: dict, flat: bool) -> dict:
     """What an evaluation's result depends on: the model file's sha256, the episodes and their first
     seed, the cap, the planner's settings and whether THICK PlaNet's model was planned flat."""
-    import hashlib
-
-    return {"model_sha256": hashlib.sha256(Path(model).read_bytes()).hexdigest(), "episodes": episodes,
+    return {"model_sha256": model_sha256, "episodes": episodes,
             "seed": seed, "max_steps": max_steps, "planner": dict(sorted(planner.items())), "plan_flat": flat}
 
 

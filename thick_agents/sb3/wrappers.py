@@ -40,7 +40,6 @@ saved in the zip's JSON data); ``wrap_like(saved, env)`` wraps a new env the sam
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import zipfile
 from pathlib import Path
@@ -52,6 +51,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
+from thick_agents.atomic import file_sha256
 from thick_agents.data.collect import action_dim, encode_action
 from thick_agents.planning.mpc import SubgoalMPC, SubgoalState
 from thick_agents.planning.objectives import goal_similarity
@@ -68,14 +68,6 @@ __all__ = ["ThickFeatures", "ThickSubgoals", "VecThickFeatures", "VecThickSubgoa
 
 
 # ----------------------------------------------------------------------------- the world model
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def _agent_class(path: Path) -> str | None:
     """The toolkit class that saved the SB3 zip ``path`` (its ``_thick_format``), or None for any
     other file (torch's own files are zips too, without a ``data`` entry)."""
@@ -115,7 +107,7 @@ def load_world_model(model: Any, device: str = "cpu") -> tuple[ThickWorldModel, 
     if not path.is_file():
         raise FileNotFoundError(f"no world model at {path} (give a world_model.pt, a logdir holding one, or an "
                                 "agent zip)")
-    source = {"path": str(path.resolve()), "sha256": _sha256(path)}
+    source = {"path": str(path.resolve()), "sha256": file_sha256(path)}
     name = _agent_class(path)
     if name is not None:
         from thick_agents.registry import class_by_name
@@ -502,7 +494,7 @@ def wrap_like(saved, env, model: Any = None, check_hash: bool = True, device: st
             raise ValueError("the model was trained on a world model held in memory (no path recorded): "
                              "pass model=... to wrap_like")
         model = source["path"]
-        if check_hash and source.get("sha256") and Path(model).is_file() and _sha256(Path(model)) != source["sha256"]:
+        if check_hash and source.get("sha256") and Path(model).is_file() and file_sha256(Path(model)) != source["sha256"]:
             raise ValueError(f"{model} changed since the model was trained on it (sha256 differs); pass "
                              "check_hash=False to use it anyway")
     cls = {"ThickFeatures": ThickFeatures, "ThickSubgoals": ThickSubgoals}[record["wrapper"]]
