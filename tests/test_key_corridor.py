@@ -157,6 +157,36 @@ def test_pass_key_first_detour_leaves_the_key_and_finds_the_door_shut(n):
     assert np.flatnonzero(env.events[0]["door"]).tolist() == [pickup + n + 1]
 
 
+def test_keyroom_takes_the_corridors_pass_key_first_detour_when_asked():
+    """KeyRoom's policy has the corridor's detour too (``DETOURS``), switched by ``DetourMix(detour=...)``:
+    onto the key and off it without PICKUP, two APPLYs that leave the door shut, then the solution."""
+    from thick_envs.minihack.scripted import DetourMix
+
+    env_id = "thick/KeyRoom-Fixed-S5-v0"
+    policy = make_scripted_policy(env_id)
+    assert policy.DETOUR == "door_first" and set(policy.DETOURS) == {"door_first", "pass_key_first"}
+    with pytest.raises(ValueError, match="no detour 'zap_first'.*door_first, pass_key_first"):
+        DetourMix(gym.make(env_id, image_size=16), policy, 1.0, 0, detour="zap_first")
+    env = DetourMix(gym.make(env_id, image_size=16), policy, 1.0, 0, detour="pass_key_first")
+    assert env.detour_name == "pass_key_first" and env.detour_text.startswith("pass_key_first: walk onto the key")
+    obs, _ = env.reset(seed=3)
+    acts, infos, states = [], [], [env.unwrapped.privileged_state()]
+    while True:
+        acts.append(policy(obs, env))
+        obs, r, term, trunc, info = env.step(acts[-1])
+        infos.append(info)
+        states.append(env.unwrapped.privileged_state())
+        if term or trunc:
+            break
+    env.close()
+    assert env.detours == [True] and infos[-1]["success"] and policy.pass_key_first and not policy.door_first
+    on_key = next(t for t, ps in enumerate(states) if "key" in ps["here"])
+    pickup = next(t for t, i in enumerate(infos) if i["item_picked_up"])
+    applies = [t for t in range(pickup) if acts[t] == APPLY]
+    assert len(applies) == 2 and on_key < applies[0] and PICKUP not in acts[:applies[-1]]
+    assert all(infos[t]["noop"] and states[t + 1]["closed_doors"] == states[t]["closed_doors"] for t in applies)
+
+
 def test_labels_wrap_to_the_picture_width():
     """planning.png's rows were 194 px wide and their labels ran off after "took": now every line fits."""
     import cv2

@@ -177,11 +177,29 @@ def test_bench_zero_shot_on_the_key_corridor_series(tmp_path, capsys):
         assert (mix["scripted_steps"], mix["sticky_steps"], mix["sticky_share"]) == (42, 18, 0.3)
         assert r["datasets"][env]["explorer"] == "scripted+sticky-random" and r["datasets"][env]["noise"] == 0.2
         assert mix["scripted_episodes"] >= 3                  # 42 steps of 8- or 12-step episodes, noise 0.2
+        assert mix["detour"] == r["datasets"][env]["detour"] == "pass_key_first"
     assert r["setup"]["explorer"] == "scripted+sticky-random" and r["setup"]["planet_horizon"] == 3
     assert r["setup"]["algos"] == ["planet", "thick-planet", "planet-on-thick"]
     assert r["setup"]["eval_max_steps_rule"].startswith("2 * shortest_solution + 10")
     figure = cv2.imread(r["figure"])
     assert figure is not None and figure.shape[:2] == (340, 550)     # 5.5 x 3.4 in at 100 dpi
+
+
+def test_zero_shot_scripted_episodes_take_pass_key_first_where_the_policy_has_it(tmp_path):
+    """KeyRoom's own detour is door_first; the zero-shot bench's data take pass_key_first there too
+    (the series' first lesson), other tasks their own, and the dataset's metadata names it."""
+    from thick_agents.benchmarks.zero_shot_bench import scripted_detour
+    from thick_agents.data.datasets import collect_dataset
+
+    assert scripted_detour("thick/KeyRoom-Fixed-S5-v0") == scripted_detour(KC4) == "pass_key_first"
+    assert scripted_detour("thick/WaterCrossing-Ring-v0") == "water_first"
+    assert scripted_detour("thick/Corridor-v0") is None                        # no scripted policy
+    meta = collect_dataset("thick/KeyRoom-Fixed-S5-v0", 30, tmp_path / "d", "scripted", image_size=16,
+                           progress=False, detour_fraction=1.0, detour="pass_key_first")
+    assert meta["detour"] == "pass_key_first" and meta["detour_fraction"] == 1.0
+    with pytest.raises(ValueError, match="scripted explorer only"):
+        collect_dataset(KC4, 10, tmp_path / "e", "sticky-random", image_size=16, progress=False,
+                        detour="pass_key_first")
 
 
 def test_success_by_length_plot_leaves_out_tasks_without_a_shortest_solution(tmp_path, monkeypatch):

@@ -41,9 +41,11 @@ API
   it. It may be set between episodes (``setattr(policy, policy.DETOUR, True)``):
 
   - KeyRoom ``door_first``: walk next to the closed door (exploring until it is seen)
-    and APPLY there twice (no effect without the key), then fetch the key.
-  - KeyCorridor ``pass_key_first``: walk onto the key and off it without PICKUP, then KeyRoom's
-    two APPLYs next to the door, then fetch the key (``door_first`` is KeyRoom's, as an option).
+    and APPLY there twice (no effect without the key), then fetch the key. Its option
+    ``pass_key_first`` (a policy's ``DETOURS`` lists the detours it has; ``DetourMix(...,
+    detour=...)`` switches another than ``DETOUR``): walk onto the key and off it without
+    PICKUP, then the two APPLYs next to the door, then fetch the key.
+  - KeyCorridor ``pass_key_first``, KeyRoom's (``door_first`` as an option).
   - EscapeRoom ``door_first``: the same at the locked door, before ring and key.
   - WaterCrossing ``water_first``: walk to the nearest shore cell and step into the river
     twice without the ring (the hero falls in and crawls out: no crossing), then fetch it.
@@ -277,18 +279,32 @@ class ScriptedPolicy:
 
 class KeyRoomPolicy(ScriptedPolicy):
     """thick/KeyRoom-Fixed-S5-v0: key -> APPLY next to the door -> staircase.
-    ``door_first``: first APPLY twice next to the door without the key."""
+    ``door_first`` (the task's :attr:`DETOUR`): first APPLY twice next to the door without the key.
+    ``pass_key_first``: first walk onto the key and off it again without PICKUP, APPLY twice next to
+    the door (no effect without the key), then fetch the key. Standing on the key hides it under the
+    hero exactly as having taken it does, so only data in which the key is passed over and the door
+    stays shut show a world model that the PICKUP, not the visit, opens the door
+    (docs/results/zero-shot.md: models trained without it predict the exit's reward for walking onto
+    the key and back). A :class:`DetourMix` may switch either (its ``detour``)."""
 
     ENV_ID = "thick/KeyRoom-Fixed-S5-v0"
     ACTIONS = ("N", "E", "S", "W", "PICKUP", "APPLY")
     DETOUR = "door_first"
     DETOUR_TEXT = "walk next to the closed door and APPLY there twice (no effect without the key), then fetch the key"
+    DETOURS = {"door_first": DETOUR_TEXT,
+               "pass_key_first": ("walk onto the key and off it without PICKUP, APPLY twice next to the door (no "
+                                  "effect without the key), then fetch the key")}
     DOOR_APPLIES = 2
 
     def __init__(self, noise: float = 0.0, seed: int | None = None, prefer_diagonal: bool = False,
-                 door_first: bool = False):
+                 door_first: bool = False, pass_key_first: bool = False):
         self.prefer_diagonal, self.door_first = bool(prefer_diagonal), bool(door_first)
+        self.pass_key_first = bool(pass_key_first)
         super().__init__(noise, seed)
+
+    def reset(self) -> None:
+        super().reset()
+        self._key_passed = False           # pass_key_first: the hero has stood on the key this episode
 
     def _door(self, ps) -> int | None:
         """APPLY next to the closed door (only diagonally with ``prefer_diagonal``, while
@@ -310,9 +326,15 @@ class KeyRoomPolicy(ScriptedPolicy):
         return a
 
     def _detour(self, ps) -> int | None:
-        """door_first: explore until the door is seen, then go there and APPLY."""
-        if not self.door_first or self._detour_done >= self.DOOR_APPLIES:
+        """door_first: explore until the door is seen, then go there and APPLY; pass_key_first:
+        the same once the hero has stood on the key (walking there first)."""
+        if not (self.door_first or self.pass_key_first) or self._detour_done >= self.DOOR_APPLIES:
             return None
+        if self.pass_key_first:
+            self._key_passed = self._key_passed or "key" in ps["here"]
+            if not self._key_passed:
+                keys = _cells_with(ps, "key")
+                return step_towards(ps, keys) if keys else explore(ps)
         return self._apply_at_door(ps)
 
     def _apply_at_door(self, ps) -> int | None:
@@ -347,41 +369,15 @@ class KeyRoomPolicy(ScriptedPolicy):
 class KeyCorridorPolicy(KeyRoomPolicy):
     """thick/KeyCorridor-L{N}-v0 (every length): KeyRoom's script, which on the corridor walks the
     N moves to the key, takes it, walks N - 1 moves back to the door's diagonal neighbour (2, 2),
-    APPLYs there and walks W, N, N onto the staircase: 2N + 4 steps. ``door_first`` as KeyRoom's
-    (the door is in sight from the start: two APPLYs below it first).
-
-    ``pass_key_first``, the corridor's detour (:attr:`DETOUR`): walk onto the key and off it again
-    without PICKUP, APPLY twice next to the door (no effect without the key), then fetch the key.
-    Standing on the key hides it under the hero exactly as having taken it does, so only data in
-    which the key is passed over and the door stays shut show a world model that the PICKUP, not
-    the visit, opens the door (docs/results/zero-shot.md: models trained without it predict the
-    exit's reward for E, S, N, W, N, N at N = 2)."""
+    APPLYs there and walks W, N, N onto the staircase: 2N + 4 steps. Its :attr:`DETOUR` is
+    KeyRoom's ``pass_key_first`` (onto the key and off it without PICKUP, two APPLYs next to the
+    door, then the key); ``door_first`` as KeyRoom's (the door is in sight from the start: two
+    APPLYs below it first)."""
 
     ENV_ID = "thick/KeyCorridor-L{N}-v0"
     ENV_IDS = tuple(f"thick/KeyCorridor-L{n}-v0" for n in (2, 4, 6, 8, 10, 12))
     DETOUR = "pass_key_first"
-    DETOUR_TEXT = ("walk onto the key and off it without PICKUP, APPLY twice next to the door (no effect "
-                   "without the key), then fetch the key")
-
-    def __init__(self, noise: float = 0.0, seed: int | None = None, prefer_diagonal: bool = False,
-                 door_first: bool = False, pass_key_first: bool = False):
-        self.pass_key_first = bool(pass_key_first)
-        super().__init__(noise, seed, prefer_diagonal, door_first)
-
-    def reset(self) -> None:
-        super().reset()
-        self._key_passed = False           # pass_key_first: the hero has stood on the key this episode
-
-    def _detour(self, ps) -> int | None:
-        if not self.pass_key_first:
-            return super()._detour(ps)
-        if self._detour_done >= self.DOOR_APPLIES:
-            return None
-        self._key_passed = self._key_passed or "key" in ps["here"]
-        if not self._key_passed:
-            keys = _cells_with(ps, "key")
-            return step_towards(ps, keys) if keys else explore(ps)
-        return self._apply_at_door(ps)
+    DETOUR_TEXT = KeyRoomPolicy.DETOURS["pass_key_first"]
 
 
 class WaterCrossingPolicy(ScriptedPolicy):
@@ -594,25 +590,40 @@ def make_scripted_policy(env_id: str, noise: float = 0.0, seed: int | None = Non
 
 class DetourMix(gym.Wrapper):
     """Resets a scripted ``policy`` at every env reset and switches its detour (the bool
-    option named by its ``DETOUR``) on with probability ``detour_fraction``, drawn from a
-    generator of its own seeded with ``seed`` (``detours``: one draw per episode, False for a
-    task without a detour). Data that try the item's use without the item show that the
-    pickup matters (the contexts benchmark's and the scripted datasets' mix)."""
+    option named ``detour``, default the policy's ``DETOUR``) on with probability
+    ``detour_fraction``, drawn from a generator of its own seeded with ``seed`` (``detours``: one
+    draw per episode, False for a task without a detour). Data that try the item's use without
+    the item show that the pickup matters (the contexts benchmark's and the scripted datasets'
+    mix). ``detour_name``: the option switched (None without one)."""
 
-    def __init__(self, env: gym.Env, policy: ScriptedPolicy, detour_fraction: float = 0.0, seed: int = 0):
+    def __init__(self, env: gym.Env, policy: ScriptedPolicy, detour_fraction: float = 0.0, seed: int = 0,
+                 detour: str | None = None):
         super().__init__(env)
         if not 0.0 <= detour_fraction <= 1.0:
             raise ValueError(f"detour_fraction must be in [0, 1], got {detour_fraction}")
+        known = tuple(getattr(policy, "DETOURS", None) or ((policy.DETOUR,) if policy.DETOUR else ()))
+        if detour is not None and detour not in known:
+            raise ValueError(f"the scripted policy of {policy.ENV_ID} has no detour {detour!r}; its detours: "
+                             f"{', '.join(known) or 'none'}")
         self.policy, self.detour_fraction = policy, float(detour_fraction)
+        self.detour_name = detour or policy.DETOUR or None
         self.rng = np.random.default_rng([seed, 1])
         self.detours: list[bool] = []
 
+    @property
+    def detour_text(self) -> str | None:
+        """``"<option>: what it does"`` of the detour switched, None without one."""
+        if not self.detour_name:
+            return None
+        texts = getattr(self.policy, "DETOURS", None) or {self.policy.DETOUR: self.policy.DETOUR_TEXT}
+        return f"{self.detour_name}: {texts[self.detour_name]}"
+
     def reset(self, **kwargs):
         detour = bool(self.rng.random() < self.detour_fraction)
-        if self.policy.DETOUR:
-            setattr(self.policy, self.policy.DETOUR, detour)
+        if self.detour_name:
+            setattr(self.policy, self.detour_name, detour)
         self.policy.reset()
-        self.detours.append(detour and bool(self.policy.DETOUR))
+        self.detours.append(detour and bool(self.detour_name))
         return self.env.reset(**kwargs)
 
 

@@ -10,7 +10,8 @@ under ``out/<task>/`` and reused when the command is run again (delete a folder 
 
 Output: ``{"results": [{"env", "algo", "mean_return", "stderr", "success_rate", "success_ci95" (Wilson, 95 %), "s_per_action",
 "noop_fraction", "high_level_plans_per_episode"}, ...], "ratio": {env: thick / flat mean return}, "datasets": {env:
-{"episodes", "steps", "mean_return", "rewarded_steps", "explorer", "noise", "detour_fraction", "action_repeat"}}, "setup": {...}}``: what the planners
+{"episodes", "steps", "mean_return", "rewarded_steps", "explorer", "noise", "detour_fraction", "detour",
+"action_repeat"}}, "setup": {...}}``: what the planners
 learnt from (a dataset without a rewarded step cannot teach a reward head anything), and
 ``"seconds": {env: {"<algo>_train", "<algo>_eval"}}`` (each only where it ran this time: an evaluation
 is read back from ``out/<task>/<row>/eval`` when its model file, episodes, seeds, cap and planner
@@ -91,6 +92,24 @@ def eval_max_steps(env_id: str) -> int | None:
     return None if n is None else 2 * n + 10
 
 
+# The detour the bench's scripted episodes take: ``pass_key_first`` wherever the task's policy has it
+# (KeyRoom and the corridors). The series' first lesson: where the key hides under the hero whether it
+# is taken or not, data without it teach that standing on the key opens the door (docs/results/zero-shot.md).
+PREFERRED_DETOUR = "pass_key_first"
+
+
+def scripted_detour(env_id: str) -> str | None:
+    """The detour of ``env_id``'s scripted episodes in this bench: :data:`PREFERRED_DETOUR` where its
+    policy has it, else the policy's own ``DETOUR`` (None: a task without a scripted policy)."""
+    from thick_envs.minihack.scripted import make_scripted_policy
+
+    try:
+        policy = make_scripted_policy(env_id)
+    except ValueError:
+        return None
+    return PREFERRED_DETOUR if PREFERRED_DETOUR in getattr(policy, "DETOURS", ()) else (policy.DETOUR or None)
+
+
 def resolve_explorer(explorer: str, env_id: str) -> str:
     """``auto``: the scripted+sticky-random mix for a task with a scripted policy, else sticky-random."""
     if explorer != "auto":
@@ -111,8 +130,9 @@ def collect_mix(env_id: str, steps: int, out: Path, image_size: int, seed: int, 
     if not 0.0 <= sticky_share < 1.0:
         raise ValueError(f"sticky_share must be in [0, 1), got {sticky_share}")
     sticky = int(round(steps * sticky_share))
+    detour = scripted_detour(env_id)
     collect_dataset(env_id, steps - sticky, out, "scripted", image_size=image_size, seed=seed, progress=progress,
-                    noise=MIX["noise"], detour_fraction=MIX["detour_fraction"])
+                    noise=MIX["noise"], detour_fraction=MIX["detour_fraction"], detour=detour)
     scripted_episodes = dataset_summary(out)["episodes"] + len(list(out.glob("ongoing-*.npz")))
     if sticky:
         collect_dataset(env_id, sticky, out, "sticky-random", image_size=image_size, seed=seed + 1,
@@ -120,7 +140,8 @@ def collect_mix(env_id: str, steps: int, out: Path, image_size: int, seed: int, 
     mix = {"explorer": MIX_NAME, "steps": steps, "scripted_steps": steps - sticky, "sticky_steps": sticky,
            "sticky_share": sticky_share, "scripted_episodes": scripted_episodes,
            "sticky_episodes": dataset_summary(out)["episodes"] - scripted_episodes,
-           "noise": MIX["noise"], "detour_fraction": MIX["detour_fraction"], "repeat_prob": MIX["repeat_prob"]}
+           "noise": MIX["noise"], "detour_fraction": MIX["detour_fraction"], "detour": detour,
+           "repeat_prob": MIX["repeat_prob"]}
     write_json(out / "mix.json", mix)
     return mix
 
@@ -173,16 +194,18 @@ def bench(env_ids=SERIES, steps: int | None = None, updates: int = UPDATES,
                 scripted = task_explorer == "scripted"
                 collect_dataset(env_id, task_steps, data, dataset_explorer if explorer != "auto" else task_explorer,
                                 image_size=image_size, seed=seed, progress=progress,
-                                **({"noise": SCRIPTED_NOISE, "detour_fraction": SCRIPTED_DETOUR_FRACTION}
-                                   if scripted else {}))
+                                **({"noise": SCRIPTED_NOISE, "detour_fraction": SCRIPTED_DETOUR_FRACTION,
+                                    "detour": scripted_detour(env_id)} if scripted else {}))
         elif (data / "mix.json").exists():
             import json
 
             mix = json.loads((data / "mix.json").read_text())
         meta = read_metadata(data)
-        datasets[env_id] = {**dataset_summary(data), **{k: meta.get(k) for k in ("explorer", "noise", "detour_fraction", "action_repeat")}}
+        datasets[env_id] = {**dataset_summary(data), **{k: meta.get(k) for k in ("explorer", "noise", "detour_fraction",
+                                                                                 "detour", "action_repeat")}}
         if mix is not None:              # the metadata of the last part collected; the whole mix:
             datasets[env_id].update(explorer=MIX_NAME, noise=mix["noise"], detour_fraction=mix["detour_fraction"],
+                                    detour=mix.get("detour", meta.get("detour")),
                                     mix=mix)
         by_algo = {}
         jobs = [dict(algo=algo, env_id=env_id, dataset=str(data), preset=preset, updates=updates, seed=seed,

@@ -93,17 +93,19 @@ def explorer_name(explorer) -> str:
 
 def collect_dataset(env_id: str, steps: int, out: str | Path, explorer="sticky-random", image_size: int = 64,
                     seed: int = 0, repeat_prob: float = 0.8, noise: float = 0.2, progress: bool = True,
-                    format: str = "npz", detour_fraction: float = 0.0) -> dict:
+                    format: str = "npz", detour_fraction: float = 0.0, detour: str | None = None) -> dict:
     """Collect ``steps`` env steps of ``env_id`` with an explorer into the folder ``out``, as
     ``format`` (``npz`` or ``minari``, module docstring). ``explorer``: a name of ``POLICIES``
     (``repeat_prob``: sticky-random's, ``noise``: scripted's), a policy ``(obs, env) -> action``,
     or an explorer that learns while it collects (an object with ``collect_into``, such as a
     ``learned_explorer.LearningExplorer``, to which the collection is handed). ``detour_fraction``
     (``scripted`` only): the share of episodes in which the scripted policy first tries the
-    item's use without the item (``thick_envs.minihack.scripted.DetourMix``)."""
+    item's use without the item (``thick_envs.minihack.scripted.DetourMix``); ``detour``: which of
+    the policy's detours (its ``DETOURS``; default its ``DETOUR``), kept in the metadata."""
     if hasattr(explorer, "collect_into"):
-        if detour_fraction:
-            raise ValueError(f"detour_fraction applies to the scripted explorer only, not {explorer_name(explorer)!r}")
+        if detour_fraction or detour:
+            raise ValueError(f"detour_fraction and detour apply to the scripted explorer only, not "
+                             f"{explorer_name(explorer)!r}")
         return explorer.collect_into(env_id, steps, out, image_size=image_size, seed=seed, progress=progress,
                                      format=format)
     if steps < 1:
@@ -121,9 +123,14 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer="sticky-r
     if explorer == "scripted":
         from thick_envs.minihack.scripted import DetourMix
 
-        env = DetourMix(env, policy, detour_fraction, seed)
-    elif detour_fraction:
-        raise ValueError(f"detour_fraction applies to the scripted explorer only, not {name!r}")
+        try:
+            env = DetourMix(env, policy, detour_fraction, seed, detour)
+        except BaseException:
+            env.close()
+            raise
+    elif detour_fraction or detour:
+        env.close()
+        raise ValueError(f"detour_fraction and detour apply to the scripted explorer only, not {name!r}")
     replay = SequenceReplay(capacity=10 ** 12, seed=seed)
     minari_out, stepped = None, env
     try:
@@ -172,6 +179,7 @@ def collect_dataset(env_id: str, steps: int, out: str | Path, explorer="sticky-r
             "repeat_prob": repeat_prob if explorer == "sticky-random" else None,
             "noise": noise if explorer == "scripted" else None,
             "detour_fraction": detour_fraction if explorer == "scripted" else None,
+            "detour": env.detour_name if explorer == "scripted" else None,
             "episodes": replay.num_episodes, "frames": replay.num_steps,
             "steps": replay.num_steps - replay.num_episodes,     # env transitions (a frame per reset too)
             "new_episodes": len(new), "mean_return": float(np.mean(returns)) if returns else None,
