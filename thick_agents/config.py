@@ -611,16 +611,24 @@ CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_targe
                   manager_actor_lr=1e-3, director_return_norm="advantage_std")
 
 # Overrides of cpu-small for learning a MiniHack task from a scripted dataset plus online steps on
-# 2 CPU cores (thick bench horizon; docs/results/horizon.md has the runs that chose each one). The
-# corridor recipe's update rate, learning rates, window and slow critic; then, against what the
-# runs measured on KeyRoom: dynamics gradients through the straight-through action instead of
-# REINFORCE (which locks in the early collapse onto one no-op action: unsampled actions get no
-# gradient), gamma 0.95 (the reward head's early hallucinated reward stream, ~0.05 per imagined
-# step, is worth more than the goal under gamma 0.99, so the actor learns to avoid the terminal
-# step), and DreamerV2's small entropy (0.003; 0.03 and 0.1 leave the policy uniform).
+# 2 CPU cores (thick bench horizon; docs/results/horizon.md and horizon-series.md have the runs that
+# chose each one). The corridor recipe's update rate, learning rates, window and slow critic; γ 0.95
+# (the reward head's early hallucinated reward stream, ~0.05 per imagined step, is worth more than
+# the goal under γ 0.99, so the actor learns to avoid the terminal step); and the actor the Director
+# manager learns with: DreamerV2's REINFORCE for discrete actions, advantages standardised
+# (return_norm advantage_std, Director's release) and the release's adaptive entropy at normalised
+# target 0.5 (actent). With DreamerV2's fixed entropy (0.003) every actor, REINFORCE or dynamics
+# gradients, collapsed within ~1000 env steps onto one no-op (entropy 0.001 nats, KeyCorridor-L2: 0
+# of 18 000 steps solved); dynamics gradients with the adaptive entropy stayed at 0 on L2, REINFORCE
+# with it solved L2 from 3000 steps (horizon-series.md). Former recipe: MINIHACK_DYNAMICS_RECIPE.
 # A CPU-budget recipe, not Table 1.
 MINIHACK_CPU_RECIPE = {**{k: v for k, v in CPU_RECIPE.items() if k != "prefill"},   # a dataset fills the replay
-                       "actor_grad": "dynamics", "discount": 0.95, "actor_ent": 0.003}
+                       "actor_grad": "reinforce", "discount": 0.95, "actor_ent": 0.003, "actor_ent_target": 0.5,
+                       "return_norm": "advantage_std"}
+# The recipe of the KeyRoom and EscapeRoom runs in docs/results/horizon.md (dynamics gradients,
+# DreamerV2's fixed entropy 0.003): ``thick bench horizon --set`` with these reproduces them.
+MINIHACK_DYNAMICS_RECIPE = {**{k: v for k, v in CPU_RECIPE.items() if k != "prefill"},
+                            "actor_grad": "dynamics", "discount": 0.95, "actor_ent": 0.003}
 
 # The release's linear context gate (g^p and g^g one linear layer) with the faster dual step that
 # suits it; cpu-small's default gate has a hidden layer instead (presets/cpu-small.yaml says why).
