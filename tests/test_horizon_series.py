@@ -196,7 +196,7 @@ def test_cli_series_defaults(monkeypatch):
     seen = {}
 
     def fake_bench(env_ids, algos, steps, *args, **kwargs):
-        seen.update(env_ids=tuple(env_ids), algos=tuple(algos), steps=steps, out=args[7], **kwargs)
+        seen.update(env_ids=tuple(env_ids), algos=tuple(algos), steps=steps, overrides=args[6], out=args[7], **kwargs)
         return {"results": []}
 
     monkeypatch.setattr(hb, "bench", fake_bench)
@@ -205,8 +205,12 @@ def test_cli_series_defaults(monkeypatch):
     assert seen["algos"] == ("dreamer", "thick-dreamer", "ppo") and seen["ppo_factor"] == 50
     assert seen["out"] == "runs/horizon_series" and seen["steps"] == 500
     assert seen["budget_threshold"] == hb.BUDGET_THRESHOLD          # the CLI repeats the bench's default
+    assert seen["overrides"] == {"target_change_rate": 0.2}      # the series' contexts, under --set
+    main(["bench", "horizon", "--series", "--set", "target_change_rate=0.1", "--json"])
+    assert seen["steps"] == hb.SERIES_STEPS == 4000 and seen["overrides"] == {"target_change_rate": 0.1}
     main(["bench", "horizon", "--env", L2, "--algo", "dreamer", "--json"])
     assert seen["ppo_factor"] is None and seen["out"] == "runs/horizon" and seen["env_ids"] == (L2,)
+    assert seen["steps"] == 10_000 and seen["overrides"] == {}
 
 
 def test_the_diagnosis_trace_does_not_change_what_the_agent_learns(series_report, tmp_path):

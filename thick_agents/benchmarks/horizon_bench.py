@@ -33,7 +33,8 @@ same at every curve point (``eval_every``), so it shows when the values and cont
 
 The KeyCorridor series (``series()``, ``thick bench horizon --series``): the tasks
 :data:`SERIES` (N = 2, 4, 6, 8: 8 to 20 steps, across DreamerV2's 15-step imagination),
-DreamerV2, THICK Dreamer and PPO, PPO's budget ``ppo_factor`` = 50: min(50 x the world-model
+DreamerV2, THICK Dreamer and PPO, :data:`SERIES_STEPS` online env steps (the budget DreamerV2 needs
+at N = 2), :data:`SERIES_OVERRIDES` under the caller's overrides, PPO's budget ``ppo_factor`` = 50: min(50 x the world-model
 agents' env steps, DreamerV2's wall-clock seconds on the same task and seed), whichever comes first
 (:func:`ppo_budget`; ``ppo_budget`` in every PPO row says which it got). Every row and result
 carries ``shortest_solution`` (None for a task without a known one); with several tasks of known
@@ -68,6 +69,15 @@ PPO_FACTOR = 50                     # the series: PPO's env steps are at most 50
 PPO_TIMED_BY = "dreamer"            # ... and its seconds at most this algorithm's on the same task and seed
 MECHANISM_STEPS = (1, 5, 10, 15)    # steps to the goal: inside and past DreamerV2's 15-step imagination
 BUDGET_THRESHOLD = 0.8
+# The series' budget: DreamerV2 (MINIHACK_CPU_RECIPE) reached success 0.8 at N = 2 on all 3 seeds first at
+# 3000 online env steps and held it at every curve point from 4000 on (seed 0 fell back to 0 at 3500;
+# docs/results/horizon-series.md).
+SERIES_STEPS = 4000
+# Preset fields the series sets under the caller's overrides (which win), for THICK Dreamer's contexts:
+# at target_change_rate 0.1 the corridors' contexts marked the key coming into view, not the PICKUP,
+# from N = 4 on; at 0.2 the PICKUP too at N = 4 (the zero-shot series, docs/results/zero-shot.md).
+# DreamerV2's flat RSSM has no contexts: the field leaves it as it is.
+SERIES_OVERRIDES = {"target_change_rate": 0.2}
 
 
 def ppo_budget(steps: int, factor: int | None = None, timed_s: float | None = None) -> dict:
@@ -495,10 +505,12 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
     return report
 
 
-def series(steps: int, seeds: int = 3, out: str = "runs/horizon_series", **kwargs) -> dict:
+def series(steps: int = SERIES_STEPS, seeds: int = 3, out: str = "runs/horizon_series", **kwargs) -> dict:
     """The KeyCorridor series (module docstring): :func:`bench` on :data:`SERIES` with
-    :data:`SERIES_ALGOS` and PPO's budget :data:`PPO_FACTOR`; ``kwargs`` as :func:`bench`'s."""
+    :data:`SERIES_ALGOS`, PPO's budget :data:`PPO_FACTOR` and :data:`SERIES_OVERRIDES` under
+    ``overrides``; ``kwargs`` as :func:`bench`'s."""
     kwargs = {"env_ids": SERIES, "algos": SERIES_ALGOS, "ppo_factor": PPO_FACTOR, **kwargs}
+    kwargs["overrides"] = {**SERIES_OVERRIDES, **(kwargs.get("overrides") or {})}
     return bench(steps=steps, seeds=seeds, out=out, **kwargs)
 
 

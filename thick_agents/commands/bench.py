@@ -139,7 +139,8 @@ def register(sub) -> None:
                      help="thick-dreamer, dreamer, director, ppo (repeatable; default all four), or ppo:features / "
                           "ppo:subgoals (PPO on ThickFeatures / ThickSubgoals of a world model trained offline on the "
                           "dataset)")
-    bhz.add_argument("--steps", type=count_arg, default=None, help="online env steps per run (default 10000)")
+    bhz.add_argument("--steps", type=count_arg, default=None,
+                     help="online env steps per run (default 10000; with --series 4000, the series' budget)")
     bhz.add_argument("--seeds", type=count_arg, default=3, help="seeds 0..K-1 (default 3)")
     bhz.add_argument("--dataset-steps", type=count_arg, default=3000,
                      help="env steps of each seed's scripted dataset (default 3000)")
@@ -151,7 +152,8 @@ def register(sub) -> None:
                      help="datasets and run folders (resumed; default runs/horizon, with --series runs/horizon_series)")
     bhz.add_argument("--series", action="store_true",
                      help="the KeyCorridor series: thick/KeyCorridor-L{2,4,6,8}-v0, dreamer, thick-dreamer and ppo, "
-                          "--ppo-factor 50 (--env, --algo and --ppo-factor still choose)")
+                          "--ppo-factor 50, --steps 4000, target_change_rate=0.2 under --set (--env, --algo, "
+                          "--ppo-factor, --steps and --set still choose)")
     bhz.add_argument("--ppo-factor", type=count_arg, default=None, dest="ppo_factor", metavar="F",
                      help="PPO learns min(F x --steps env steps, DreamerV2's seconds on the same task and seed), "
                           "whichever comes first (needs --algo dreamer; default: the same env steps)")
@@ -358,9 +360,11 @@ def bench_horizon(args) -> int:
 
     envs, algos, factor = ((hb.SERIES, hb.SERIES_ALGOS, hb.PPO_FACTOR) if args.series else (hb.DEFAULT_ENVS, hb.ALGOS, None))
     out = args.out or ("runs/horizon_series" if args.series else "runs/horizon")
-    result = hb.bench(args.env_ids or envs, args.algos or algos, args.steps or 10_000, args.seeds,
+    steps = args.steps or (hb.SERIES_STEPS if args.series else 10_000)
+    overrides = {**(hb.SERIES_OVERRIDES if args.series else {}), **parse_set(args.overrides)}
+    result = hb.bench(args.env_ids or envs, args.algos or algos, steps, args.seeds,
                       args.dataset_steps, args.eval_every, args.eval_episodes, args.episodes, args.preset,
-                      parse_set(args.overrides), out, args.device, args.workers, progress=not args.json,
+                      overrides, out, args.device, args.workers, progress=not args.json,
                       recipe=not args.no_recipe, ppo_factor=args.ppo_factor or factor,
                       budget_threshold=args.budget_threshold, wm_updates=args.wm_updates,
                       subgoal_bonus=args.subgoal_bonus, mcts_simulations=args.mcts_simulations)
