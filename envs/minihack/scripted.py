@@ -233,6 +233,12 @@ class ScriptedPolicy:
     ACTIONS: tuple[str, ...] = ("N", "E", "S", "W")
     DETOUR: str = ""  # name of the bool attribute that switches the task's detour on
     DETOUR_TEXT: str = ""  # what the detour does
+    DETOURS: dict[str, str] = {}  # every detour option -> what it does, where a policy has more than DETOUR
+
+    @classmethod
+    def detour_texts(cls) -> dict[str, str]:
+        """Every detour option of the policy -> what it does (``DETOURS``, else ``DETOUR``'s alone)."""
+        return dict(cls.DETOURS) or ({cls.DETOUR: cls.DETOUR_TEXT} if cls.DETOUR else {})
 
     def __init__(self, noise: float = 0.0, seed: int | None = None):
         noise = float(noise)
@@ -601,10 +607,9 @@ class DetourMix(gym.Wrapper):
         super().__init__(env)
         if not 0.0 <= detour_fraction <= 1.0:
             raise ValueError(f"detour_fraction must be in [0, 1], got {detour_fraction}")
-        known = tuple(getattr(policy, "DETOURS", None) or ((policy.DETOUR,) if policy.DETOUR else ()))
-        if detour is not None and detour not in known:
+        if detour is not None and detour not in policy.detour_texts():
             raise ValueError(f"the scripted policy of {policy.ENV_ID} has no detour {detour!r}; its detours: "
-                             f"{', '.join(known) or 'none'}")
+                             f"{', '.join(policy.detour_texts()) or 'none'}")
         self.policy, self.detour_fraction = policy, float(detour_fraction)
         self.detour_name = detour or policy.DETOUR or None
         self.rng = np.random.default_rng([seed, 1])
@@ -615,8 +620,7 @@ class DetourMix(gym.Wrapper):
         """``"<option>: what it does"`` of the detour switched, None without one."""
         if not self.detour_name:
             return None
-        texts = getattr(self.policy, "DETOURS", None) or {self.policy.DETOUR: self.policy.DETOUR_TEXT}
-        return f"{self.detour_name}: {texts[self.detour_name]}"
+        return f"{self.detour_name}: {self.policy.detour_texts()[self.detour_name]}"
 
     def reset(self, **kwargs):
         detour = bool(self.rng.random() < self.detour_fraction)

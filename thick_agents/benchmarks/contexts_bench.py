@@ -232,9 +232,8 @@ def collect_scripted(env_id: str, steps: int, noise: float, seed: int, image_siz
     env.close()
     n = replay.num_episodes
     events = {k: [np.array(ep[k], bool) for ep in env.events[:n]] for k in kinds}
-    detour = f"{policy.DETOUR}: {policy.DETOUR_TEXT}" if policy.DETOUR else None
     cells = [np.array(c, np.int64).reshape(-1, 2) for c in env.cells[:n]] if n and None not in env.cells[0] else None
-    return ScriptedData(replay, events, env.solved[:n], env.detours[:n], detour, cells, options)
+    return ScriptedData(replay, events, env.solved[:n], env.detours[:n], env.detour_text, cells, options)
 
 
 def dataset_info(data: ScriptedData, noise: float, detour_fraction: float) -> dict:

@@ -107,7 +107,7 @@ def scripted_detour(env_id: str) -> str | None:
         policy = make_scripted_policy(env_id)
     except ValueError:
         return None
-    return PREFERRED_DETOUR if PREFERRED_DETOUR in getattr(policy, "DETOURS", ()) else (policy.DETOUR or None)
+    return PREFERRED_DETOUR if PREFERRED_DETOUR in policy.detour_texts() else (policy.DETOUR or None)
 
 
 def resolve_explorer(explorer: str, env_id: str) -> str:
@@ -205,7 +205,7 @@ def bench(env_ids=SERIES, steps: int | None = None, updates: int = UPDATES,
                                                                                  "detour", "action_repeat")}}
         if mix is not None:              # the metadata of the last part collected; the whole mix:
             datasets[env_id].update(explorer=MIX_NAME, noise=mix["noise"], detour_fraction=mix["detour_fraction"],
-                                    detour=mix.get("detour", meta.get("detour")),
+                                    detour=mix.get("detour"),
                                     mix=mix)
         by_algo = {}
         jobs = [dict(algo=algo, env_id=env_id, dataset=str(data), preset=preset, updates=updates, seed=seed,
