@@ -14,7 +14,8 @@ TINY = dict(batch_size=4, seq_len=12, prefill=40, train_every=10, cnn_depth=8, d
             critic_units=32, critic_layers=1, lh_critic_units=32, lh_critic_layers=1, imag_horizon=5,
             image_size=32)
 ENV = "thick/KeyRoom-Fixed-S5-v0"
-RESULT_KEYS = {"env", "algo", "seeds", "seed_ids", "success_mean", "success_se", "iqm", "iqm_ci95", "return_mean", "env_steps",
+RESULT_KEYS = {"env", "algo", "seeds", "seed_ids", "success_mean", "success_se", "sampled_success_mean",
+               "sampled_success_se", "iqm", "iqm_ci95", "return_mean", "env_steps",
                "train_s", "shortest_solution"}
 
 
@@ -51,6 +52,7 @@ def test_json_contract_and_fair_budget(report):
     assert diag["replay_reward"] > 0                                # solved episodes hold the goal's reward
     for r in runs.values():
         assert r["env_steps"] == 128                                # the same online budget
+        assert r["sampled_success_rate"] in (0.0, 0.5, 1.0)         # 2 episodes, the policy's actions sampled
         assert r["curve"]["env_steps"] == [64, 128]                 # a curve point every eval_every
         assert len(r["curve"]["success"]) == 2
     saved = json.loads((out / "horizon.json").read_text())
@@ -70,6 +72,24 @@ def test_finished_runs_are_read_back_not_trained_again(report, monkeypatch):
                                 eval_episodes=1, episodes=2, overrides=TINY, out=str(out), workers=1,
                                 progress=False, recipe=False)
     assert again["runs"] == result["runs"]
+
+
+def test_a_row_from_before_a_key_gets_it_from_its_model(report, monkeypatch):
+    """A finished run's cell.json without the sampled score and the pickup attribution (written
+    before they existed) gets both from its model.zip when read back, and keeps them."""
+    out, _ = report
+    cell_json = out / "thick_KeyRoom-Fixed-S5-v0" / "dreamer" / "seed0" / "cell.json"
+    row = json.loads(cell_json.read_text())
+    old = {k: v for k, v in row.items() if k not in ("sampled_success_rate", "sampled_mean_return")}
+    old["diagnosis"] = {k: v for k, v in row["diagnosis"].items() if k != "pickup_attribution"}
+    cell_json.write_text(json.dumps(old))
+    monkeypatch.setattr(horizon_bench, "_train_world_model_agent", lambda *a: pytest.fail("trained again"))
+    cell = {"env": ENV, "algo": "dreamer", "seed": 0, "logdir": str(cell_json.parent), "device": "cpu",
+            "episodes": 2, "dataset": str(out / "thick_KeyRoom-Fixed-S5-v0" / "datasets" / "seed0")}
+    got = horizon_bench.run_cell(cell)
+    assert got["sampled_success_rate"] in (0.0, 0.5, 1.0) and "pickup_attribution" in got["diagnosis"]
+    assert got["diagnosis"]["on_path"] == row["diagnosis"]["on_path"]      # the same model, the same diagnosis
+    assert json.loads(cell_json.read_text()) == got
 
 
 def test_summary_by_hand():

@@ -114,10 +114,48 @@ def test_diagnosis_p_scripted_and_pickups_by_hand(scripted_l2, monkeypatch):
     agent.env.close()
 
 
+def test_pickup_counterfactuals_and_attribution_by_hand(scripted_l2):
+    """Noise-free L2 data: the counterfactual changes the PICKUP (state 3) alone, into an action the
+    env replays as a no-op, and without the key no exit is reached. A reward head that pays a
+    constant b imagines b per step under either sequence: b x (T - 1) for both, no attribution."""
+    import torch
+
+    from thick_agents import ThickDreamer
+
+    data = scripted_l2
+    episodes = [ep for ep in data.replay.all_episodes()[:len(data.solved)] if np.max(ep["reward"]) > 0.5]
+    notes = ld.scripted_annotations(L2, episodes)
+    cfs = ld.pickup_counterfactuals(L2, episodes, notes, limit=3)
+    assert [cf["episode"] for cf in cfs] == [0, 1, 2]
+    for cf in cfs:
+        ep = episodes[cf["episode"]]
+        actions = np.asarray(ep["action"]).argmax(-1)
+        assert list(np.flatnonzero(cf["actions"] != actions)) == [3] and actions[3] == 4   # PICKUP replaced
+        assert cf["rewards"].max() < 0.5 < np.max(ep["reward"])                           # no exit without the key
+        assert cf["rewards"][3] < 0                                    # the no-op's penalty, as the env pays it
+    agent = ThickDreamer(L2, preset="cpu-small", seed=0, **TINY)
+    wm = agent.world_model
+    with torch.no_grad():
+        last = [m for m in wm.heads.reward.modules() if isinstance(m, torch.nn.Linear)][-1]
+        last.weight.zero_()
+        last.bias.fill_(0.25)
+    got = ld.pickup_attribution(wm, episodes, cfs)
+    expected = np.mean([0.25 * (len(episodes[cf["episode"]]["reward"]) - 1) for cf in cfs])
+    assert got["episodes"] == 3
+    assert got["imagined_with"] == pytest.approx(expected, abs=1e-3) and got["imagined_without"] == got["imagined_with"]
+    true = [float(wm.reward_target(torch.as_tensor(np.asarray(episodes[cf["episode"]]["reward"]), dtype=torch.float32))[1:].sum())
+            for cf in cfs]
+    assert got["true_with"] == pytest.approx(np.mean(true), abs=1e-4) and got["true_without"] < 0
+    assert ld.pickup_attribution(wm, episodes, []) is None
+    agent.env.close()
+
+
 def test_mechanism_means_over_seeds_by_hand():
     def diag(p1, v1, lv1, pct):
         on_path = {str(k): {"p_scripted": p1 if k == 1 else None, "value": v1, "v_long": lv1} for k in ld.STEPS_TO_GO}
-        return {"on_path": on_path, "pickup": {"change_pct": pct, "chance_pct": 10.0}}
+        return {"on_path": on_path, "pickup": {"change_pct": pct, "chance_pct": 10.0},
+                "pickup_attribution": {"imagined_with": 0.8, "imagined_without": pct / 100, "true_with": 0.75,
+                                       "true_without": -0.05}}
 
     rows = [{"env": "e", "algo": "thick-dreamer", "seed": s, "diagnosis": diag(p, v, lv, pct),
              "diagnosis_trace": [{"env_steps": 50, **diag(p / 2, v, lv, pct / 2)}, {"env_steps": 100, **diag(p, v, lv, pct)}]}
@@ -129,6 +167,8 @@ def test_mechanism_means_over_seeds_by_hand():
     assert final["p_scripted"] == {"1": 0.4, "5": None, "10": None, "15": None}
     assert final["value"]["15"] == pytest.approx(0.3) and final["v_long"]["5"] == pytest.approx(0.5)
     assert final["pickup_change_pct"] == 75.0 and final["pickup_chance_pct"] == 10.0
+    assert final["pickup_attribution"] == {"imagined_with": 0.8, "imagined_without": 0.75, "true_with": 0.75,
+                                           "true_without": -0.05}
     trace = m["thick-dreamer"]["trace"]
     assert [t["env_steps"] for t in trace] == [50, 100] and trace[0]["seeds"] == 2
     assert trace[0]["p_scripted"]["1"] == pytest.approx(0.2) and trace[0]["pickup_change_pct"] == 37.5

@@ -46,10 +46,11 @@ class UniformRandom:
         return np.asarray([self.space.sample()]), state
 
 
-def evaluate_model(model, env_id: str, episodes: int, image_size: int | None = None, seed: int = 0) -> dict:
-    """Deterministic returns and success rate of ``model`` (anything with SB3's ``predict``, or
-    None for uniform random actions, drawn with ``seed``) on ``episodes`` episodes seeded
-    ``EVAL_SEED + k`` (``thick eval``'s loop). A model that records a THICK wrapper
+def evaluate_model(model, env_id: str, episodes: int, image_size: int | None = None, seed: int = 0,
+                   deterministic: bool = True) -> dict:
+    """Returns and success rate of ``model`` (anything with SB3's ``predict``, or None for uniform
+    random actions, drawn with ``seed``) on ``episodes`` episodes seeded ``EVAL_SEED + k`` (``thick
+    eval``'s loop), its deterministic actions (``deterministic=False``: sampled, as in training). A model that records a THICK wrapper
     (``record_world_model``) plays the env wrapped as in training; its returns are the env's own."""
     if model is None:
         env = gym.make(env_id)
@@ -61,7 +62,7 @@ def evaluate_model(model, env_id: str, episodes: int, image_size: int | None = N
 
         image_size = model.thick_wrapper["image_size"]
         wrap = lambda env: wrap_like(model, env)  # noqa: E731
-    r = evaluate_agent(model, env_id, episodes, EVAL_SEED, deterministic=True, image_size=image_size, wrap=wrap)
+    r = evaluate_agent(model, env_id, episodes, EVAL_SEED, deterministic=deterministic, image_size=image_size, wrap=wrap)
     return {k: r[k] for k in ("returns", "mean_return", "success_rate")}
 
 

@@ -10,10 +10,13 @@ the same env steps (with ``ppo_factor``: the series' rule below). Each (task, al
 ``eval_every`` env steps, ``eval_episodes`` episodes); a run that was stopped resumes from its
 checkpoint when the command is run again, and a finished one is read back, not trained again.
 After training, each agent is scored once on ``episodes`` fresh episodes (seeds 10 000 + k, the
-same for every agent): its ``success_rate`` is the run's score.
+same for every agent): its ``success_rate`` is the run's score; ``sampled_success_rate`` is the
+same episodes with the policy's actions sampled, as it learns (graded where the task has one start
+state, as KeyCorridor has). A finished run read back without a key added since gets it from its
+``model.zip``.
 
 Output (``out/horizon.json``, and the command's ``--json``): ``{"results": [{"env", "algo", "seeds",
-"seed_ids", "success_mean", "success_se", "iqm", "iqm_ci95", "return_mean", "env_steps", "train_s",
+"seed_ids", "success_mean", "success_se", "sampled_success_mean", "sampled_success_se", "iqm", "iqm_ci95", "return_mean", "env_steps", "train_s",
 "shortest_solution"[, "ppo_budget"]}, ...], "probability_of_improvement": {env: {"thick-dreamer>dreamer":
 {"p", "ci95"}}}, "runs": [...], "curves": {env: png}, "figure", "figure_points", "mechanism",
 "budget_search", "setup": {...}}``; ``seeds`` is the number of runs, ``seed_ids`` which.
@@ -28,7 +31,8 @@ seed under ``out/<task>/world_models/seed<S>`` (resumed, reused); ``subgoal_bonu
 Each world-model run's row carries ``diagnosis`` (``learning_diagnosis``): on the dataset's solved
 episodes, the actor's probability of the next scripted action and the critic's value by steps to
 the goal, and the imagined reward per step against the dataset's; THICK Dreamer's also V^long and
-the % of key pickups with a context change within ±1 step (``pickup``). ``diagnosis_trace`` is the
+the % of key pickups with a context change within ±1 step (``pickup``); and whether the world
+model imagines the goal's reward without the PICKUP (``pickup_attribution``). ``diagnosis_trace`` is the
 same at every curve point (``eval_every``), so it shows when the values and contexts form.
 
 The KeyCorridor series (``series()``, ``thick bench horizon --series``): the tasks
@@ -140,7 +144,10 @@ def run_cell(cell: dict) -> dict:
     logdir = Path(cell["logdir"])
     done = logdir / "cell.json"
     if done.exists():
-        return json.loads(done.read_text())
+        row = json.loads(done.read_text())
+        if _complete(row, cell, logdir):
+            write_json(done, row, indent=1)
+        return row
     timing = logdir / "train_seconds.json"
     before = json.loads(timing.read_text())["seconds"] if timing.exists() else 0.0
     tic = time.perf_counter()
@@ -156,6 +163,7 @@ def run_cell(cell: dict) -> dict:
     final = evaluate_model(model, cell["env"], cell["episodes"], image_size, cell["seed"])
     row = {"env": cell["env"], "algo": cell["algo"], "seed": cell["seed"], "env_steps": int(model.num_timesteps),
            "train_s": round(train_s, 1), "success_rate": final["success_rate"], "mean_return": final["mean_return"],
+           **sampled_score(model, cell, image_size),
            "dataset_steps": int(getattr(model, "dataset_steps", 0) or 0), "curve": read_curve(logdir),
            "shortest_solution": shortest_solution(cell["env"])}
     if cell["algo"] in ENV_ONLY:
@@ -168,6 +176,42 @@ def run_cell(cell: dict) -> dict:
         row["diagnosis_trace"] = read_trace(logdir)
     write_json(done, row, indent=1)
     return row
+
+
+def sampled_score(model, cell: dict, image_size: int | None) -> dict:
+    """``sampled_success_rate`` / ``sampled_mean_return``: the final episodes again with the
+    policy's actions sampled, as it acts while learning. A task with one start state (KeyCorridor)
+    makes the deterministic score 0 or 1 for the run; this one is graded."""
+    from thick_agents.trials import evaluate_model
+
+    r = evaluate_model(model, cell["env"], cell["episodes"], image_size, cell["seed"], deterministic=False)
+    return {"sampled_success_rate": r["success_rate"], "sampled_mean_return": r["mean_return"]}
+
+
+def _complete(row: dict, cell: dict, logdir: Path) -> bool:
+    """A finished run's row written before a key existed gets it from the run's ``model.zip``:
+    :func:`sampled_score`, and the diagnosis' ``pickup_attribution``. True where it changed."""
+    missing_score = "sampled_success_rate" not in row
+    missing_diagnosis = bool(row.get("diagnosis")) and "pickup_attribution" not in row["diagnosis"]
+    path = logdir / "model.zip"
+    if not (missing_score or missing_diagnosis) or not path.exists():
+        return False
+    if cell["algo"] in ENV_ONLY + WRAPPED:
+        from stable_baselines3 import PPO
+
+        model, image_size = PPO.load(path, device="cpu"), None
+    else:
+        from thick_agents.train import load_agent
+
+        model = load_agent(path, device=cell["device"])
+        image_size = model.cfg.data.image_size
+    if missing_score:
+        row.update(sampled_score(model, cell, image_size))
+    if missing_diagnosis:
+        from thick_agents.benchmarks.learning_diagnosis import diagnose
+
+        row["diagnosis"] = diagnose(model, cell["dataset"])
+    return True
 
 
 def _train_world_model_agent(cell: dict, logdir: Path):
@@ -305,6 +349,7 @@ def summarise(rows: list[dict]) -> tuple[list[dict], dict]:
             succ = [r["success_rate"] for r in runs]
             results.append({"env": env, "algo": algo, "seeds": len(runs), "seed_ids": [r["seed"] for r in runs],
                             "success_mean": float(np.mean(succ)), "success_se": stderr(succ),
+                            **_sampled_summary(runs),
                             **iqm.get(algo, {"iqm": None, "iqm_ci95": None}),
                             "return_mean": float(np.mean([r["mean_return"] for r in runs])),
                             "env_steps": int(np.mean([r["env_steps"] for r in runs])),
@@ -318,6 +363,16 @@ def summarise(rows: list[dict]) -> tuple[list[dict], dict]:
         if stats.available() and {"thick-dreamer", "dreamer"} <= set(scores):
             poi[env] = stats.improvement_probabilities(scores, pairs=[("thick-dreamer", "dreamer")])
     return results, poi
+
+
+def _sampled_summary(runs: list[dict]) -> dict:
+    """Mean ± s.e. of the runs' ``sampled_success_rate`` (None where a run has none)."""
+    from thick_agents.evaluate import stderr
+
+    sampled = [r.get("sampled_success_rate") for r in runs]
+    if any(x is None for x in sampled):
+        return {"sampled_success_mean": None, "sampled_success_se": None}
+    return {"sampled_success_mean": float(np.mean(sampled)), "sampled_success_se": stderr(sampled)}
 
 
 def plot_curves(rows: list[dict], env: str, out: Path) -> Path:
@@ -352,11 +407,15 @@ def plot_curves(rows: list[dict], env: str, out: Path) -> Path:
     return out
 
 
+ATTRIBUTION_KEYS = ("imagined_with", "imagined_without", "true_with", "true_without")
+
+
 def mechanism(rows: list[dict], steps_to_go=MECHANISM_STEPS) -> dict:
     """Per task and world-model algorithm, mean over seeds (None where no seed has a value): the
     actor's ``p_scripted``, the critic's ``value`` and THICK Dreamer's ``v_long`` at ``steps_to_go``
-    steps before the goal, and the % of key pickups with a context change within ±1 step with its
-    chance level, at the end (``final``) and at every curve point (``trace``)."""
+    steps before the goal, the % of key pickups with a context change within ±1 step with its
+    chance level, and the world model's ``pickup_attribution`` (imagined and true reward with and
+    without the PICKUP), at the end (``final``) and at every curve point (``trace``)."""
     def point(diags: list[dict]) -> dict:
         mean = lambda xs: round(float(np.mean(xs)), 4) if xs else None  # noqa: E731
         out = {}
@@ -366,6 +425,9 @@ def mechanism(rows: list[dict], steps_to_go=MECHANISM_STEPS) -> dict:
         pickups = [d["pickup"] for d in diags if d.get("pickup")]
         out["pickup_change_pct"] = mean([p["change_pct"] for p in pickups])
         out["pickup_chance_pct"] = mean([p["chance_pct"] for p in pickups])
+        attributions = [d["pickup_attribution"] for d in diags if d.get("pickup_attribution")]
+        out["pickup_attribution"] = ({k: mean([a[k] for a in attributions]) for k in ATTRIBUTION_KEYS}
+                                     if attributions else None)
         return out
 
     result: dict = {}

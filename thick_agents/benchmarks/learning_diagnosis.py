@@ -29,6 +29,16 @@ dataset's solved episodes (``thick bench horizon`` adds it to every world-model 
   "chance_pct", "change_rate"}``, the % of pickups with a context change within ±1 step and its
   chance level, as ``thick bench contexts`` scores them (``contexts_bench.score``), on the same
   episodes.
+* ``pickup_attribution`` (None where no episode has a pickup to replace): does the world model know that the
+  goal's reward needs the PICKUP? On up to ``ATTRIBUTION_EPISODES`` annotated episodes, the reward
+  the model imagines open loop from the episode's first frame under the episode's own actions
+  (``imagined_with``) and under the same actions with the PICKUP replaced by a no-op, an action
+  that replayed in the env from the same state changes nothing (a bump into a wall; ``imagined_without``),
+  summed over the episode's steps, beside both sequences' true sums (``true_with``,
+  ``true_without``; transformed as the reward head learns them) and ``episodes``. A model that
+  imagines the goal's reward without the key (``imagined_without`` near ``imagined_with``) gives
+  PICKUP no advantage: its actor has no reason to learn it (KeyCorridor from N = 6,
+  docs/results/horizon-series.md).
 
 Plain JSON, nothing trained; ``episodes`` bounds the cost (about a second on a CPU at cpu-small).
 """
@@ -40,6 +50,7 @@ import numpy as np
 import torch
 
 STEPS_TO_GO = (1, 2, 3, 5, 8, 10, 12, 15)
+ATTRIBUTION_EPISODES = 10
 KEYS = ("image", "action", "reward", "is_first", "is_terminal")
 
 
@@ -70,8 +81,7 @@ def scripted_annotations(env_id: str, episodes: list[dict]) -> list[dict | None]
     try:
         for ep in episodes:
             images, rewards = np.asarray(ep["image"]), np.asarray(ep["reward"], np.float32)
-            act = np.asarray(ep["action"])
-            actions = act.argmax(-1) if act.ndim == 2 else act.astype(int)   # action[t]: the one that led to t
+            actions = _episode_actions(ep)
             obs, _ = env.reset(seed=0)
             policy.reset()
             T = len(images)
@@ -89,23 +99,112 @@ def scripted_annotations(env_id: str, episodes: list[dict]) -> list[dict | None]
     return out
 
 
-_ANNOTATED: dict[tuple, tuple[list[dict], list[dict | None]]] = {}
+def _episode_actions(ep: dict) -> np.ndarray:
+    act = np.asarray(ep["action"])
+    return act.argmax(-1) if act.ndim == 2 else act.astype(int)        # action[t]: the one that led to t
 
 
-def annotated_episodes(dataset, episodes: int, env_id: str | None) -> tuple[list[dict], list[dict | None]]:
-    """The dataset's first ``episodes`` solved episodes and their :func:`scripted_annotations`
-    (a dataset folder's are replayed once per process)."""
+def pickup_counterfactuals(env_id: str, episodes: list[dict], notes: list[dict | None],
+                           limit: int = ATTRIBUTION_EPISODES) -> list[dict]:
+    """For the first ``limit`` annotated episodes with exactly one pickup: ``{"episode": index,
+    "actions": (T,) the episode's actions with the PICKUP's replaced by a no-op, "rewards": (T,) the
+    env's rewards under them}``. The no-op is the first action that, replayed in a fresh ``env_id``
+    (reset with seed 0) from the state before the pickup, leaves the frame as it was with
+    ``info["noop"]`` set; an episode where no action does is left out."""
+    import gymnasium as gym
+
+    import thick_envs  # noqa: F401
+
+    picked = [(i, ep, int(np.flatnonzero(n["pickup"])[0])) for i, (ep, n) in enumerate(zip(episodes, notes, strict=True))
+              if n is not None and int(n["pickup"].sum()) == 1][:limit]
+    if not picked:
+        return []
+    env = gym.make(env_id, image_size=int(np.asarray(episodes[0]["image"]).shape[1]))
+    out = []
+    try:
+        n_actions = int(env.action_space.n)
+        for index, ep, t_pick in picked:
+            actions = _episode_actions(ep)
+            for candidate in range(n_actions):
+                if candidate == actions[t_pick]:
+                    continue
+                obs, _ = env.reset(seed=0)
+                rewards = np.zeros(len(actions), np.float32)
+                for t in range(1, t_pick):
+                    obs, rewards[t], *_ = env.step(int(actions[t]))
+                before = obs
+                obs, rewards[t_pick], term, trunc, info = env.step(candidate)
+                if not (info.get("noop") and np.array_equal(obs, before)):
+                    continue
+                changed = actions.copy()
+                changed[t_pick] = candidate
+                for t in range(t_pick + 1, len(actions)):
+                    if term or trunc:
+                        break
+                    obs, rewards[t], term, trunc, _ = env.step(int(actions[t]))
+                out.append({"episode": index, "actions": changed, "rewards": rewards})
+                break
+    finally:
+        env.close()
+    return out
+
+
+@torch.no_grad()
+def imagined_open_loop(wm, first_image: np.ndarray, actions: np.ndarray) -> torch.Tensor:
+    """The reward head's outputs ``(T,)`` (0 at step 0) along the model's own prior roll-out from
+    the posterior of ``first_image`` under the action indices ``actions`` (``actions[t]`` leads to
+    step t; ``actions[0]`` unused), mode latents, no gate noise."""
+    batch = {"image": first_image[None, None], "action": np.zeros((1, 1, wm.action_dim), np.float32),
+             "reward": np.zeros((1, 1), np.float32), "is_first": np.ones((1, 1), bool),
+             "is_terminal": np.zeros((1, 1), bool)}
+    posts, _ = wm.observe(batch, sample=False, noise=False)
+    state = {k: v[:, 0] for k, v in posts.items() if k in ("c", "h", "z")}
+    rewards = [torch.zeros(())]
+    for a in actions[1:]:
+        onehot = torch.zeros(1, wm.action_dim)
+        onehot[0, int(a)] = 1.0
+        state = wm.rssm.img_step(state, onehot, sample=False, noise=False, coarse=False)
+        rewards.append(wm.heads.reward(wm.rssm.features(state)).reshape(()))
+    return torch.stack(rewards)
+
+
+def pickup_attribution(wm, episodes: list[dict], counterfactuals: list[dict]) -> dict | None:
+    """``{"episodes", "imagined_with", "imagined_without", "true_with", "true_without"}``: see
+    the module docstring. None without counterfactuals."""
+    if not counterfactuals:
+        return None
+    sums = {k: [] for k in ("imagined_with", "imagined_without", "true_with", "true_without")}
+    for cf in counterfactuals:
+        ep = episodes[cf["episode"]]
+        image = np.asarray(ep["image"])[0]
+        target = lambda r: float(wm.reward_target(torch.as_tensor(r, dtype=torch.float32))[1:].sum())  # noqa: E731
+        sums["imagined_with"].append(float(imagined_open_loop(wm, image, _episode_actions(ep)).sum()))
+        sums["imagined_without"].append(float(imagined_open_loop(wm, image, cf["actions"]).sum()))
+        sums["true_with"].append(target(np.asarray(ep["reward"], np.float32)))
+        sums["true_without"].append(target(cf["rewards"]))
+    return {"episodes": len(counterfactuals), **{k: round(float(np.mean(v)), 4) for k, v in sums.items()}}
+
+
+_ANNOTATED: dict[tuple, tuple[list[dict], list[dict | None], list[dict]]] = {}
+
+
+def annotated_episodes(dataset, episodes: int,
+                       env_id: str | None) -> tuple[list[dict], list[dict | None], list[dict]]:
+    """The dataset's first ``episodes`` solved episodes, their :func:`scripted_annotations` and
+    their :func:`pickup_counterfactuals` (a dataset folder's are replayed once per process)."""
+    def annotate(eps, env_id):
+        notes = scripted_annotations(env_id, eps) if env_id else [None] * len(eps)
+        return eps, notes, pickup_counterfactuals(env_id, eps, notes) if env_id else []
+
     if not hasattr(dataset, "all_episodes"):
         from thick_agents.data.datasets import read_metadata
 
         env_id = read_metadata(dataset).get("env_id") or env_id
         key = (str(Path(dataset).resolve()), episodes, env_id)
         if key not in _ANNOTATED:
-            eps = _solved(dataset, episodes)
-            _ANNOTATED[key] = (eps, scripted_annotations(env_id, eps) if env_id else [None] * len(eps))
+            _ANNOTATED[key] = annotate(_solved(dataset, episodes), env_id)
         return _ANNOTATED[key]
-    eps = _solved(dataset, episodes)
-    return eps, scripted_annotations(env_id, eps) if env_id else [None] * len(eps)
+    return annotate(_solved(dataset, episodes), env_id)
 
 
 def pickup_contexts(changes: list[np.ndarray], annotations: list[dict | None]) -> dict | None:
@@ -142,7 +241,7 @@ def diagnose(agent, dataset, episodes: int = 40, env_id: str | None = None) -> d
     imagined, rewards, changes = [], [], []
     long_v: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
     change: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
-    eps, notes = annotated_episodes(dataset, episodes, env_id or getattr(agent, "env_id", None))
+    eps, notes, counterfactuals = annotated_episodes(dataset, episodes, env_id or getattr(agent, "env_id", None))
     for ep, note in zip(eps, notes, strict=True):
         batch = {k: np.asarray(ep[k])[None] for k in KEYS}
         posts, _ = wm.observe(batch, sample=False, noise=False)
@@ -181,4 +280,5 @@ def diagnose(agent, dataset, episodes: int = 40, env_id: str | None = None) -> d
            "imagined_reward": mean(imagined), "replay_reward": mean(rewards)}
     if ac.thick:
         out["pickup"] = pickup_contexts(changes, notes)
+    out["pickup_attribution"] = pickup_attribution(wm, eps, counterfactuals)
     return out
