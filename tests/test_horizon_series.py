@@ -235,8 +235,9 @@ def test_cli_series_defaults(monkeypatch):
 
     seen = {}
 
-    def fake_bench(env_ids, algos, steps, *args, **kwargs):
-        seen.update(env_ids=tuple(env_ids), algos=tuple(algos), steps=steps, overrides=args[6], out=args[7], **kwargs)
+    def fake_bench(env_ids=hb.DEFAULT_ENVS, algos=hb.ALGOS, steps=10_000, out="runs/horizon", ppo_factor=None, **kwargs):
+        seen.clear()
+        seen.update(env_ids=tuple(env_ids), algos=tuple(algos), steps=steps, out=out, ppo_factor=ppo_factor, **kwargs)
         return {"results": []}
 
     monkeypatch.setattr(hb, "bench", fake_bench)
@@ -245,6 +246,7 @@ def test_cli_series_defaults(monkeypatch):
     assert seen["algos"] == ("dreamer", "thick-dreamer", "ppo") and seen["ppo_factor"] == 50
     assert seen["out"] == "runs/horizon_series" and seen["steps"] == 500
     assert seen["budget_threshold"] == hb.BUDGET_THRESHOLD          # the CLI repeats the bench's default
+    assert seen["seeds"] == 3 and seen["workers"] is None
     assert seen["overrides"] == {"target_change_rate": 0.2}      # the series' contexts, under --set
     main(["bench", "horizon", "--series", "--set", "target_change_rate=0.1", "--json"])
     assert seen["steps"] == hb.SERIES_STEPS == 4000 and seen["overrides"] == {"target_change_rate": 0.1}

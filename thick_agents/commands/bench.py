@@ -358,16 +358,16 @@ def bench_director_goal(args) -> int:
 def bench_horizon(args) -> int:
     from thick_agents.benchmarks import horizon_bench as hb
 
-    envs, algos, factor = ((hb.SERIES, hb.SERIES_ALGOS, hb.PPO_FACTOR) if args.series else (hb.DEFAULT_ENVS, hb.ALGOS, None))
-    out = args.out or ("runs/horizon_series" if args.series else "runs/horizon")
-    steps = args.steps or (hb.SERIES_STEPS if args.series else 10_000)
-    overrides = {**(hb.SERIES_OVERRIDES if args.series else {}), **parse_set(args.overrides)}
-    result = hb.bench(args.env_ids or envs, args.algos or algos, steps, args.seeds,
-                      args.dataset_steps, args.eval_every, args.eval_episodes, args.episodes, args.preset,
-                      overrides, out, args.device, args.workers, progress=not args.json,
-                      recipe=not args.no_recipe, ppo_factor=args.ppo_factor or factor,
-                      budget_threshold=args.budget_threshold, wm_updates=args.wm_updates,
-                      subgoal_bonus=args.subgoal_bonus, mcts_simulations=args.mcts_simulations)
+    given = {"env_ids": args.env_ids, "algos": args.algos, "steps": args.steps, "out": args.out,
+             "ppo_factor": args.ppo_factor}        # unset: the bench's defaults, or with --series the series'
+    kwargs = {k: v for k, v in given.items() if v}
+    run = hb.series if args.series else hb.bench
+    result = run(seeds=args.seeds, dataset_steps=args.dataset_steps, eval_every=args.eval_every,
+                 eval_episodes=args.eval_episodes, episodes=args.episodes, preset=args.preset,
+                 overrides=parse_set(args.overrides), device=args.device, workers=args.workers,
+                 progress=not args.json, recipe=not args.no_recipe, budget_threshold=args.budget_threshold,
+                 wm_updates=args.wm_updates, subgoal_bonus=args.subgoal_bonus,
+                 mcts_simulations=args.mcts_simulations, **kwargs)
 
     def line(r: dict) -> str:
         budget = r.get("ppo_budget")
