@@ -81,13 +81,13 @@ def test_a_row_from_before_a_key_gets_it_from_its_model(report, monkeypatch):
     cell_json = out / "thick_KeyRoom-Fixed-S5-v0" / "dreamer" / "seed0" / "cell.json"
     row = json.loads(cell_json.read_text())
     old = {k: v for k, v in row.items() if k not in ("sampled_success_rate", "sampled_mean_return")}
-    old["diagnosis"] = {k: v for k, v in row["diagnosis"].items() if k != "pickup_attribution"}
+    old["diagnosis"] = {k: v for k, v in row["diagnosis"].items() if k not in ("pickup_attribution", "p_pickup")}
     cell_json.write_text(json.dumps(old))
     monkeypatch.setattr(horizon_bench, "_train_world_model_agent", lambda *a: pytest.fail("trained again"))
     cell = {"env": ENV, "algo": "dreamer", "seed": 0, "logdir": str(cell_json.parent), "device": "cpu",
             "episodes": 2, "dataset": str(out / "thick_KeyRoom-Fixed-S5-v0" / "datasets" / "seed0")}
     got = horizon_bench.run_cell(cell)
-    assert got["sampled_success_rate"] in (0.0, 0.5, 1.0) and "pickup_attribution" in got["diagnosis"]
+    assert got["sampled_success_rate"] in (0.0, 0.5, 1.0) and {"pickup_attribution", "p_pickup"} <= set(got["diagnosis"])
     assert got["diagnosis"]["on_path"] == row["diagnosis"]["on_path"]      # the same model, the same diagnosis
     assert json.loads(cell_json.read_text()) == got
 

@@ -110,6 +110,7 @@ def test_diagnosis_p_scripted_and_pickups_by_hand(scripted_l2, monkeypatch):
             assert row["p_scripted"] == pytest.approx(1 / 6, abs=1e-4)
             assert np.isfinite(row["v_long"]) and np.isfinite(row["value"])
     assert d["pickup"]["count"] == len(episodes) and d["pickup"]["change_pct"] == 100.0
+    assert d["p_pickup"] == pytest.approx(1 / 6, abs=1e-4)          # the uniform actor's PICKUP on the key
     assert d["pickup"]["change_rate"] == pytest.approx(len(episodes) / sum(n - 1 for n in lengths), abs=1e-4)
     agent.env.close()
 
@@ -153,7 +154,7 @@ def test_pickup_counterfactuals_and_attribution_by_hand(scripted_l2):
 def test_mechanism_means_over_seeds_by_hand():
     def diag(p1, v1, lv1, pct):
         on_path = {str(k): {"p_scripted": p1 if k == 1 else None, "value": v1, "v_long": lv1} for k in ld.STEPS_TO_GO}
-        return {"on_path": on_path, "pickup": {"change_pct": pct, "chance_pct": 10.0},
+        return {"on_path": on_path, "pickup": {"change_pct": pct, "chance_pct": 10.0}, "p_pickup": p1 / 2,
                 "pickup_attribution": {"imagined_with": 0.8, "imagined_without": pct / 100, "true_with": 0.75,
                                        "true_without": -0.05}}
 
@@ -167,6 +168,7 @@ def test_mechanism_means_over_seeds_by_hand():
     assert final["p_scripted"] == {"1": 0.4, "5": None, "10": None, "15": None}
     assert final["value"]["15"] == pytest.approx(0.3) and final["v_long"]["5"] == pytest.approx(0.5)
     assert final["pickup_change_pct"] == 75.0 and final["pickup_chance_pct"] == 10.0
+    assert final["p_pickup"] == pytest.approx(0.2)
     assert final["pickup_attribution"] == {"imagined_with": 0.8, "imagined_without": 0.75, "true_with": 0.75,
                                            "true_without": -0.05}
     trace = m["thick-dreamer"]["trace"]

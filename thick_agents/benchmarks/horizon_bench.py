@@ -190,9 +190,9 @@ def sampled_score(model, cell: dict, image_size: int | None) -> dict:
 
 def _complete(row: dict, cell: dict, logdir: Path) -> bool:
     """A finished run's row written before a key existed gets it from the run's ``model.zip``:
-    :func:`sampled_score`, and the diagnosis' ``pickup_attribution``. True where it changed."""
+    :func:`sampled_score`, and the diagnosis' ``p_pickup`` and ``pickup_attribution``. True where it changed."""
     missing_score = "sampled_success_rate" not in row
-    missing_diagnosis = bool(row.get("diagnosis")) and "pickup_attribution" not in row["diagnosis"]
+    missing_diagnosis = bool(row.get("diagnosis")) and not {"pickup_attribution", "p_pickup"} <= set(row["diagnosis"])
     path = logdir / "model.zip"
     if not (missing_score or missing_diagnosis) or not path.exists():
         return False
@@ -425,6 +425,7 @@ def mechanism(rows: list[dict], steps_to_go=MECHANISM_STEPS) -> dict:
         pickups = [d["pickup"] for d in diags if d.get("pickup")]
         out["pickup_change_pct"] = mean([p["change_pct"] for p in pickups])
         out["pickup_chance_pct"] = mean([p["chance_pct"] for p in pickups])
+        out["p_pickup"] = mean([d["p_pickup"] for d in diags if d.get("p_pickup") is not None])
         attributions = [d["pickup_attribution"] for d in diags if d.get("pickup_attribution")]
         out["pickup_attribution"] = ({k: mean([a[k] for a in attributions]) for k in ATTRIBUTION_KEYS}
                                      if attributions else None)

@@ -29,6 +29,8 @@ dataset's solved episodes (``thick bench horizon`` adds it to every world-model 
   "chance_pct", "change_rate"}``, the % of pickups with a context change within ±1 step and its
   chance level, as ``thick bench contexts`` scores them (``contexts_bench.score``), on the same
   episodes.
+* ``p_pickup`` (where the replay marks item pickups): the actor's probability of PICKUP in the
+  states where the episode took the item (the hero on it), mean over the pickups; None without.
 * ``pickup_attribution`` (None where no episode has a pickup to replace): does the world model know that the
   goal's reward needs the PICKUP? On up to ``ATTRIBUTION_EPISODES`` annotated episodes, the reward
   the model imagines open loop from the episode's first frame under the episode's own actions
@@ -238,7 +240,7 @@ def diagnose(agent, dataset, episodes: int = 40, env_id: str | None = None) -> d
     p_next: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
     p_scripted: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
     value: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
-    imagined, rewards, changes = [], [], []
+    imagined, rewards, changes, p_pickup = [], [], [], []
     long_v: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
     change: dict[int, list[float]] = {k: [] for k in STEPS_TO_GO}
     eps, notes, counterfactuals = annotated_episodes(dataset, episodes, env_id or getattr(agent, "env_id", None))
@@ -251,6 +253,8 @@ def diagnose(agent, dataset, episodes: int = 40, env_id: str | None = None) -> d
         act = torch.as_tensor(batch["action"][0])
         actions = act.argmax(-1) if act.ndim == 2 else act.long()          # action[t]: the one that led to t
         T = feat.shape[0]
+        if note is not None:                                               # on the item, before its PICKUP
+            p_pickup.extend(float(probs[t - 1, actions[t]]) for t in np.flatnonzero(note["pickup"]))
         if ac.thick:
             last = lambda x: torch.cat([x, x[:, -1:]], 1)  # noqa: E731  (long_value drops the last state)
             v_long = ac.long_value(wm, {"c": last(posts["c"]), "z": last(posts["z"])})[0][0]
@@ -277,7 +281,7 @@ def diagnose(agent, dataset, episodes: int = 40, env_id: str | None = None) -> d
                                 "n": len(p_next[k]), "n_scripted": len(p_scripted[k]),
                                 **({"v_long": mean(long_v[k]), "context_change": mean(change[k])} if ac.thick else {})}
                        for k in STEPS_TO_GO},
-           "imagined_reward": mean(imagined), "replay_reward": mean(rewards)}
+           "imagined_reward": mean(imagined), "replay_reward": mean(rewards), "p_pickup": mean(p_pickup)}
     if ac.thick:
         out["pickup"] = pickup_contexts(changes, notes)
     out["pickup_attribution"] = pickup_attribution(wm, eps, counterfactuals)
