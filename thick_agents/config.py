@@ -621,10 +621,17 @@ CPU_RECIPE = dict(train_every=2, lr=1e-3, critic_lr=1e-3, hl_lr=1e-3, slow_targe
 # gradients, collapsed within ~1000 env steps onto one no-op (entropy 0.001 nats, KeyCorridor-L2: 0
 # of 18 000 steps solved); dynamics gradients with the adaptive entropy stayed at 0 on L2, REINFORCE
 # with it solved L2 from 3000 steps (horizon-series.md). Former recipe: MINIHACK_DYNAMICS_RECIPE.
+# Replay windows of the release's 50 steps (Table 1's batch length; the corridor recipe's 16 hid the
+# taken key: a 5x5 view shows it for 2 steps, and in 45 % of the 16-step windows holding
+# KeyCorridor-L6's exit reward no sign of the key was left, so the models imagined the exit
+# without it and the actors unlearnt PICKUP), 5 of them per batch instead of 16 so that an update
+# trains on the same 250 steps as 16 x 16 did (the CPU budget; horizon-series.md).
 # A CPU-budget recipe, not Table 1.
 MINIHACK_CPU_RECIPE = {**{k: v for k, v in CPU_RECIPE.items() if k != "prefill"},   # a dataset fills the replay
                        "actor_grad": "reinforce", "discount": 0.95, "actor_ent": 0.003, "actor_ent_target": 0.5,
-                       "return_norm": "advantage_std"}
+                       "return_norm": "advantage_std", "seq_len": 50, "batch_size": 5}
+# The recipe of the KeyCorridor series' first runs (horizon-series.md, 16-step windows of 16).
+MINIHACK_SHORT_WINDOW_RECIPE = {**MINIHACK_CPU_RECIPE, "seq_len": 16, "batch_size": 16}
 # The recipe of the KeyRoom and EscapeRoom runs in docs/results/horizon.md (dynamics gradients,
 # DreamerV2's fixed entropy 0.003): ``thick bench horizon --set`` with these reproduces them.
 MINIHACK_DYNAMICS_RECIPE = {**{k: v for k, v in CPU_RECIPE.items() if k != "prefill"},
