@@ -175,11 +175,13 @@ def pickup_attribution(wm, episodes: list[dict], counterfactuals: list[dict]) ->
     the module docstring. None without counterfactuals."""
     if not counterfactuals:
         return None
+    def target(rewards) -> float:          # the true rewards as the reward head learns them, summed
+        return float(wm.reward_target(torch.as_tensor(rewards, dtype=torch.float32))[1:].sum())
+
     sums = {k: [] for k in ("imagined_with", "imagined_without", "true_with", "true_without")}
     for cf in counterfactuals:
         ep = episodes[cf["episode"]]
         image = np.asarray(ep["image"])[0]
-        target = lambda r: float(wm.reward_target(torch.as_tensor(r, dtype=torch.float32))[1:].sum())  # noqa: E731
         sums["imagined_with"].append(float(imagined_open_loop(wm, image, _episode_actions(ep)).sum()))
         sums["imagined_without"].append(float(imagined_open_loop(wm, image, cf["actions"]).sum()))
         sums["true_with"].append(target(np.asarray(ep["reward"], np.float32)))
