@@ -87,9 +87,9 @@ def wrapped_ppo_env(algo: str, env_id: str, wrapper: dict, seed: int | None = No
     return ThickSubgoals(venv, wrapper["model"], **{k: wrapper[k] for k in WRAPPER_OPTIONS if wrapper.get(k) is not None})
 
 
-def train_wrapped_ppo(algo: str, env_id: str, steps: int, seed: int, wrapper: dict, callback=None):
-    """SB3 PPO (``"MlpPolicy"``, ``PPO_KWARGS``) on ``wrapped_ppo_env``'s observations for ``steps``
-    env steps; the model records its wrapper and world model (``record_world_model``)."""
+def new_wrapped_ppo(algo: str, env_id: str, seed: int, wrapper: dict):
+    """An untrained SB3 PPO (``"MlpPolicy"``, ``PPO_KWARGS``) on ``wrapped_ppo_env``'s
+    observations; the model records its wrapper and world model (``record_world_model``)."""
     from stable_baselines3 import PPO
 
     from thick_agents.sb3.wrappers import record_world_model
@@ -97,7 +97,12 @@ def train_wrapped_ppo(algo: str, env_id: str, steps: int, seed: int, wrapper: di
     venv = wrapped_ppo_env(algo, env_id, wrapper, seed)
     model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **PPO_KWARGS)
     record_world_model(model)
-    return model.learn(steps, callback=callback)
+    return model
+
+
+def train_wrapped_ppo(algo: str, env_id: str, steps: int, seed: int, wrapper: dict, callback=None):
+    """:func:`new_wrapped_ppo` trained for ``steps`` env steps."""
+    return new_wrapped_ppo(algo, env_id, seed, wrapper).learn(steps, callback=callback)
 
 
 def train_one(algo: str, env_id: str, steps: int, seed: int, preset: str, overrides: dict, device: str = "auto",

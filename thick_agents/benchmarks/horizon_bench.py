@@ -58,7 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
-from thick_agents.atomic import save_figure, write_json
+from thick_agents.atomic import atomic_path, save_figure, write_json
 from thick_agents.benchmarks.zero_shot_bench import shortest_solution
 
 DEFAULT_ENVS = ("thick/KeyRoom-Fixed-S5-v0", "thick/EscapeRoom-v0")
@@ -152,11 +152,12 @@ def run_cell(cell: dict) -> dict:
     before = json.loads(timing.read_text())["seconds"] if timing.exists() else 0.0
     tic = time.perf_counter()
     if cell["algo"] in ENV_ONLY + WRAPPED:
-        model = _train_ppo(cell, logdir)
+        model = _train_ppo(cell, logdir, before)
         image_size = None
+        train_s = model.train_seconds     # counted up to its last checkpoint in earlier processes
     else:
         model, image_size = _train_world_model_agent(cell, logdir)
-    train_s = before + time.perf_counter() - tic
+        train_s = before + time.perf_counter() - tic
     write_json(timing, {"seconds": train_s})
     from thick_agents.trials import evaluate_model
 
@@ -280,44 +281,59 @@ def _stop_after(seconds: float):
     return StopAfter()
 
 
-def _train_ppo(cell: dict, logdir: Path):
+def _train_ppo(cell: dict, logdir: Path, seconds_before: float = 0.0):
     """SB3 PPO on the env alone (``thick_agents.trials``' settings), its learning curve recorded
     by the same evaluation callback as the world-model agents', for ``cell["ppo_budget"]``'s env
-    steps and seconds (default: ``cell["steps"]``, no time limit); a stopped PPO run starts again.
-    ``ppo:features`` / ``ppo:subgoals``: on the wrapped observations of ``cell["world_model"]``,
-    evaluated on the same wrapper (Monitor inside: the env's own returns)."""
+    steps and seconds (default: ``cell["steps"]``, no time limit; ``seconds_before``: the run's
+    training seconds in earlier processes). ``ppo:features`` / ``ppo:subgoals``: on the wrapped
+    observations of ``cell["world_model"]``, evaluated on the same wrapper (Monitor inside: the
+    env's own returns). A checkpoint at every curve point (``thick_agents.sb3.ppo_checkpoint``)
+    lets a stopped run go on from its last one; the finished run's ``model.zip`` replaces it."""
     import gymnasium as gym
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecTransposeImage
 
     import thick_envs  # noqa: F401
-    from thick_agents.trials import PPO_KWARGS
     from thick_agents.runs import ResumableEvalCallback
+    from thick_agents.sb3 import ppo_checkpoint
+    from thick_agents.trials import PPO_KWARGS, new_wrapped_ppo, wrapped_ppo_env
 
     logdir.mkdir(parents=True, exist_ok=True)
+    seed = cell["seed"]
     if cell["algo"] in WRAPPED:
-        from thick_agents.trials import train_wrapped_ppo, wrapped_ppo_env
-
         wrapper = {"model": cell["world_model"], "subgoal_bonus": cell.get("subgoal_bonus"),
                    "simulations": cell.get("mcts_simulations")}
         eval_env = wrapped_ppo_env(cell["algo"], cell["env"], wrapper)
-        callback = ResumableEvalCallback(eval_env, logdir, n_eval_episodes=cell["eval_episodes"],
-                                         eval_freq=cell["eval_every"], deterministic=True, verbose=0)
-        model = train_wrapped_ppo(cell["algo"], cell["env"], cell["steps"], cell["seed"], wrapper, callback)
-        eval_env.close()
-        model.save(logdir / "model.zip")
-        return model
-    eval_env = VecTransposeImage(DummyVecEnv([lambda: Monitor(gym.make(cell["env"]))]))   # as PPO wraps its own
-    callback = ResumableEvalCallback(eval_env, logdir, n_eval_episodes=cell["eval_episodes"],
-                                     eval_freq=cell["eval_every"], deterministic=True, verbose=0)
+        venv = lambda: wrapped_ppo_env(cell["algo"], cell["env"], wrapper, seed)  # noqa: E731
+        fresh = lambda: new_wrapped_ppo(cell["algo"], cell["env"], seed, wrapper)  # noqa: E731
+    else:
+        eval_env = VecTransposeImage(DummyVecEnv([lambda: Monitor(gym.make(cell["env"]))]))   # as PPO wraps its own
+        venv = lambda: make_vec_env(cell["env"], n_envs=1, seed=seed)  # noqa: E731
+        fresh = lambda: PPO("CnnPolicy", cell["env"], seed=seed, device="cpu", verbose=0, **PPO_KWARGS)  # noqa: E731
+    info = ppo_checkpoint.checkpoint_info(logdir)
+    model = ppo_checkpoint.resume(PPO, logdir, venv(), seed) if info else None
+    if model is None:
+        model, info = fresh(), {"num_timesteps": 0, "seconds": seconds_before}
+    info["num_timesteps"] = int(model.num_timesteps)   # the model's own count (its record may lag a stop)
+    callback = ResumableEvalCallback(eval_env, logdir, history_upto=info["num_timesteps"],
+                                     n_eval_episodes=cell["eval_episodes"], eval_freq=cell["eval_every"],
+                                     deterministic=True, verbose=0)
+    checkpoint = ppo_checkpoint.Checkpoint(logdir, cell["eval_every"], seconds_before=info["seconds"])
     budget = cell.get("ppo_budget") or ppo_budget(cell["steps"])
-    callbacks = [callback] + ([] if budget["max_seconds"] is None else [_stop_after(budget["max_seconds"])])
-    model = PPO("CnnPolicy", cell["env"], seed=cell["seed"], device="cpu", verbose=0, **PPO_KWARGS)
-    model.learn(budget["max_steps"], callback=CallbackList(callbacks))
+    callbacks = [callback, checkpoint]
+    if budget["max_seconds"] is not None:
+        callbacks.append(_stop_after(budget["max_seconds"] - info["seconds"]))
+    remaining = budget["max_steps"] - info["num_timesteps"]
+    if remaining > 0:
+        model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=not info["num_timesteps"])
     eval_env.close()
-    model.save(logdir / "model.zip")
+    with atomic_path(logdir / "model.zip") as tmp:
+        model.save(tmp)
+    model.train_seconds = checkpoint.seconds() if remaining > 0 else info["seconds"]
+    ppo_checkpoint.remove(logdir)
     return model
 
 
