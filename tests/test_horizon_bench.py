@@ -180,7 +180,9 @@ def test_thick_diagnosis_adds_v_long_and_context_changes(report):
     agent.env.close()
 
 
-def test_ppo_on_the_wrappers_learns_on_a_world_model_trained_offline_on_the_seeds_dataset(tmp_path):
+def test_ppo_on_the_wrappers_learns_on_a_world_model_trained_offline_on_the_seeds_mix(tmp_path):
+    """The wrapped PPO's world model learns from the zero-shot bench's scripted+sticky-random mix
+    of the seed (issue 46: failed PICKUPs and APPLYs in its data), not from the agents' dataset."""
     from stable_baselines3 import PPO
 
     result = horizon_bench.bench([ENV], ("ppo:features", "ppo:subgoals"), steps=128, seeds=1, dataset_steps=60,
@@ -188,8 +190,11 @@ def test_ppo_on_the_wrappers_learns_on_a_world_model_trained_offline_on_the_seed
                                  workers=1, progress=False, recipe=False, wm_updates=2, mcts_simulations=2)
     task = tmp_path / "thick_KeyRoom-Fixed-S5-v0"
     progress = json.loads((task / "world_models" / "seed0" / "progress.json").read_text())
-    assert progress["updates"] == 2 and progress["dataset"] == str((task / "datasets" / "seed0").resolve())
+    assert progress["updates"] == 2 and progress["dataset"] == str((task / "wm_datasets" / "seed0").resolve())
+    mix = json.loads((task / "wm_datasets" / "seed0" / "mix.json").read_text())
+    assert (mix["explorer"], mix["steps"], mix["sticky_steps"]) == ("scripted+sticky-random", 60, 18)
     assert result["setup"]["wm_updates"] == 2 and result["setup"]["mcts_simulations"] == 2
+    assert result["setup"]["wm_dataset"] == "scripted+sticky-random"
     runs = {r["algo"]: r for r in result["runs"]}
     for algo, wrapper in (("ppo:features", "ThickFeatures"), ("ppo:subgoals", "ThickSubgoals")):
         r = runs[algo]
@@ -199,3 +204,10 @@ def test_ppo_on_the_wrappers_learns_on_a_world_model_trained_offline_on_the_seed
         assert saved.thick_wrapper["wrapper"] == wrapper
         assert saved.thick_wrapper["world_model"]["path"] == str((task / "world_models" / "seed0" / "world_model.pt").resolve())
     assert runs["ppo:subgoals"]["curve"]["return"] and {r["algo"] for r in result["results"]} == set(runs)
+
+
+def test_an_unknown_world_model_dataset_is_refused_before_any_work(tmp_path):
+    with pytest.raises(ValueError, match="wm_dataset='sticky'.*scripted"):
+        horizon_bench.bench([ENV], ("ppo:features",), steps=128, seeds=1, dataset_steps=60, out=str(tmp_path),
+                            workers=1, progress=False, wm_dataset="sticky")
+    assert not list(tmp_path.iterdir())

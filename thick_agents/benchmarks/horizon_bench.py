@@ -25,7 +25,8 @@ interval (rliable; null without the ``stats`` extra).
 ``out/<task>_curve.png``: success over env steps, mean ± s.e. over seeds, one line per algorithm.
 ``ppo:features`` and ``ppo:subgoals`` (not in the default list): the same PPO on ``ThickFeatures`` /
 ``ThickSubgoals`` observations (``thick_agents.sb3.wrappers``) of a world model trained offline
-(``thick train-world-model``, ``wm_updates`` updates) on that seed's dataset, once per task and
+(``thick train-world-model``, ``wm_updates`` updates) on that seed's ``wm_dataset`` (default the zero-shot
+bench's scripted+sticky-random mix of ``dataset_steps``; ``scripted``: the agents' dataset), once per task and
 seed under ``out/<task>/world_models/seed<S>`` (resumed, reused); ``subgoal_bonus`` and
 ``mcts_simulations`` are ``ThickSubgoals``' options. PPO itself still learns from the env alone.
 Each world-model run's row carries ``diagnosis`` (``learning_diagnosis``): on the dataset's solved
@@ -112,6 +113,31 @@ def dataset_for(env_id: str, seed: int, steps: int, out: Path, image_size: int, 
     if not (folder / "dataset.json").exists():
         collect_dataset(env_id, steps, folder, "scripted", image_size=image_size, seed=seed, progress=progress,
                         noise=DATASET_NOISE, detour_fraction=DATASET_DETOUR_FRACTION)
+    return folder
+
+
+WM_DATASETS = ("scripted+sticky-random", "scripted")   # the wrapped PPO's world model learns from one of these
+
+
+def wm_dataset_for(env_id: str, seed: int, steps: int, out: Path, image_size: int, kind: str, scripted: Path,
+                   progress: bool = False) -> Path:
+    """The dataset that ``ppo:features`` / ``ppo:subgoals``' world model learns from: ``scripted``,
+    the agents' own (``scripted``, the path); ``scripted+sticky-random``, the zero-shot bench's mix
+    (``zero_shot_bench.collect_mix``: failed PICKUPs and APPLYs are common) of ``steps`` env steps
+    under ``out/<task>/wm_datasets/seed<S>`` (collected once, then reused)."""
+    if kind == "scripted":
+        return scripted
+    if kind != WM_DATASETS[0]:
+        raise ValueError(f"wm_dataset={kind!r}: choose one of {', '.join(WM_DATASETS)}")
+    from thick_agents.benchmarks.zero_shot_bench import collect_mix
+
+    folder = out / _slug(env_id) / "wm_datasets" / f"seed{seed}"
+    if not (folder / "mix.json").exists():
+        if folder.exists():                  # stopped half-way: collect it again whole
+            import shutil
+
+            shutil.rmtree(folder)
+        collect_mix(env_id, steps, folder, image_size, seed, progress)
     return folder
 
 
@@ -516,7 +542,7 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
           overrides: dict | None = None, out: str = "runs/horizon", device: str = "cpu", workers: int | None = None,
           progress: bool = True, recipe: bool = True, ppo_factor: int | None = None,
           budget_threshold: float = BUDGET_THRESHOLD, wm_updates: int = 2000, subgoal_bonus: float = 0.1,
-          mcts_simulations: int | None = None) -> dict:
+          mcts_simulations: int | None = None, wm_dataset: str = WM_DATASETS[0]) -> dict:
     """Train and score every (task, algorithm, seed) (module docstring). The world-model agents
     use ``preset`` with :data:`thick_agents.config.MINIHACK_CPU_RECIPE` (``recipe=False``: without
     it) and ``overrides`` over both.
@@ -525,7 +551,7 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
     number needs DreamerV2 among ``algos``, whose runs then go first (``ppo:features`` /
     ``ppo:subgoals`` keep the same env steps as the others).
     ``wm_updates``, ``subgoal_bonus``, ``mcts_simulations``: ``ppo:features`` / ``ppo:subgoals``'
-    (module docstring)."""
+    (module docstring); ``wm_dataset``: what their world model learns from (:func:`wm_dataset_for`)."""
     from thick_agents.config import MINIHACK_CPU_RECIPE, load_preset
     from thick_agents.registry import algo_names
     from thick_envs import check_env_id
@@ -550,13 +576,18 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
              "ppo_factor": ppo_factor, "ppo_budget": ppo_budget(steps, ppo_factor, timed_s=0.0)["rule"],
              "imag_horizon": load_preset(preset, **overrides).imag_horizon, "budget_threshold": budget_threshold}
     if set(algos) & set(WRAPPED):
-        setup.update(wm_updates=wm_updates, subgoal_bonus=subgoal_bonus, mcts_simulations=mcts_simulations)
+        if wm_dataset not in WM_DATASETS:
+            raise ValueError(f"wm_dataset={wm_dataset!r}: choose one of {', '.join(WM_DATASETS)}")
+        setup.update(wm_updates=wm_updates, subgoal_bonus=subgoal_bonus, mcts_simulations=mcts_simulations,
+                     wm_dataset=wm_dataset)
     cells = []
     for env_id in env_ids:
         for seed in range(seeds):
             data = dataset_for(env_id, seed, dataset_steps, out, image_size, progress)
-            wm = (world_model_for(env_id, seed, data, out, preset, overrides, wm_updates, progress)
-                  if set(algos) & set(WRAPPED) else None)
+            wm = None
+            if set(algos) & set(WRAPPED):
+                wm_data = wm_dataset_for(env_id, seed, dataset_steps, out, image_size, wm_dataset, data, progress)
+                wm = world_model_for(env_id, seed, wm_data, out, preset, overrides, wm_updates, progress)
             for algo in algos:
                 cells.append({"env": env_id, "algo": algo, "seed": seed, "steps": steps, "preset": preset,
                               "overrides": overrides, "eval_every": eval_every, "eval_episodes": eval_episodes,

@@ -165,6 +165,9 @@ def register(sub) -> None:
     bhz.add_argument("--no-recipe", action="store_true", help="the preset alone (with --set), without the recipe")
     bhz.add_argument("--wm-updates", type=count_arg, default=2000,
                      help="ppo:features / ppo:subgoals: offline world-model updates on each seed's dataset (default 2000)")
+    bhz.add_argument("--wm-dataset", choices=("scripted+sticky-random", "scripted"), default="scripted+sticky-random",
+                     help="ppo:features / ppo:subgoals: their world model's dataset, the zero-shot bench's mix of "
+                          "--dataset-steps (default) or the agents' scripted one")
     bhz.add_argument("--subgoal-bonus", type=float, default=0.1, metavar="B",
                      help="ppo:subgoals: reward B x sim(s_t, subgoal) once per reached subgoal (default 0.1)")
     bhz.add_argument("--mcts-simulations", type=count_arg, default=None, metavar="N",
@@ -366,7 +369,7 @@ def bench_horizon(args) -> int:
                  eval_episodes=args.eval_episodes, episodes=args.episodes, preset=args.preset,
                  overrides=parse_set(args.overrides), device=args.device, workers=args.workers,
                  progress=not args.json, recipe=not args.no_recipe, budget_threshold=args.budget_threshold,
-                 wm_updates=args.wm_updates, subgoal_bonus=args.subgoal_bonus,
+                 wm_updates=args.wm_updates, wm_dataset=args.wm_dataset, subgoal_bonus=args.subgoal_bonus,
                  mcts_simulations=args.mcts_simulations, **kwargs)
 
     def line(r: dict) -> str:
