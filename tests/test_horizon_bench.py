@@ -182,7 +182,7 @@ def test_thick_diagnosis_adds_v_long_and_context_changes(report):
 
 def test_ppo_on_the_wrappers_learns_on_a_world_model_trained_offline_on_the_seeds_mix(tmp_path):
     """The wrapped PPO's world model learns from the zero-shot bench's scripted+sticky-random mix
-    of the seed (issue 46: failed PICKUPs and APPLYs in its data), not from the agents' dataset."""
+    of the seed (failed PICKUPs and APPLYs are common in it), not from the agents' dataset."""
     from stable_baselines3 import PPO
 
     result = horizon_bench.bench([ENV], ("ppo:features", "ppo:subgoals"), steps=128, seeds=1, dataset_steps=60,
