@@ -47,6 +47,9 @@ def test_json_contract_and_fair_budget(report):
     assert result["setup"]["env_only"] == ["ppo"]
     diag = runs["dreamer"]["diagnosis"]                             # measured on the seed's solved episodes
     assert "diagnosis" not in runs["ppo"]
+    profile = runs["ppo"]["action_profile"]                         # PPO's policy on its own sampled episodes
+    assert sum(profile["action_share"].values()) == pytest.approx(1.0, abs=1e-3) and profile["steps"] > 0
+    assert 0.0 <= profile["entropy"] <= profile["uniform_entropy"] + 1e-6 and "action_profile" not in runs["dreamer"]
     assert diag["uniform_p"] == pytest.approx(1 / 6, abs=1e-4) and diag["episodes"] >= 1
     assert 0 < diag["on_path"]["1"]["p_next"] < 1 and diag["on_path"]["1"]["n"] == diag["episodes"]
     assert diag["replay_reward"] > 0                                # solved episodes hold the goal's reward

@@ -33,7 +33,9 @@ Each world-model run's row carries ``diagnosis`` (``learning_diagnosis``): on th
 episodes, the actor's probability of the next scripted action and the critic's value by steps to
 the goal, and the imagined reward per step against the dataset's; THICK Dreamer's also V^long and
 the % of key pickups with a context change within ±1 step (``pickup``); and whether the world
-model imagines the goal's reward without the PICKUP (``pickup_attribution``). ``diagnosis_trace`` is the
+model imagines the goal's reward without the PICKUP (``pickup_attribution``). Each PPO row carries
+``action_profile`` (``policy_profile``): its policy's entropy and action shares on its own sampled
+episodes. ``diagnosis_trace`` is the
 same at every curve point (``eval_every``), so it shows when the values and contexts form.
 
 The KeyCorridor series (``series()``, ``thick bench horizon --series``): the tasks
@@ -193,6 +195,10 @@ def run_cell(cell: dict) -> dict:
            **sampled_score(model, cell, image_size),
            "dataset_steps": int(getattr(model, "dataset_steps", 0) or 0), "curve": read_curve(logdir),
            "shortest_solution": shortest_solution(cell["env"])}
+    if cell["algo"] in ENV_ONLY + WRAPPED:
+        from thick_agents.benchmarks.policy_profile import action_profile
+
+        row["action_profile"] = action_profile(model, cell["env"])
     if cell["algo"] in ENV_ONLY:
         budget = cell.get("ppo_budget") or ppo_budget(cell["steps"])
         row["ppo_budget"] = {**budget, "limited_by": ppo_limited_by(budget, row["env_steps"])}
@@ -217,11 +223,13 @@ def sampled_score(model, cell: dict, image_size: int | None) -> dict:
 
 def _complete(row: dict, cell: dict, logdir: Path) -> bool:
     """A finished run's row written before a key existed gets it from the run's ``model.zip``:
-    :func:`sampled_score`, and the diagnosis' ``p_pickup`` and ``pickup_attribution``. True where it changed."""
+    :func:`sampled_score`, the diagnosis' ``p_pickup`` and ``pickup_attribution``, a PPO row's
+    ``action_profile``. True where it changed."""
     missing_score = "sampled_success_rate" not in row
     missing_diagnosis = bool(row.get("diagnosis")) and not {"pickup_attribution", "p_pickup"} <= set(row["diagnosis"])
+    missing_profile = cell["algo"] in ENV_ONLY + WRAPPED and "action_profile" not in row
     path = logdir / "model.zip"
-    if not (missing_score or missing_diagnosis) or not path.exists():
+    if not (missing_score or missing_diagnosis or missing_profile) or not path.exists():
         return False
     if cell["algo"] in ENV_ONLY + WRAPPED:
         from stable_baselines3 import PPO
@@ -238,6 +246,10 @@ def _complete(row: dict, cell: dict, logdir: Path) -> bool:
         from thick_agents.benchmarks.learning_diagnosis import diagnose
 
         row["diagnosis"] = diagnose(model, cell["dataset"])
+    if missing_profile:
+        from thick_agents.benchmarks.policy_profile import action_profile
+
+        row["action_profile"] = action_profile(model, cell["env"])
     return True
 
 
