@@ -46,6 +46,16 @@ class UniformRandom:
         return np.asarray([self.space.sample()]), state
 
 
+def recorded_wrapping(model):
+    """``(image size, env -> wrapped env)`` of an SB3 model that records a THICK wrapper
+    (``record_world_model``): the env as it was trained on; ``(None, None)`` for any other model."""
+    if not isinstance(getattr(model, "thick_wrapper", None), dict):
+        return None, None
+    from thick_agents.sb3.wrappers import wrap_like
+
+    return model.thick_wrapper["image_size"], lambda env: wrap_like(model, env)
+
+
 def evaluate_model(model, env_id: str, episodes: int, image_size: int | None = None, seed: int = 0,
                    deterministic: bool = True) -> dict:
     """Returns and success rate of ``model`` (anything with SB3's ``predict``, or None for uniform
@@ -56,12 +66,9 @@ def evaluate_model(model, env_id: str, episodes: int, image_size: int | None = N
         env = gym.make(env_id)
         model = UniformRandom(env.action_space, seed)
         env.close()
-    wrap = None
-    if isinstance(getattr(model, "thick_wrapper", None), dict):
-        from thick_agents.sb3.wrappers import wrap_like
-
-        image_size = model.thick_wrapper["image_size"]
-        wrap = lambda env: wrap_like(model, env)  # noqa: E731
+    recorded_size, wrap = recorded_wrapping(model)
+    if wrap is not None:
+        image_size = recorded_size
     r = evaluate_agent(model, env_id, episodes, EVAL_SEED, deterministic=deterministic, image_size=image_size, wrap=wrap)
     return {k: r[k] for k in ("returns", "mean_return", "success_rate")}
 

@@ -62,7 +62,7 @@ from pathlib import Path
 import numpy as np
 
 from thick_agents.atomic import atomic_path, save_figure, write_json
-from thick_agents.benchmarks.zero_shot_bench import shortest_solution
+from thick_agents.benchmarks.zero_shot_bench import MIX_NAME, shortest_solution
 
 DEFAULT_ENVS = ("thick/KeyRoom-Fixed-S5-v0", "thick/EscapeRoom-v0")
 ALGOS = ("thick-dreamer", "dreamer", "director", "ppo")
@@ -118,7 +118,12 @@ def dataset_for(env_id: str, seed: int, steps: int, out: Path, image_size: int, 
     return folder
 
 
-WM_DATASETS = ("scripted+sticky-random", "scripted")   # the wrapped PPO's world model learns from one of these
+WM_DATASETS = (MIX_NAME, "scripted")   # the wrapped PPO's world model learns from one of these
+
+
+def check_wm_dataset(kind: str) -> None:
+    if kind not in WM_DATASETS:
+        raise ValueError(f"wm_dataset={kind!r}: choose one of {', '.join(WM_DATASETS)}")
 
 
 def wm_dataset_for(env_id: str, seed: int, steps: int, out: Path, image_size: int, kind: str, scripted: Path,
@@ -127,10 +132,9 @@ def wm_dataset_for(env_id: str, seed: int, steps: int, out: Path, image_size: in
     the agents' own (``scripted``, the path); ``scripted+sticky-random``, the zero-shot bench's mix
     (``zero_shot_bench.collect_mix``: failed PICKUPs and APPLYs are common) of ``steps`` env steps
     under ``out/<task>/wm_datasets/seed<S>`` (collected once, then reused)."""
+    check_wm_dataset(kind)
     if kind == "scripted":
         return scripted
-    if kind != WM_DATASETS[0]:
-        raise ValueError(f"wm_dataset={kind!r}: choose one of {', '.join(WM_DATASETS)}")
     from thick_agents.benchmarks.zero_shot_bench import collect_mix
 
     folder = out / _slug(env_id) / "wm_datasets" / f"seed{seed}"
@@ -180,9 +184,8 @@ def run_cell(cell: dict) -> dict:
     before = json.loads(timing.read_text())["seconds"] if timing.exists() else 0.0
     tic = time.perf_counter()
     if cell["algo"] in ENV_ONLY + WRAPPED:
-        model = _train_ppo(cell, logdir, before)
+        model, train_s = _train_ppo(cell, logdir, before)   # seconds of earlier processes included
         image_size = None
-        train_s = model.train_seconds     # counted up to its last checkpoint in earlier processes
     else:
         model, image_size = _train_world_model_agent(cell, logdir)
         train_s = before + time.perf_counter() - tic
@@ -326,7 +329,8 @@ def _train_ppo(cell: dict, logdir: Path, seconds_before: float = 0.0):
     training seconds in earlier processes). ``ppo:features`` / ``ppo:subgoals``: on the wrapped
     observations of ``cell["world_model"]``, evaluated on the same wrapper (Monitor inside: the
     env's own returns). A checkpoint at every curve point (``thick_agents.sb3.ppo_checkpoint``)
-    lets a stopped run go on from its last one; the finished run's ``model.zip`` replaces it."""
+    lets a stopped run go on from its last one; the finished run's ``model.zip`` replaces it.
+    Returns ``(model, training seconds of the run)``."""
     import gymnasium as gym
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
@@ -352,9 +356,10 @@ def _train_ppo(cell: dict, logdir: Path, seconds_before: float = 0.0):
         venv = lambda: make_vec_env(cell["env"], n_envs=1, seed=seed)  # noqa: E731
         fresh = lambda: PPO("CnnPolicy", cell["env"], seed=seed, device="cpu", verbose=0, **PPO_KWARGS)  # noqa: E731
     info = ppo_checkpoint.checkpoint_info(logdir)
-    model = ppo_checkpoint.resume(PPO, logdir, venv(), seed) if info else None
-    if model is None:
+    if info is None:
         model, info = fresh(), {"num_timesteps": 0, "seconds": seconds_before}
+    else:
+        model = ppo_checkpoint.resume(PPO, logdir, venv(), seed)
     info["num_timesteps"] = int(model.num_timesteps)   # the model's own count (its record may lag a stop)
     callback = ResumableEvalCallback(eval_env, logdir, history_upto=info["num_timesteps"],
                                      n_eval_episodes=cell["eval_episodes"], eval_freq=cell["eval_every"],
@@ -370,9 +375,8 @@ def _train_ppo(cell: dict, logdir: Path, seconds_before: float = 0.0):
     eval_env.close()
     with atomic_path(logdir / "model.zip") as tmp:
         model.save(tmp)
-    model.train_seconds = checkpoint.seconds() if remaining > 0 else info["seconds"]
     ppo_checkpoint.remove(logdir)
-    return model
+    return model, (checkpoint.seconds() if remaining > 0 else info["seconds"])
 
 
 def read_curve(logdir: Path) -> dict:
@@ -588,8 +592,7 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
              "ppo_factor": ppo_factor, "ppo_budget": ppo_budget(steps, ppo_factor, timed_s=0.0)["rule"],
              "imag_horizon": load_preset(preset, **overrides).imag_horizon, "budget_threshold": budget_threshold}
     if set(algos) & set(WRAPPED):
-        if wm_dataset not in WM_DATASETS:
-            raise ValueError(f"wm_dataset={wm_dataset!r}: choose one of {', '.join(WM_DATASETS)}")
+        check_wm_dataset(wm_dataset)
         setup.update(wm_updates=wm_updates, subgoal_bonus=subgoal_bonus, mcts_simulations=mcts_simulations,
                      wm_dataset=wm_dataset)
     cells = []

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from thick_agents.evaluate import action_name
+from thick_agents.trials import recorded_wrapping
 
 PROFILE_EPISODES = 3
 
@@ -27,12 +28,10 @@ def action_profile(model, env_id: str, episodes: int = PROFILE_EPISODES, seed: i
 
     if not isinstance(model.action_space, gym.spaces.Discrete):
         raise ValueError(f"action_profile needs a discrete action space, the model has {model.action_space}")
-    record = getattr(model, "thick_wrapper", None)
-    env = gym.make(env_id, **({"image_size": record["image_size"]} if isinstance(record, dict) else {}))
-    if isinstance(record, dict):
-        from thick_agents.sb3.wrappers import wrap_like
-
-        env = wrap_like(model, env)
+    image_size, wrap = recorded_wrapping(model)
+    env = gym.make(env_id, **({"image_size": image_size} if image_size else {}))
+    if wrap is not None:
+        env = wrap(env)
     n = int(model.action_space.n)
     counts, entropies, successes = np.zeros(n), [], []
     generator = torch.Generator().manual_seed(seed)

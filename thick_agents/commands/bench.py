@@ -165,7 +165,7 @@ def register(sub) -> None:
     bhz.add_argument("--no-recipe", action="store_true", help="the preset alone (with --set), without the recipe")
     bhz.add_argument("--wm-updates", type=count_arg, default=2000,
                      help="ppo:features / ppo:subgoals: offline world-model updates on each seed's dataset (default 2000)")
-    bhz.add_argument("--wm-dataset", choices=("scripted+sticky-random", "scripted"), default="scripted+sticky-random",
+    bhz.add_argument("--wm-dataset", choices=(ZS_MIX, "scripted"), default=ZS_MIX,
                      help="ppo:features / ppo:subgoals: their world model's dataset, the zero-shot bench's mix of "
                           "--dataset-steps (default) or the agents' scripted one")
     bhz.add_argument("--subgoal-bonus", type=float, default=0.1, metavar="B",

@@ -69,10 +69,8 @@ def checkpoint_info(logdir: str | Path) -> dict | None:
 
 
 def resume(algo_class, logdir: str | Path, venv, seed: int | None):
-    """The checkpointed model of ``logdir`` on ``venv``, re-seeded with ``seed + num_timesteps``;
-    None where ``logdir`` holds no checkpoint."""
-    if checkpoint_info(logdir) is None:
-        return None
+    """The checkpointed model of ``logdir`` (one that :func:`checkpoint_info` finds) on ``venv``,
+    re-seeded with ``seed + num_timesteps``."""
     path = Path(logdir) / CHECKPOINT
     try:
         model = algo_class.load(path, env=venv, device="cpu")
