@@ -45,6 +45,7 @@ COMPONENTS = {
     cem.cem_plan: {"horizon": "cem_horizon", "candidates": "cem_candidates", "top_k": "cem_top_k",
                    "iterations": "cem_iterations"},
     mcts.mcts_search: {"simulations": "mcts_simulations", "discount": "mcts_discount"},
+    mcts.mcts_search_many: {"simulations": "mcts_simulations", "discount": "mcts_discount"},
     mcts.edge_reward_discount: {"gamma": "mcts_discount"},
     mcts.abstract_return: {"gamma": "mcts_discount"},
     objectives.subgoal_return: {"kappa": "long_horizon_scale"},

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from thick_agents.planning import (Expansion, abstract_return, cem_plan, index_state, logit_cosine_similarity,
-                                   mcts_search, shift_plan, subgoal_return)
+                                   mcts_search, mcts_search_many, shift_plan, subgoal_return)
 
 
 # ------------------------------------------------------------------------------ CEM
@@ -312,3 +312,82 @@ def test_mcts_drives_the_thick_world_model():
     assert len(calls) == info["expand_calls"] and all(s == (cfg.context_dim,) for s in calls)
     subgoals = info["root_expansion"].aux["z_before"][0]                   # ẑ_{τ-1} per action (A, n_cat, n_cls)
     assert subgoals.shape == (n_a, cfg.stoch_categoricals, cfg.stoch_classes)
+
+
+def _keyed_expand(tables, n_actions, batches=None):
+    """``_tree_expand`` over several tables at once: a state is ``(table index, path)``."""
+    singles = [_tree_expand(t, n_actions) for t in tables]
+
+    def expand_many(states):
+        if batches is not None:
+            batches.append(len(states))
+        out = []
+        for k, path in states:
+            e = singles[k](path)
+            out.append(Expansion(next_states=[(k, p) for p in e.next_states], prior=e.prior, reward_gamma=e.reward_gamma,
+                                 dt=e.dt, coarse_reward=e.coarse_reward, coarse_discount=e.coarse_discount))
+        return out
+    return expand_many
+
+
+def test_mcts_search_many_is_each_single_search_in_one_call_per_round():
+    """K trees in lockstep give what K consecutive single searches from one generator give (root
+    noise included), with one expand call per round of simulations instead of one per tree."""
+    mirrored = {path: (rg[::-1], dt, None if rc is None else rc[::-1], gc) for path, (rg, dt, rc, gc) in TRAP.items()}
+    mirrored = {tuple(2 - a for a in path): v for path, v in mirrored.items()}       # the TRAP with actions 0 ↔ 2
+    tables = [TRAP, mirrored, {}]
+    rng = np.random.default_rng(3)
+    singles = [mcts_search((k, ()), lambda s: _keyed_expand(tables, 3)([s])[0], 3, simulations=40, max_depth=2,
+                           generator=rng) for k in range(3)]
+    batches = []
+    many = mcts_search_many([(k, ()) for k in range(3)], _keyed_expand(tables, 3, batches), 3, simulations=40,
+                            max_depth=2, generator=np.random.default_rng(3))
+    for (b1, i1), (b2, i2) in zip(singles, many, strict=True):
+        assert b1 == b2 and (i1["visit_counts"] == i2["visit_counts"]).all()
+        np.testing.assert_allclose(i1["q_values"], i2["q_values"])
+        np.testing.assert_allclose(i1["prior"], i2["prior"])
+        assert i1["principal_sequence"] == i2["principal_sequence"] and i1["expand_calls"] == i2["expand_calls"]
+    assert [b for b, _ in many][:2] == [1, 1]                                  # both traps avoided: 1 → 1
+    assert many[0][1]["principal_sequence"] == [1, 1] == many[1][1]["principal_sequence"]
+    assert len(batches) <= 41 and batches[0] == 3 and max(batches) == 3       # one call per round, all trees in it
+    assert sum(batches) == sum(i["expand_calls"] for _, i in many)
+    assert mcts_search_many([], _keyed_expand(tables, 3), 3) == []
+
+
+def test_subgoal_planner_plans_several_envs_in_one_batched_search():
+    """``SubgoalMPC.plan_subgoals`` from K states = ``plan_subgoal`` from each (same Â*, subgoal
+    logits and visit counts), with one Alg. 1 call per round for all K."""
+    import thick_agents.world_model as wm_mod
+    from thick_agents.config import load_preset
+    from thick_agents.planning.mpc import SubgoalMPC
+    torch.manual_seed(0)
+    cfg = load_preset("cpu-small", context_dim=4, deter_dim=32, stoch_categoricals=4, stoch_classes=4, hidden_dim=32,
+                      cnn_depth=4, head_layers=1, head_units=32, hl_ap_layers=1, hl_ap_units=32, hl_f_layers=1,
+                      hl_f_units=32, mcts_simulations=15)
+    wm = wm_mod.ThickWorldModel(cfg, action_dim=3, discrete=True).eval()
+    planner = SubgoalMPC.from_config(wm, cfg.planner, rng=np.random.default_rng(0), gate_noise=False)
+    K = 4
+    c = torch.randn(K, cfg.context_dim).tanh()
+    z = torch.nn.functional.one_hot(torch.randint(cfg.stoch_classes, (K, cfg.stoch_categoricals)),
+                                    cfg.stoch_classes).float()
+    calls = []
+    real = wm_mod.abstract_step_all
+
+    def counted(*args, **kwargs):
+        calls.append(args[1].shape[0])
+        return real(*args, **kwargs)
+
+    import thick_agents.planning.mpc as mpc_mod
+    mpc_mod.abstract_step_all = counted
+    try:
+        batch = planner.plan_subgoals(c, z, noise=False)
+        assert calls and set(calls) == {K} and len(calls) <= cfg.mcts_simulations + 1
+        single = [planner.plan_subgoal(c[i], z[i], noise=False) for i in range(K)]
+    finally:
+        mpc_mod.abstract_step_all = real
+    assert len(batch) == K
+    for (a1, l1, i1), (a2, l2, i2) in zip(batch, single, strict=True):
+        assert a1 == a2 and (i1["visit_counts"] == i2["visit_counts"]).all()
+        assert l1.shape == (cfg.stoch_categoricals, cfg.stoch_classes)
+        torch.testing.assert_close(l1, l2, atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(i1["subgoal_dt"], i2["subgoal_dt"], atol=1e-5, rtol=1e-5)

@@ -367,7 +367,8 @@ def test_bench_wrappers_prints_steps_per_second_with_and_without_the_wrappers(ca
     assert r["n_envs"] == 2 and r["torch_threads"] == 1 and r["mcts_simulations"] == 2 and r["image_size"] == 32
     for kind in ("plain", "features", "subgoals"):
         row = r[kind]
-        assert row["env_steps_per_s"] == pytest.approx(2 * row["vec_steps_per_s"], rel=1e-3)
+        # both rates are rounded to 0.1: 2 x a rounded rate is off by up to 0.1, the other by 0.05
+        assert row["env_steps_per_s"] == pytest.approx(2 * row["vec_steps_per_s"], rel=1e-3, abs=0.15)
         assert row["ms_per_vec_step"] == pytest.approx(1000 / row["vec_steps_per_s"], rel=1e-2)
     for kind in ("features", "subgoals"):
         added = r[kind]["ms_per_vec_step"] - r["plain"]["ms_per_vec_step"]

@@ -22,7 +22,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-__all__ = ["Expansion", "abstract_return", "edge_reward_discount", "mcts_search", "index_state"]
+__all__ = ["Expansion", "abstract_return", "edge_reward_discount", "mcts_search", "mcts_search_many",
+           "index_state"]
 
 
 @dataclass
@@ -52,21 +53,22 @@ class Expansion:
     aux: Any = None
 
     @classmethod
-    def from_abstract_step(cls, out: dict) -> "Expansion":
-        """Build from a dict of ``(1, A, ...)`` tensors as produced by
-        ``thick_agents.world_model.abstract_step_all`` for one state (keys ``c``, ``z``,
-        ``prior``, ``reward_gamma``, ``delta``, optional ``reward``, ``discount``); the next
-        states are the tuple ``(c_τ (A, C), ẑ^c_τ (A, n_cat, n_cls))`` -- so a child's state is
-        ``(c (C,), z (n_cat, n_cls))`` -- and ``aux`` the whole dict (e.g. ``z_before`` = the
-        subgoals ẑ_{τ-1} per action). Typical use::
+    def from_abstract_step(cls, out: dict, row: int = 0) -> "Expansion":
+        """Build from a dict of ``(N, A, ...)`` tensors as produced by
+        ``thick_agents.world_model.abstract_step_all`` (keys ``c``, ``z``, ``prior``,
+        ``reward_gamma``, ``delta``, optional ``reward``, ``discount``), for its state ``row``;
+        the next states are the tuple ``(c_τ (A, C), ẑ^c_τ (A, n_cat, n_cls))`` -- so a child's
+        state is ``(c (C,), z (n_cat, n_cls))`` -- and ``aux`` the row's dict of ``(1, A, ...)``
+        tensors (e.g. ``z_before`` = the subgoals ẑ_{τ-1} per action). Typical use::
 
             def expand(state):
                 c, z = state
                 return Expansion.from_abstract_step(abstract_step_all(wm, c[None], z[None]))
         """
-        sq = lambda k: out[k][0] if k in out and out[k] is not None else None  # noqa: E731
-        return cls(next_states=(out["c"][0], out["z"][0]), prior=sq("prior"), reward_gamma=sq("reward_gamma"),
-                   dt=sq("delta"), coarse_reward=sq("reward"), coarse_discount=sq("discount"), aux=out)
+        aux = out if len(out["c"]) == 1 else {k: v[row:row + 1] for k, v in out.items() if v is not None}
+        sq = lambda k: aux[k][0] if k in aux and aux[k] is not None else None  # noqa: E731
+        return cls(next_states=(aux["c"][0], aux["z"][0]), prior=sq("prior"), reward_gamma=sq("reward_gamma"),
+                   dt=sq("delta"), coarse_reward=sq("reward"), coarse_discount=sq("discount"), aux=aux)
 
 
 def _np(x: Any, n: int | None = None, fill: float | None = None) -> np.ndarray:
@@ -161,10 +163,14 @@ class _Node:
         return self.reward + self.discount * self.value()
 
 
-def _expand(node: _Node, expand: Callable, n_actions: int, gamma: float) -> float:
-    exp = expand(node.state)
-    if not isinstance(exp, Expansion):
-        exp = Expansion(*exp) if isinstance(exp, tuple) else Expansion(**exp)
+def _as_expansion(exp: Any) -> Expansion:
+    if isinstance(exp, Expansion):
+        return exp
+    return Expansion(*exp) if isinstance(exp, tuple) else Expansion(**exp)
+
+
+def _attach(node: _Node, exp: Expansion, n_actions: int, gamma: float) -> float:
+    """Hang ``exp``'s children under ``node``; returns the node's value (0 unless ``exp.value``)."""
     prior = _np(exp.prior, n_actions)
     u, d = edge_reward_discount(_np(exp.reward_gamma, n_actions), _np(exp.dt, n_actions),
                                 _np(exp.coarse_reward, n_actions, 0.0), _np(exp.coarse_discount, n_actions, 1.0), gamma)
@@ -174,11 +180,94 @@ def _expand(node: _Node, expand: Callable, n_actions: int, gamma: float) -> floa
     return 0.0 if exp.value is None else float(_np(exp.value)[0])
 
 
+def _expand_all(nodes: list[_Node], expand_many: Callable[[list], Sequence], n_actions: int, gamma: float) -> list[float]:
+    """One ``expand_many`` call for every node in ``nodes``; returns their values."""
+    exps = list(expand_many([n.state for n in nodes]))
+    if len(exps) != len(nodes):
+        raise ValueError(f"expand_many returned {len(exps)} expansions for {len(nodes)} states")
+    return [_attach(n, _as_expansion(e), n_actions, gamma) for n, e in zip(nodes, exps)]
+
+
 def _ucb(parent: _Node, child: _Node, mm: _MinMax, c_base: float, c_init: float) -> float:
     pb_c = math.log((parent.visits + c_base + 1) / c_base) + c_init             # MuZero pUCT
     pb_c *= math.sqrt(parent.visits) / (child.visits + 1)
     value_score = mm.normalize(child.q()) if child.visits > 0 else 0.0
     return pb_c * child.prior + value_score
+
+
+def _select(root: _Node, mm: _MinMax, c_base: float, c_init: float) -> list[_Node]:
+    """The path from ``root`` down the pUCT-best children to a leaf."""
+    node, path = root, [root]
+    while node.children:
+        scores = [_ucb(node, ch, mm, c_base, c_init) for ch in node.children]
+        node = node.children[int(np.argmax(scores))]
+        path.append(node)
+    return path
+
+
+def _backup(path: list[_Node], value: float, mm: _MinMax) -> None:
+    for n in reversed(path):                                      # Eq. 22 recursion, leaf to root
+        n.value_sum += value
+        n.visits += 1
+        mm.update(n.q())
+        value = n.reward + n.discount * value                     # Eq. 22: u + γ^{Δτ̂} γ̂^c R
+
+
+def _result(root: _Node, calls: int) -> tuple[int, dict]:
+    visits = np.array([ch.visits for ch in root.children], dtype=np.int64)
+    q = np.array([ch.q() if ch.visits else np.nan for ch in root.children])
+    order = np.lexsort((np.nan_to_num(q, nan=-np.inf), visits))      # primary: visits, secondary: Q
+    best = int(order[-1])
+    seq, node = [best], root.children[best]
+    while node.children and any(ch.visits for ch in node.children):
+        a = int(np.argmax([ch.visits for ch in node.children]))
+        seq.append(a)
+        node = node.children[a]
+    info = {"visit_counts": visits, "q_values": q, "root_value": root.value(),
+            "prior": np.array([ch.prior for ch in root.children]), "principal_sequence": seq,
+            "expand_calls": calls, "root_expansion": root.expansion}
+    return best, info
+
+
+def mcts_search_many(root_states: Sequence[Any], expand_many: Callable[[list], Sequence[Expansion]], n_actions: int,
+                     simulations: int = 100, discount: float = 0.997, dirichlet_alpha: float = 0.3,
+                     exploration_fraction: float = 0.25, pb_c_base: float = 19652, pb_c_init: float = 1.25,
+                     max_depth: int | None = None,
+                     generator: np.random.Generator | int | None = None) -> list[tuple[int, dict]]:
+    """:func:`mcts_search` from several roots at once, one tree each, in lockstep: each round of
+    simulations expands every tree's new leaf in ONE ``expand_many(states) -> [Expansion, ...]``
+    call, so a batched model pays its per-call overhead once per round instead of once per tree.
+
+    Each tree's result is the one :func:`mcts_search` gives from that root alone with the same
+    ``expand``: the trees share nothing, and their root noise is drawn in the roots' order from
+    one ``generator``, as consecutive single searches draw it. Returns ``[(best_action, info),
+    ...]`` in the roots' order (``info`` as :func:`mcts_search`'s)."""
+    if simulations < 1:
+        raise ValueError("mcts_search needs simulations >= 1")
+    rng = generator if isinstance(generator, np.random.Generator) else np.random.default_rng(generator)
+    roots = [_Node(s, 1.0, 0.0, 1.0, 0) for s in root_states]
+    if not roots:
+        return []
+    mms = [_MinMax() for _ in roots]
+    _expand_all(roots, expand_many, n_actions, discount)
+    calls = [1] * len(roots)
+    if exploration_fraction > 0:
+        for root in roots:
+            noise = rng.dirichlet([dirichlet_alpha] * n_actions)
+            for ch, n in zip(root.children, noise):
+                ch.prior = ch.prior * (1 - exploration_fraction) + n * exploration_fraction
+
+    for _ in range(simulations):
+        paths = [_select(root, mm, pb_c_base, pb_c_init) for root, mm in zip(roots, mms)]     # selection
+        grow = [i for i, p in enumerate(paths) if max_depth is None or p[-1].depth < max_depth]
+        values = [0.0] * len(roots)                                   # Eq. 22 ends without a value
+        if grow:                                                      # expansion, one call for all trees
+            for i, v in zip(grow, _expand_all([paths[i][-1] for i in grow], expand_many, n_actions, discount)):
+                values[i] = v
+                calls[i] += 1
+        for path, value, mm in zip(paths, values, mms):              # backup
+            _backup(path, value, mm)
+    return [_result(root, n) for root, n in zip(roots, calls)]
 
 
 def mcts_search(root_state: Any, expand: Callable[[Any], Expansion], n_actions: int, simulations: int = 100,
@@ -208,45 +297,8 @@ def mcts_search(root_state: Any, expand: Callable[[Any], Expansion], n_actions: 
         simulations), ``prior (n_actions,)`` (root prior after noise),
         ``principal_sequence`` (list of actions following the most visited children),
         ``expand_calls`` and ``root_expansion`` (the root's ``Expansion``, e.g. for subgoals).
+    Several roots at once: :func:`mcts_search_many`, of which this is the one-root case.
     """
-    if simulations < 1:
-        raise ValueError("mcts_search needs simulations >= 1")
-    rng = generator if isinstance(generator, np.random.Generator) else np.random.default_rng(generator)
-    mm = _MinMax()
-    root = _Node(root_state, 1.0, 0.0, 1.0, 0)
-    _expand(root, expand, n_actions, discount)
-    calls = 1
-    if exploration_fraction > 0:
-        noise = rng.dirichlet([dirichlet_alpha] * n_actions)
-        for ch, n in zip(root.children, noise):
-            ch.prior = ch.prior * (1 - exploration_fraction) + n * exploration_fraction
-
-    for _ in range(simulations):
-        node, path = root, [root]
-        while node.children:                                         # selection
-            scores = [_ucb(node, ch, mm, pb_c_base, pb_c_init) for ch in node.children]
-            node = node.children[int(np.argmax(scores))]
-            path.append(node)
-        value = 0.0                                                   # Eq. 22 ends without a value
-        if max_depth is None or node.depth < max_depth:               # expansion
-            value = _expand(node, expand, n_actions, discount)
-            calls += 1
-        for n in reversed(path):                                      # backup, Eq. 22 recursion
-            n.value_sum += value
-            n.visits += 1
-            mm.update(n.q())
-            value = n.reward + n.discount * value                     # Eq. 22: u + γ^{Δτ̂} γ̂^c R
-
-    visits = np.array([ch.visits for ch in root.children], dtype=np.int64)
-    q = np.array([ch.q() if ch.visits else np.nan for ch in root.children])
-    order = np.lexsort((np.nan_to_num(q, nan=-np.inf), visits))      # primary: visits, secondary: Q
-    best = int(order[-1])
-    seq, node = [best], root.children[best]
-    while node.children and any(ch.visits for ch in node.children):
-        a = int(np.argmax([ch.visits for ch in node.children]))
-        seq.append(a)
-        node = node.children[a]
-    info = {"visit_counts": visits, "q_values": q, "root_value": root.value(),
-            "prior": np.array([ch.prior for ch in root.children]), "principal_sequence": seq,
-            "expand_calls": calls, "root_expansion": root.expansion}
-    return best, info
+    return mcts_search_many([root_state], lambda states: [expand(s) for s in states], n_actions, simulations,
+                            discount, dirichlet_alpha, exploration_fraction, pb_c_base, pb_c_init, max_depth,
+                            generator)[0]

@@ -46,7 +46,7 @@ import torch
 
 from thick_agents.config import PlannerConfig
 from thick_agents.planning.cem import cem_plan
-from thick_agents.planning.mcts import Expansion, mcts_search
+from thick_agents.planning.mcts import Expansion, mcts_search_many
 from thick_agents.planning.objectives import goal_similarity, subgoal_return
 from thick_agents.world_model.abstract import abstract_step_all
 from thick_agents.world_model.gatel0rd import context_changed
@@ -181,21 +181,30 @@ class SubgoalMPC(FlatMPC):
         """MCTS from one abstract state ``c (C,)``, ``z (n_cat, n_cls)``. Returns the best first
         high-level action Â*, its subgoal logits l^goal of ẑ_{τ-1} ``(n_cat, n_cls)`` (F_θ, Eq. 14)
         and the search info (plus ``subgoal_z`` = the subgoal's mode, for decoding)."""
+        return self.plan_subgoals(c[None], z[None], noise)[0]
+
+    def plan_subgoals(self, c: torch.Tensor, z: torch.Tensor, noise: bool = True) -> list[tuple[int, torch.Tensor, dict]]:
+        """:meth:`plan_subgoal` from K abstract states ``c (K, C)``, ``z (K, n_cat, n_cls)`` at once:
+        one MCTS tree each, every round of simulations expanded in one batched Alg. 1 call
+        (``mcts_search_many``). Returns one ``(Â*, l^goal, info)`` per state, in order."""
         wm = self.wm
 
-        def expand(state):
-            sc, sz = state
-            return Expansion.from_abstract_step(abstract_step_all(wm, sc[None], sz[None], sample=False,
-                                                                  noise=self.gate_noise))
+        def expand_many(states):
+            out = abstract_step_all(wm, torch.stack([sc for sc, _ in states]), torch.stack([sz for _, sz in states]),
+                                    sample=False, noise=self.gate_noise)
+            return [Expansion.from_abstract_step(out, row=i) for i in range(len(states))]
 
-        best, info = mcts_search((c, z), expand, wm.high_level.n_actions, self.simulations, self.discount,
-                                 exploration_fraction=0.25 if noise else 0.0, max_depth=self.max_depth,
-                                 generator=self.rng)
-        aux = info["root_expansion"].aux
-        info["subgoal_z"] = aux["z_before"][0, best]
-        info["subgoal_action"] = aux["a_before"][0, best]                 # â_{τ-1}
-        info["subgoal_dt"] = aux["delta"][0, best]                        # Δτ̂
-        return best, aux["z_before_logits"][0, best], info
+        results = mcts_search_many(list(zip(c, z)), expand_many, wm.high_level.n_actions, self.simulations,
+                                   self.discount, exploration_fraction=0.25 if noise else 0.0,
+                                   max_depth=self.max_depth, generator=self.rng)
+        plans = []
+        for best, info in results:
+            aux = info["root_expansion"].aux
+            info["subgoal_z"] = aux["z_before"][0, best]
+            info["subgoal_action"] = aux["a_before"][0, best]                 # â_{τ-1}
+            info["subgoal_dt"] = aux["delta"][0, best]                        # Δτ̂
+            plans.append((best, aux["z_before_logits"][0, best], info))
+        return plans
 
     def completes(self, post: dict, goal_action: torch.Tensor) -> torch.Tensor:
         """``(B,)`` bool: the world model predicts that ``goal_action (B, A)`` taken now changes the
@@ -230,8 +239,10 @@ class SubgoalMPC(FlatMPC):
         replan = ~has_goal | (changed & (age >= self.inhibit)) | passed        # Alg. 3 line 6 (+ a passed subgoal)
         goal_logits = state.goal_logits.copy()
         events = []
-        for i in np.flatnonzero(replan):                                        # Alg. 3 line 7
-            a_hl, logits, info = self.plan_subgoal(post["c"][i], post["z"][i], noise=not deterministic)
+        rows = np.flatnonzero(replan)
+        idx = torch.as_tensor(rows, device=post["c"].device)
+        plans = self.plan_subgoals(post["c"][idx], post["z"][idx], noise=not deterministic) if len(rows) else []
+        for i, (a_hl, logits, info) in zip(rows, plans):                        # Alg. 3 line 7, all envs at once
             goal_logits[i] = logits.cpu().numpy()
             goal_action[i] = info["subgoal_action"].float().cpu().numpy()
             age[i] = 0                                                          # Alg. 3 line 8
