@@ -374,4 +374,8 @@ def test_bench_wrappers_prints_steps_per_second_with_and_without_the_wrappers(ca
         added = r[kind]["ms_per_vec_step"] - r["plain"]["ms_per_vec_step"]
         assert r[kind]["added_ms_per_vec_step"] == pytest.approx(added, abs=2e-3)
         assert r[kind]["added_ms_per_env_step"] == pytest.approx(added / 2, abs=2e-3)
+    plans = r["subgoal_plans"]
+    assert plans["plans"] == 2 and plans["batched_ms_per_plan"] > 0 and plans["one_by_one_ms_per_plan"] > 0
+    assert plans["batch_speedup"] == pytest.approx(plans["one_by_one_ms_per_plan"] / plans["batched_ms_per_plan"],
+                                                   rel=0.05, abs=0.01)
     assert 0.0 <= r["subgoals"]["replans_per_env_step"] <= 1.0

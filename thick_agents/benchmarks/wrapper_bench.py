@@ -9,6 +9,11 @@ best round is kept. Per kind: ``vec_steps_per_s``, ``env_steps_per_s`` (x n_envs
 filter for all n envs, one batched call) and ``added_ms_per_env_step`` (that / n_envs), and for
 subgoals ``replans_per_env_step`` (MCTS plans: the cost depends on how often the model's contexts
 change, so time a trained model with ``model=PATH``; an untrained one is the default).
+
+``subgoal_plans`` times what a replan costs, side by side in the same rounds: MCTS subgoal plans
+for the ``n_envs`` filter states the subgoal VecEnv ends in, all in one batched search
+(``SubgoalMPC.plan_subgoals``, what the wrapper runs when several envs replan at one step) and one
+env after another (``plan_subgoal`` each): ms per plan for both and their ratio.
 """
 from __future__ import annotations
 
@@ -27,6 +32,17 @@ def _rate(venv, n_steps: int, rng: np.random.Generator) -> tuple[float, float]:
         _, _, _, infos = venv.step(a)
         replans += sum(bool(i.get("thick", {}).get("replanned")) for i in infos)
     return n_steps / (time.perf_counter() - start), replans / (n_steps * n)
+
+
+def _plan_ms(planner, c, z, batched: bool) -> float:
+    """ms per subgoal plan for the ``len(c)`` states ``c``, ``z``: one batched search or one each."""
+    start = time.perf_counter()
+    if batched:
+        planner.plan_subgoals(c, z, noise=False)
+    else:
+        for i in range(len(c)):
+            planner.plan_subgoal(c[i], z[i], noise=False)
+    return 1000.0 * (time.perf_counter() - start) / len(c)
 
 
 def bench(env_id: str = "thick/KeyRoom-Fixed-S5-v0", n_envs: int = 8, preset: str = "cpu-small", steps: int = 200,
@@ -82,6 +98,12 @@ def bench(env_id: str = "thick/KeyRoom-Fixed-S5-v0", n_envs: int = 8, preset: st
             rates[name].append(rate)
             if name == "subgoals":
                 replans.append(replan)
+    planner, state = subgoals.core.planner, subgoals.core.state
+    c, z = torch.as_tensor(state.c), torch.as_tensor(state.z)
+    plan_ms = {"batched": [], "one_by_one": []}
+    for _ in range(rounds):
+        for way in plan_ms:
+            plan_ms[way].append(_plan_ms(planner, c, z, way == "batched"))
     for v in kinds.values():
         v.close()
     best = {k: max(r) for k, r in rates.items()}
@@ -97,4 +119,8 @@ def bench(env_id: str = "thick/KeyRoom-Fixed-S5-v0", n_envs: int = 8, preset: st
             row.update(added_ms_per_vec_step=round(added, 3), added_ms_per_env_step=round(added / n_envs, 3))
         result[name] = row
     result["subgoals"]["replans_per_env_step"] = round(float(np.mean(replans)), 4)
+    fastest = {way: min(t) for way, t in plan_ms.items()}
+    result["subgoal_plans"] = {"plans": n_envs, "batched_ms_per_plan": round(fastest["batched"], 2),
+                               "one_by_one_ms_per_plan": round(fastest["one_by_one"], 2),
+                               "batch_speedup": round(fastest["one_by_one"] / fastest["batched"], 2)}
     return result

@@ -216,6 +216,9 @@ def bench_wrappers(args) -> int:
                  f"ms per env step)" if kind != "plain" else "")
         print(f"  {kind:9s} {row['env_steps_per_s']:9.1f} env steps/s  {row['ms_per_vec_step']:.2f} ms per VecEnv "
               f"step{extra}")
+    plans = r["subgoal_plans"]
+    print(f"  subgoal plans for {plans['plans']} envs: {plans['batched_ms_per_plan']:.1f} ms each in one batched "
+          f"search, {plans['one_by_one_ms_per_plan']:.1f} ms one by one (x{plans['batch_speedup']:.2f})")
     return 0
 
 
