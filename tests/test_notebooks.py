@@ -24,7 +24,9 @@ NOTEBOOK_DIR = Path(__file__).parent.parent / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 # the notebooks that teach the method
 EXPECTED = ("comparison", "inside-the-world-model", "planning", "quickstart", "thick-wrappers")
-TINY = {"THICK_NOTEBOOK_STEPS": "60", "THICK_NOTEBOOK_UPDATES": "2", "THICK_NOTEBOOK_SEEDS": "2", "OMP_NUM_THREADS": "1"}
+TINY = {"THICK_NOTEBOOK_STEPS": "60", "THICK_NOTEBOOK_UPDATES": "2", "THICK_NOTEBOOK_SEEDS": "2", "OMP_NUM_THREADS": "1",
+        # the wrappers notebook draws a measured comparison from this hand-made horizon.json
+        "THICK_HORIZON_JSON": str(Path(__file__).parent / "data" / "wrappers_horizon.json")}
 # what each notebook must print (besides at least one picture): its own end-of-notebook check
 MUST_PRINT = {
     "quickstart": ["loaded agent acts as the saved one", "THICK agent after"],
@@ -32,7 +34,7 @@ MUST_PRINT = {
     "planning": ["THICK PlaNet subgoal", "PlaNet plan"],
     "comparison": ["compare.json", "IQM", "95 % CI", "P(thick-dreamer > dreamer)"],   # rliable's numbers
     "thick-wrappers": ["ThickFeatures observation", "ThickSubgoals observation", "PPO on ThickSubgoals",
-                       "loaded PPO acts as the saved one"],
+                       "loaded PPO acts as the saved one", "ppo:subgoals  2 seeds: success 0.20, IQM 0.20"],
 }
 SENTINEL = "import sys; print('KERNEL-PREFIX', sys.prefix)"
 
