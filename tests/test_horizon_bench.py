@@ -207,6 +207,8 @@ def test_ppo_on_the_wrappers_learns_on_a_world_model_trained_offline_on_the_seed
         assert saved.thick_wrapper["wrapper"] == wrapper
         assert saved.thick_wrapper["world_model"]["path"] == str((task / "world_models" / "seed0" / "world_model.pt").resolve())
     assert runs["ppo:subgoals"]["curve"]["return"] and {r["algo"] for r in result["results"]} == set(runs)
+    assert set(runs["ppo:features"]["action_profile"]["thick"]) == {"context_change_rate"}   # the wrapper's counts
+    assert {"replans_per_step", "reached_per_episode", "bonus_per_episode"} <= set(runs["ppo:subgoals"]["action_profile"]["thick"])
 
 
 def test_an_unknown_world_model_dataset_is_refused_before_any_work(tmp_path):

@@ -227,10 +227,11 @@ def sampled_score(model, cell: dict, image_size: int | None) -> dict:
 def _complete(row: dict, cell: dict, logdir: Path) -> bool:
     """A finished run's row written before a key existed gets it from the run's ``model.zip``:
     :func:`sampled_score`, the diagnosis' ``p_pickup`` and ``pickup_attribution``, a PPO row's
-    ``action_profile``. True where it changed."""
+    ``action_profile`` (a wrapped PPO's with the wrapper's counts). True where it changed."""
     missing_score = "sampled_success_rate" not in row
     missing_diagnosis = bool(row.get("diagnosis")) and not {"pickup_attribution", "p_pickup"} <= set(row["diagnosis"])
-    missing_profile = cell["algo"] in ENV_ONLY + WRAPPED and "action_profile" not in row
+    missing_profile = (cell["algo"] in ENV_ONLY + WRAPPED and "action_profile" not in row
+                       or cell["algo"] in WRAPPED and "thick" not in row.get("action_profile", {}))
     path = logdir / "model.zip"
     if not (missing_score or missing_diagnosis or missing_profile) or not path.exists():
         return False
