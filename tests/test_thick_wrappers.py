@@ -231,6 +231,31 @@ def test_bonus_is_paid_once_per_subgoal_and_extrinsic_reward_and_info_pass_throu
     assert plain == raw_rewards
 
 
+def test_require_progress_pays_nothing_for_a_subgoal_that_held_where_it_was_set(wm, monkeypatch):
+    """The farm: where every new subgoal is the state the agent stands in (here: the similarity is
+    1 everywhere), the default reaches one at every step; ``require_progress`` never does. Where no
+    new subgoal holds where it is set, ``require_progress`` changes nothing."""
+    actions = [2, 0, 1, 2, 2, 2, 2, 0]
+
+    def run(require_progress, held):
+        env = ThickSubgoals(Walk(), wm, subgoal_bonus=0.5, require_progress=require_progress)
+        monkeypatch.setattr(env.core, "similarity", lambda logits, goal: torch.ones(logits.shape[0]))
+        if held is not None:
+            monkeypatch.setattr(env.core, "held_where_set", lambda logits, goal: np.full(len(goal), held))
+        _, rewards, infos = play(env, actions)
+        return rewards, [i["thick"] for i in infos[1:]]
+
+    rewards, farmed = run(False, None)
+    assert all(t["subgoal_reached"] and t["bonus"] == 0.5 for t in farmed[:-1])    # one at every step
+    assert all(t["replanned"] for t in farmed[:-1])
+    rewards, guarded = run(True, None)                           # held where set (sim 1): never reached
+    assert not any(t["subgoal_reached"] for t in guarded) and all(t["bonus"] == 0.0 for t in guarded)
+    assert rewards == play(Walk(), actions)[1]                   # the env's own rewards
+    _, moved = run(True, False)                                  # none held where set: as the default
+    assert [t["subgoal_reached"] for t in moved] == [t["subgoal_reached"] for t in farmed]
+    assert run(True, True)[1] == guarded
+
+
 def test_checkers_pass_as_errors_on_the_wrapped_envs(wm):
     from gymnasium.utils.env_checker import check_env as gym_check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env

@@ -172,6 +172,9 @@ def register(sub) -> None:
                      help="ppo:subgoals: reward B x sim(s_t, subgoal) once per reached subgoal (default 0.1)")
     bhz.add_argument("--mcts-simulations", type=count_arg, default=None, metavar="N",
                      help="ppo:subgoals: MCTS simulations per subgoal plan (default: the preset's)")
+    bhz.add_argument("--require-progress", action="store_true",
+                     help="ppo:subgoals: a subgoal that already holds where it is set is never reached (pays no "
+                          "bonus); against a bonus farmed where the contexts change at every step")
     add_device(bhz)
     bhz.add_argument("--json", action="store_true", help="print one JSON object (no progress bars)")
     bhz.set_defaults(run=bench_horizon)
@@ -373,7 +376,7 @@ def bench_horizon(args) -> int:
                  overrides=parse_set(args.overrides), device=args.device, workers=args.workers,
                  progress=not args.json, recipe=not args.no_recipe, budget_threshold=args.budget_threshold,
                  wm_updates=args.wm_updates, wm_dataset=args.wm_dataset, subgoal_bonus=args.subgoal_bonus,
-                 mcts_simulations=args.mcts_simulations, **kwargs)
+                 mcts_simulations=args.mcts_simulations, require_progress=args.require_progress, **kwargs)
 
     def line(r: dict) -> str:
         budget = r.get("ppo_budget")

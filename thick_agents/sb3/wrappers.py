@@ -14,7 +14,12 @@ ablation). ``keep_image=True`` gives a ``Dict`` ``{"image", "features"}`` keepin
 similarity sim(s_t, ẑ_{τ-1}) of the posterior to the subgoal (the preset's
 ``subgoal_similarity``) is at least ``reach_threshold``, one step or more after it was set; then a
 new one is planned at once. With ``subgoal_bonus=b`` the reward of that step is the env's reward
-plus ``b * sim(s_t, ẑ_{τ-1})``, paid once per subgoal. The Box observation is
+plus ``b * sim(s_t, ẑ_{τ-1})``, paid once per subgoal. That bonus can be farmed where the model's
+contexts change at consecutive steps (e.g. at every bump into a wall): each new subgoal is then the
+state the agent stands in, "reached" at the next step. ``require_progress=True`` rules that out: a
+subgoal that already holds where it is set (similarity at least ``reach_threshold`` to the state it
+is planned from) is never reached, so it pays nothing and is replaced only by THICK PlaNet's other
+rules. The Box observation is
 ``[c, h, z, ẑ_{τ-1}, Δτ̂]``; with ``keep_image``, ``{"image", "features", "subgoal"}``.
 
 Both pass the env's ``info`` through with one key added, ``info["thick"]``: ``context_changed``
@@ -152,7 +157,8 @@ class _Core:
     wrappers (n = 1) and the VecEnv forms run."""
 
     def __init__(self, wm: ThickWorldModel, n: int, action_space: spaces.Space, *, subgoals: bool = False,
-                 subgoal_bonus: float = 0.0, reach_threshold: float = 0.9, simulations: int | None = None):
+                 subgoal_bonus: float = 0.0, reach_threshold: float = 0.9, simulations: int | None = None,
+                 require_progress: bool = False):
         self.wm, self.n, self.action_space = wm.eval(), n, action_space
         rssm = wm.rssm
         self.state = AgentState(h=np.zeros((n, rssm.H), np.float32), c=np.zeros((n, rssm.C), np.float32),
@@ -175,6 +181,14 @@ class _Core:
             # Δτ̂ as observed: clipped to [0, seq_len], the longest segment the high level learnt from
             self.dt_max = float(wm.cfg.data.seq_len)
             self.bonus_scale, self.reach_threshold = float(subgoal_bonus), float(reach_threshold)
+            self.require_progress = bool(require_progress)
+            self.held_at_start = np.zeros(n, bool)    # the subgoal already held where it was planned
+
+    def held_where_set(self, logits: torch.Tensor, goal_logits: np.ndarray) -> np.ndarray:
+        """``(k,)`` bool: each new subgoal ``goal_logits (k, n_cat, n_cls)`` already holds in the state
+        it was planned from (posterior ``logits``): sim at least ``reach_threshold``."""
+        sim = self.similarity(logits, torch.as_tensor(goal_logits, device=logits.device))
+        return sim.cpu().numpy() >= self.reach_threshold
 
     @property
     def width(self) -> int:
@@ -230,6 +244,9 @@ class _Core:
         goal_logits = torch.as_tensor(old.goal_logits[rows], device=post["logits"].device)
         sim = self.similarity(post["logits"], goal_logits).cpu().numpy()
         reached = old.has_goal[rows] & ~starts & (age >= 1) & (sim >= self.reach_threshold)
+        if self.require_progress:
+            reached &= ~self.held_at_start[rows]
+        held = self.held_at_start.copy()
         memory, dt = SubgoalState(*(x.copy() for x in (old.goal_logits, old.age, old.has_goal, old.goal_action,
                                                         old.passed))), self.dt.copy()
         replan = np.zeros(m, bool)
@@ -244,6 +261,9 @@ class _Core:
             for e in events:
                 dt[envs[e["env"]]] = min(max(e["subgoal_dt"], 0.0), self.dt_max)
             replan[kept] = planned
+            if planned.any():
+                held[envs[planned]] = self.held_where_set(post["logits"][torch.as_tensor(kept[planned])],
+                                                          new.goal_logits[planned])
         shown = np.where(keep[:, None, None], memory.goal_logits[rows], old.goal_logits[rows])
         shown_dt = np.where(keep, dt[rows], self.dt[rows])
         onehot = np.eye(self.wm.rssm.n_cls, dtype=np.float32)[shown.argmax(-1)].reshape(m, -1)
@@ -252,7 +272,7 @@ class _Core:
         for j in range(m):
             infos[j].update(subgoal_age=0 if replan[j] else int(age[j]), subgoal_reached=bool(reached[j]),
                             subgoal_similarity=float(sim[j]), replanned=bool(replan[j]), bonus=float(bonus[j]))
-        self.memory, self.dt = memory, dt
+        self.memory, self.dt, self.held_at_start = memory, dt, held
         return obs, infos
 
 
@@ -342,15 +362,17 @@ class ThickSubgoals(ThickFeatures):
     """``ThickFeatures`` plus the high level's subgoal ẑ_{τ-1} and its Δτ̂, and an optional bonus
     for reaching it (module docstring). Keywords: ``subgoal_bonus`` (default 0: rewards unchanged),
     ``reach_threshold`` (0.9), ``simulations`` (MCTS simulations per plan; the preset's
-    ``mcts_simulations`` by default)."""
+    ``mcts_simulations`` by default), ``require_progress`` (False: a subgoal that holds where it
+    is set is reached at the next step; True: never)."""
 
     SUBGOALS = True
 
     def __init__(self, env: gym.Env, model: Any, keep_image: bool = False, resize: bool = False,
                  device: str = "cpu", subgoal_bonus: float = 0.0, reach_threshold: float = 0.9,
-                 simulations: int | None = None):
+                 simulations: int | None = None, require_progress: bool = False):
         super().__init__(env, model, keep_image, resize, device, subgoal_bonus=subgoal_bonus,
-                         reach_threshold=reach_threshold, simulations=simulations)
+                         reach_threshold=reach_threshold, simulations=simulations,
+                         require_progress=require_progress)
 
     def step(self, action):
         self.core.take([action])
@@ -438,9 +460,10 @@ class VecThickSubgoals(VecThickFeatures):
 
     def __init__(self, venv: VecEnv, model: Any, keep_image: bool = False, resize: bool = False,
                  device: str = "cpu", subgoal_bonus: float = 0.0, reach_threshold: float = 0.9,
-                 simulations: int | None = None):
+                 simulations: int | None = None, require_progress: bool = False):
         super().__init__(venv, model, keep_image, resize, device, subgoal_bonus=subgoal_bonus,
-                         reach_threshold=reach_threshold, simulations=simulations)
+                         reach_threshold=reach_threshold, simulations=simulations,
+                         require_progress=require_progress)
 
 
 # ------------------------------------------------------------------- saved models' requirements
