@@ -70,3 +70,25 @@ def test_half_a_checkpoint_is_none(tmp_path):
     assert ppo_checkpoint.checkpoint_info(tmp_path) is None
     with pytest.raises(ValueError, match="positive"):
         ppo_checkpoint.Checkpoint(tmp_path, 0)
+
+
+def test_a_run_stopped_while_being_scored_is_scored_without_training_again(tmp_path, monkeypatch):
+    from stable_baselines3 import PPO
+
+    logdir = tmp_path / "ppo" / "seed0"
+    evaluate = horizon_bench.sampled_score
+
+    def stop(*args, **kwargs):
+        raise KeyboardInterrupt              # killed after model.zip and train_seconds.json, before cell.json
+
+    monkeypatch.setattr(horizon_bench, "sampled_score", stop)
+    with pytest.raises(KeyboardInterrupt):
+        horizon_bench.run_cell(_cell(logdir, steps=256))
+    assert (logdir / "model.zip").is_file() and not (logdir / "cell.json").exists()
+    seconds = json.loads((logdir / "train_seconds.json").read_text())["seconds"]
+
+    monkeypatch.setattr(horizon_bench, "sampled_score", evaluate)
+    monkeypatch.setattr(PPO, "learn", lambda *a, **k: pytest.fail("a trained run was trained again"))
+    row = horizon_bench.run_cell(_cell(logdir, steps=256))
+    assert row["env_steps"] == 256 and row["train_s"] == pytest.approx(seconds, abs=0.1)
+    assert row["curve"]["env_steps"] == [128, 256] and (logdir / "cell.json").is_file()

@@ -331,7 +331,8 @@ def _train_ppo(cell: dict, logdir: Path, seconds_before: float = 0.0):
     training seconds in earlier processes). ``ppo:features`` / ``ppo:subgoals``: on the wrapped
     observations of ``cell["world_model"]``, evaluated on the same wrapper (Monitor inside: the
     env's own returns). A checkpoint at every curve point (``thick_agents.sb3.ppo_checkpoint``)
-    lets a stopped run go on from its last one; the finished run's ``model.zip`` replaces it.
+    lets a stopped run go on from its last one; the finished run's ``model.zip`` replaces it, so a
+    run stopped after its training (while being scored) is loaded from there, not trained again.
     Returns ``(model, training seconds of the run)``."""
     import gymnasium as gym
     from stable_baselines3 import PPO
@@ -343,6 +344,10 @@ def _train_ppo(cell: dict, logdir: Path, seconds_before: float = 0.0):
     import thick_envs  # noqa: F401
     from thick_agents.runs import ResumableEvalCallback
     from thick_agents.sb3 import ppo_checkpoint
+
+    trained = logdir / "model.zip"
+    if trained.exists() and ppo_checkpoint.checkpoint_info(logdir) is None:      # trained; the scoring was cut
+        return PPO.load(trained, device="cpu"), seconds_before
     from thick_agents.trials import PPO_KWARGS, new_wrapped_ppo, wrapped_ppo_env
 
     logdir.mkdir(parents=True, exist_ok=True)
