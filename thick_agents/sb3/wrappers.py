@@ -261,7 +261,7 @@ class _Core:
             for e in events:
                 dt[envs[e["env"]]] = min(max(e["subgoal_dt"], 0.0), self.dt_max)
             replan[kept] = planned
-            if planned.any():
+            if self.require_progress and planned.any():       # only that rule reads it
                 held[envs[planned]] = self.held_where_set(post["logits"][torch.as_tensor(kept[planned])],
                                                           new.goal_logits[planned])
         shown = np.where(keep[:, None, None], memory.goal_logits[rows], old.goal_logits[rows])
