@@ -255,6 +255,16 @@ def test_cli_series_defaults(monkeypatch):
     main(["bench", "horizon", "--env", L2, "--algo", "dreamer", "--json"])
     assert seen["ppo_factor"] is None and seen["out"] == "runs/horizon" and seen["env_ids"] == (L2,)
     assert seen["steps"] == 10_000 and seen["overrides"] == {}
+    assert seen["subgoal_reward"] == "reach" and seen["require_progress"] is False
+    main(["bench", "horizon", "--env", L2, "--algo", "ppo:subgoals", "--subgoal-reward", "potential", "--json"])
+    assert seen["subgoal_reward"] == "potential"
+
+
+def test_the_cli_offers_the_wrappers_subgoal_rewards():
+    from thick_agents.commands.common import SUBGOAL_REWARDS
+    from thick_agents.sb3 import wrappers
+
+    assert SUBGOAL_REWARDS == wrappers.SUBGOAL_REWARDS     # repeated there to keep the CLI light to start
 
 
 def test_the_diagnosis_trace_does_not_change_what_the_agent_learns(series_report, tmp_path):

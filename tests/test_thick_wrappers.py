@@ -145,15 +145,15 @@ def test_bad_image_size_and_action_space_give_clear_errors(wm):
 def _thick_infos_without_bonus_noise(infos):
     """``info["thick"]`` without its floats (compared to 1e-5 apart: a batched forward pass rounds
     differently, and SB3's VecEnvs hold rewards as float32)."""
-    floats = ("subgoal_similarity", "bonus", "extrinsic_reward")
+    floats = ("subgoal_similarity", "bonus", "extrinsic_reward", "potential")
     return ([{k: v for k, v in i["thick"].items() if k not in floats} for i in infos],
             np.array([[i["thick"].get(k, 0.0) for k in floats] for i in infos]))
 
 
-@pytest.mark.parametrize("subgoals", [False, True], ids=["features", "subgoals"])
+@pytest.mark.parametrize("subgoals", [False, "reach", "potential"], ids=["features", "subgoals", "potential"])
 def test_vecenv_form_equals_n_single_wrappers(wm, subgoals):
     n, single, vec = 4, (ThickSubgoals if subgoals else ThickFeatures), (VecThickSubgoals if subgoals else VecThickFeatures)
-    kw = dict(subgoal_bonus=0.5, reach_threshold=0.5) if subgoals else {}
+    kw = dict(subgoal_bonus=0.5, reach_threshold=0.5, subgoal_reward=subgoals) if subgoals else {}
     singles = DummyVecEnv([lambda: single(Walk(), wm, **kw) for _ in range(n)])
     batched = single(DummyVecEnv([Walk] * n), wm, **kw)
     assert type(batched) is vec                          # ThickFeatures(venv, ...) is the VecEnv form
@@ -241,7 +241,7 @@ def test_require_progress_pays_nothing_for_a_subgoal_that_held_where_it_was_set(
         env = ThickSubgoals(Walk(), wm, subgoal_bonus=0.5, require_progress=require_progress)
         monkeypatch.setattr(env.core, "similarity", lambda logits, goal: torch.ones(logits.shape[0]))
         if held is not None:
-            monkeypatch.setattr(env.core, "held_where_set", lambda logits, goal: np.full(len(goal), held))
+            monkeypatch.setattr(env.core, "planned_similarity", lambda logits, goal: np.full(len(goal), float(held)))
         _, rewards, infos = play(env, actions)
         return rewards, [i["thick"] for i in infos[1:]]
 
@@ -254,6 +254,52 @@ def test_require_progress_pays_nothing_for_a_subgoal_that_held_where_it_was_set(
     _, moved = run(True, False)                                  # none held where set: as the default
     assert [t["subgoal_reached"] for t in moved] == [t["subgoal_reached"] for t in farmed]
     assert run(True, True)[1] == guarded
+
+
+def test_potential_shaping_is_gamma_phi_now_minus_phi_before_and_telescopes(wm):
+    """``subgoal_reward="potential"``: each step's bonus is b (γ Φ_t − Φ_{t-1}) with Φ the
+    similarity of the state to the subgoal shown with it, 0 at the start and Φ = 0 after a
+    termination; the discounted sum is b (γ^T Φ_T − Φ_0) whichever way the agent walked."""
+    b, gamma = 0.5, 0.9
+    for actions in ([2, 2, 2, 2, 2, 2], [0, 2, 0, 2, 2, 1, 2, 2, 2, 2, 2]):    # to the goal: terminated
+        env = ThickSubgoals(Walk(), wm, subgoal_bonus=b, reach_threshold=0.5, subgoal_reward="potential",
+                            shaping_gamma=gamma)
+        _, rewards, infos = play(env, actions)
+        _, raw_rewards, _ = play(Walk(), actions)
+        t = [i["thick"] for i in infos]
+        assert t[-1]["potential"] == 0.0 and infos[-1]["is_success"]             # Φ after a termination
+        phi = [x["potential"] for x in t]
+        assert all(0.0 <= p <= 1.0 for p in phi) and phi[0] > 0                 # a subgoal from the start
+        for k in range(1, len(t)):
+            assert t[k]["bonus"] == pytest.approx(b * (gamma * phi[k] - phi[k - 1]), abs=1e-6)
+            assert rewards[k - 1] == pytest.approx(raw_rewards[k - 1] + t[k]["bonus"])
+            assert not t[k]["replanned"] or t[k]["subgoal_age"] == 0
+        T = len(t) - 1
+        discounted = sum(gamma ** (k - 1) * t[k]["bonus"] for k in range(1, T + 1))
+        assert discounted == pytest.approx(b * (gamma ** T * phi[T] - phi[0]), abs=1e-5)   # = -b Φ_0
+
+
+def test_potential_shaping_cannot_be_farmed_where_reaching_pays_every_step(wm, monkeypatch):
+    """Where every state is its own subgoal (similarity 1 everywhere: reached, replanned at every
+    step), "reach" pays b a step; "potential" pays b (γ − 1) a step and −b at the termination."""
+    actions, b, gamma = [2, 0, 2, 2, 2, 2, 2, 2], 0.5, 0.99
+
+    def run(mode):
+        env = ThickSubgoals(Walk(), wm, subgoal_bonus=b, subgoal_reward=mode, shaping_gamma=gamma)
+        monkeypatch.setattr(env.core, "similarity", lambda logits, goal: torch.ones(logits.shape[0]))
+        _, rewards, infos = play(env, actions)
+        return rewards, [i["thick"] for i in infos[1:]]
+
+    _, reach = run("reach")
+    _, shaped = run("potential")
+    assert all(t["subgoal_reached"] and t["bonus"] == b for t in reach[:-1])
+    assert [t["subgoal_reached"] for t in shaped] == [t["subgoal_reached"] for t in reach]   # same replans
+    assert all(t["bonus"] == pytest.approx(b * (gamma - 1)) for t in shaped[:-1])
+    assert shaped[-1]["bonus"] == pytest.approx(-b)                              # Φ = 0 after the goal
+    with pytest.raises(ValueError, match="subgoal_reward"):
+        ThickSubgoals(Walk(), wm, subgoal_reward="dense")
+    with pytest.raises(ValueError, match="shaping_gamma"):
+        ThickSubgoals(Walk(), wm, subgoal_reward="potential", shaping_gamma=0.0)
 
 
 def test_checkers_pass_as_errors_on_the_wrapped_envs(wm):
@@ -355,7 +401,7 @@ def test_thick_compare_gives_ppo_rows_on_features_and_subgoals_beside_ppo(tmp_pa
     assert not (tmp_path / "bad" / "compare.json").exists()             # refused before any run
     ThickWorldModel(load_preset("cpu-small", **SMALL), action_dim=2).save(tmp_path / "world_model.pt")
     argv = ["compare", "--env", "thick/Corridor-v0", "--algo", "ppo", "--features", str(tmp_path), "--subgoals",
-            "--subgoal-bonus", "0.1", "--mcts-simulations", "2", "--steps", "32", "--seeds", "1", "--episodes", "2",
+            "--subgoal-bonus", "0.1", "--mcts-simulations", "2", "--subgoal-reward", "potential", "--steps", "32", "--seeds", "1", "--episodes", "2",
             "--out", str(tmp_path / "cmp"), "--json"]
     assert main(argv) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -363,6 +409,7 @@ def test_thick_compare_gives_ppo_rows_on_features_and_subgoals_beside_ppo(tmp_pa
     saved = json.loads((tmp_path / "cmp" / "compare.json").read_text())
     assert saved["wrapper"]["model"] == str((tmp_path / "world_model.pt").resolve())
     assert saved["wrapper"]["subgoal_bonus"] == 0.1 and saved["wrapper"]["simulations"] == 2
+    assert saved["wrapper"]["subgoal_reward"] == "potential" and "require_progress" not in saved["wrapper"]
     assert all(0.0 <= s["success_rate"] <= 1.0 for s in out["summary"])
     assert main(["compare", "--algo", "ppo", "--subgoals", "--out", str(tmp_path / "x")]) != 0  # no --features
     assert "--features MODEL" in capsys.readouterr().err

@@ -30,7 +30,8 @@ from thick_agents.zoo import ZOO_ALGOS, model_for
 WORLD_MODEL_ALGOS = algo_names("dreamer")
 WRAPPED_PPO = ("ppo:features", "ppo:subgoals")   # PPO on a trained world model's filter (and subgoals)
 ALGOS = (*WORLD_MODEL_ALGOS, "ppo", *WRAPPED_PPO, "random")
-WRAPPER_OPTIONS = ("subgoal_bonus", "reach_threshold", "simulations", "require_progress")   # ThickSubgoals' keywords
+WRAPPER_OPTIONS = ("subgoal_bonus", "reach_threshold", "simulations", "require_progress",   # ThickSubgoals' keywords
+                   "subgoal_reward", "shaping_gamma")
 EVAL_SEED = 10_000
 PPO_KWARGS = dict(n_steps=128, batch_size=64)  # SB3's defaults otherwise (module docstring)
 

@@ -28,7 +28,7 @@ interval (rliable; null without the ``stats`` extra).
 (``thick train-world-model``, ``wm_updates`` updates) on that seed's ``wm_dataset`` (default the zero-shot
 bench's scripted+sticky-random mix of ``dataset_steps``; ``scripted``: the agents' dataset), once per task and
 seed under ``out/<task>/world_models/seed<S>`` (resumed, reused); ``subgoal_bonus``,
-``mcts_simulations`` and ``require_progress`` are ``ThickSubgoals``' options (a run folder keeps
+``mcts_simulations``, ``require_progress`` and ``subgoal_reward`` are ``ThickSubgoals``' options (a run folder keeps
 the options it was started with: give another ``out`` for other ones). PPO itself still learns from the env alone.
 Each world-model run's row carries ``diagnosis`` (``learning_diagnosis``): on the dataset's solved
 episodes, the actor's probability of the next scripted action and the critic's value by steps to
@@ -354,7 +354,8 @@ def _train_ppo(cell: dict, logdir: Path, seconds_before: float = 0.0):
     seed = cell["seed"]
     if cell["algo"] in WRAPPED:
         wrapper = {"model": cell["world_model"], "subgoal_bonus": cell.get("subgoal_bonus"),
-                   "simulations": cell.get("mcts_simulations"), "require_progress": cell.get("require_progress")}
+                   "simulations": cell.get("mcts_simulations"), "require_progress": cell.get("require_progress"),
+                   "subgoal_reward": cell.get("subgoal_reward")}
         eval_env = wrapped_ppo_env(cell["algo"], cell["env"], wrapper)
         venv = lambda: wrapped_ppo_env(cell["algo"], cell["env"], wrapper, seed)  # noqa: E731
         fresh = lambda: new_wrapped_ppo(cell["algo"], cell["env"], seed, wrapper)  # noqa: E731
@@ -566,7 +567,7 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
           progress: bool = True, recipe: bool = True, ppo_factor: int | None = None,
           budget_threshold: float = BUDGET_THRESHOLD, wm_updates: int = 2000, subgoal_bonus: float = 0.1,
           mcts_simulations: int | None = None, wm_dataset: str = WM_DATASETS[0],
-          require_progress: bool = False) -> dict:
+          require_progress: bool = False, subgoal_reward: str = "reach") -> dict:
     """Train and score every (task, algorithm, seed) (module docstring). The world-model agents
     use ``preset`` with :data:`thick_agents.config.MINIHACK_CPU_RECIPE` (``recipe=False``: without
     it) and ``overrides`` over both.
@@ -574,7 +575,7 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
     ``ppo_factor``: PPO's budget (:func:`ppo_budget`); None, the same env steps as the others; a
     number needs DreamerV2 among ``algos``, whose runs then go first (``ppo:features`` /
     ``ppo:subgoals`` keep the same env steps as the others).
-    ``wm_updates``, ``subgoal_bonus``, ``mcts_simulations``, ``require_progress``: ``ppo:features`` / ``ppo:subgoals``'
+    ``wm_updates``, ``subgoal_bonus``, ``mcts_simulations``, ``require_progress``, ``subgoal_reward``: ``ppo:features`` / ``ppo:subgoals``'
     (module docstring); ``wm_dataset``: what their world model learns from (:func:`wm_dataset_for`)."""
     from thick_agents.config import MINIHACK_CPU_RECIPE, load_preset
     from thick_agents.registry import algo_names
@@ -601,8 +602,11 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
              "imag_horizon": load_preset(preset, **overrides).imag_horizon, "budget_threshold": budget_threshold}
     if set(algos) & set(WRAPPED):
         check_wm_dataset(wm_dataset)
+        from thick_agents.sb3.wrappers import SUBGOAL_REWARDS
+        if subgoal_reward not in SUBGOAL_REWARDS:
+            raise ValueError(f"subgoal_reward: {subgoal_reward!r}; choose from {', '.join(SUBGOAL_REWARDS)}")
         setup.update(wm_updates=wm_updates, subgoal_bonus=subgoal_bonus, mcts_simulations=mcts_simulations,
-                     require_progress=require_progress,
+                     require_progress=require_progress, subgoal_reward=subgoal_reward,
                      wm_dataset=wm_dataset)
     cells = []
     for env_id in env_ids:
@@ -619,7 +623,7 @@ def bench(env_ids=DEFAULT_ENVS, algos=ALGOS, steps: int = 10_000, seeds: int = 3
                               "dataset": None if algo in ENV_ONLY + WRAPPED else str(data),
                               "logdir": str(out / _slug(env_id) / algo.replace(":", "-") / f"seed{seed}"),
                               **({"world_model": str(wm), "subgoal_bonus": subgoal_bonus,
-                                  "require_progress": require_progress,
+                                  "require_progress": require_progress, "subgoal_reward": subgoal_reward,
                                   "mcts_simulations": mcts_simulations} if algo in WRAPPED else {})})
     timed = ppo_factor is not None
     first = [c for c in cells if not (timed and c["algo"] in ENV_ONLY)]

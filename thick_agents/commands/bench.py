@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from thick_agents.commands.common import (add_device, add_overrides, add_preset, add_run_options, count_arg, emit,
+from thick_agents.commands.common import (SUBGOAL_REWARDS, add_device, add_overrides, add_preset, add_run_options, count_arg, emit,
                                           fraction_arg, parse_set)
 from thick_agents.config import parse_pairs
 from thick_agents.data.datasets import EXPLORERS
@@ -175,6 +175,9 @@ def register(sub) -> None:
     bhz.add_argument("--require-progress", action="store_true",
                      help="ppo:subgoals: a subgoal that already holds where it is set is never reached (pays no "
                           "bonus); against a bonus farmed where the contexts change at every step")
+    bhz.add_argument("--subgoal-reward", choices=SUBGOAL_REWARDS, default="reach",
+                     help="ppo:subgoals: 'reach', B x sim once per reached subgoal (default), or 'potential', "
+                          "B x (0.99 sim_t - sim_{t-1}) toward the shown subgoal at every step (cannot be farmed)")
     add_device(bhz)
     bhz.add_argument("--json", action="store_true", help="print one JSON object (no progress bars)")
     bhz.set_defaults(run=bench_horizon)
@@ -376,7 +379,8 @@ def bench_horizon(args) -> int:
                  overrides=parse_set(args.overrides), device=args.device, workers=args.workers,
                  progress=not args.json, recipe=not args.no_recipe, budget_threshold=args.budget_threshold,
                  wm_updates=args.wm_updates, wm_dataset=args.wm_dataset, subgoal_bonus=args.subgoal_bonus,
-                 mcts_simulations=args.mcts_simulations, require_progress=args.require_progress, **kwargs)
+                 mcts_simulations=args.mcts_simulations, require_progress=args.require_progress,
+                 subgoal_reward=args.subgoal_reward, **kwargs)
 
     def line(r: dict) -> str:
         budget = r.get("ppo_budget")

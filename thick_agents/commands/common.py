@@ -17,6 +17,7 @@ from thick_agents.errors import RunWarning
 
 # Errors that are the user's to fix (bad id, preset, field, file; a missing optional extra, whose
 # message names it): one line, exit code 2.
+SUBGOAL_REWARDS = ("reach", "potential")  # thick_agents.sb3.wrappers' (not imported: the CLI stays light to start)
 USER_ERRORS = (KeyError, TypeError, ValueError, FileNotFoundError, MissingExtra)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 
 from thick_envs.common import MissingExtra
-from thick_agents.commands.common import add_device, add_overrides, add_preset, count_arg, fail, parse_set
+from thick_agents.commands.common import SUBGOAL_REWARDS, add_device, add_overrides, add_preset, count_arg, fail, parse_set
 
 
 def register(sub) -> None:
@@ -26,6 +26,11 @@ def register(sub) -> None:
                     help="ppo:subgoals: a subgoal is reached at Eq. 24 similarity >= S (default 0.9)")
     cp.add_argument("--mcts-simulations", type=count_arg, default=None, metavar="N",
                     help="ppo:subgoals: MCTS simulations per subgoal plan (default: the world model's preset)")
+    cp.add_argument("--require-progress", action="store_true", default=None,
+                    help="ppo:subgoals: a subgoal that already holds where it is set is never reached (no bonus)")
+    cp.add_argument("--subgoal-reward", choices=SUBGOAL_REWARDS, default=None,
+                    help="ppo:subgoals: 'reach' (default: the bonus once per reached subgoal) or 'potential' "
+                         "(B x (0.99 sim_t - sim_{t-1}) toward the shown subgoal at every step)")
     cp.add_argument("--steps", type=count_arg, default=800, help="env steps per run (default 800)")
     cp.add_argument("--seeds", type=count_arg, default=3, help="seeds 0..K-1 per algorithm (default 3)")
     cp.add_argument("--episodes", type=count_arg, default=20, help="evaluation episodes per run (default 20)")
@@ -86,7 +91,8 @@ def run(args) -> int:
 def wrapper_args(args) -> dict | None:
     """``compare``'s ``wrapper`` from --features, --subgoals and the subgoal options."""
     options = {"subgoal_bonus": args.subgoal_bonus, "reach_threshold": args.reach_threshold,
-               "simulations": args.mcts_simulations}
+               "simulations": args.mcts_simulations, "require_progress": args.require_progress,
+               "subgoal_reward": args.subgoal_reward}
     if args.features is None:
         given = [f"--{k.replace('_', '-')}" for k, v in options.items() if v is not None] + ["--subgoals"] * args.subgoals
         if given:

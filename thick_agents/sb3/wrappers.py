@@ -19,7 +19,12 @@ contexts change at consecutive steps (e.g. at every bump into a wall): each new 
 state the agent stands in, "reached" at the next step. ``require_progress=True`` rules that out: a
 subgoal that already holds where it is set (similarity at least ``reach_threshold`` to the state it
 is planned from) is never reached, so it pays nothing and is replaced only by THICK PlaNet's other
-rules. The Box observation is
+rules. ``subgoal_reward="potential"`` pays no bonus for reaching: it shapes every step with
+``b * (γ Φ(o_t) − Φ(o_{t-1}))``, Φ(o) = sim(s, ẑ) of the observation's state and the subgoal shown
+with it (0 after a termination; γ = ``shaping_gamma``, the agent's discount: then, the subgoal being
+part of the observation, the shaping leaves the optimal policies as they were, Ng et al. 1999). Its
+sum over an episode telescopes, so neither a wall bump nor any loop can farm it; stepping toward
+the subgoal pays, a replan (a new subgoal, Φ lower) costs what was paid. The Box observation is
 ``[c, h, z, ẑ_{τ-1}, Δτ̂]``; with ``keep_image``, ``{"image", "features", "subgoal"}``.
 
 Both pass the env's ``info`` through with one key added, ``info["thick"]``: ``context_changed``
@@ -67,6 +72,7 @@ from thick_agents.world_model.thick_world_model import ThickWorldModel
 
 WRAPPER_FORMAT = "thick-wrapper"
 WRAPPER_VERSION = 1
+SUBGOAL_REWARDS = ("reach", "potential")   # ThickSubgoals(subgoal_reward=...): module docstring
 
 __all__ = ["ThickFeatures", "ThickSubgoals", "VecThickFeatures", "VecThickSubgoals", "find_wrapper",
            "load_world_model", "record_world_model", "wrap_like"]
@@ -158,7 +164,7 @@ class _Core:
 
     def __init__(self, wm: ThickWorldModel, n: int, action_space: spaces.Space, *, subgoals: bool = False,
                  subgoal_bonus: float = 0.0, reach_threshold: float = 0.9, simulations: int | None = None,
-                 require_progress: bool = False):
+                 require_progress: bool = False, subgoal_reward: str = "reach", shaping_gamma: float = 0.99):
         self.wm, self.n, self.action_space = wm.eval(), n, action_space
         rssm = wm.rssm
         self.state = AgentState(h=np.zeros((n, rssm.H), np.float32), c=np.zeros((n, rssm.C), np.float32),
@@ -183,12 +189,17 @@ class _Core:
             self.bonus_scale, self.reach_threshold = float(subgoal_bonus), float(reach_threshold)
             self.require_progress = bool(require_progress)
             self.held_at_start = np.zeros(n, bool)    # the subgoal already held where it was planned
+            if subgoal_reward not in SUBGOAL_REWARDS:
+                raise ValueError(f"subgoal_reward must be one of {SUBGOAL_REWARDS}, got {subgoal_reward!r}")
+            if not 0 < shaping_gamma <= 1:
+                raise ValueError(f"shaping_gamma must be in (0, 1], got {shaping_gamma}")
+            self.subgoal_reward, self.shaping_gamma = subgoal_reward, float(shaping_gamma)
+            self.potential = np.zeros(n, np.float32)  # Φ of each env's last observation ("potential")
 
-    def held_where_set(self, logits: torch.Tensor, goal_logits: np.ndarray) -> np.ndarray:
-        """``(k,)`` bool: each new subgoal ``goal_logits (k, n_cat, n_cls)`` already holds in the state
-        it was planned from (posterior ``logits``): sim at least ``reach_threshold``."""
-        sim = self.similarity(logits, torch.as_tensor(goal_logits, device=logits.device))
-        return sim.cpu().numpy() >= self.reach_threshold
+    def planned_similarity(self, logits: torch.Tensor, goal_logits: np.ndarray) -> np.ndarray:
+        """``(k,)`` sim of each new subgoal ``goal_logits (k, n_cat, n_cls)`` to the state it was
+        planned from (posterior ``logits``); at least ``reach_threshold``: it already holds there."""
+        return self.similarity(logits, torch.as_tensor(goal_logits, device=logits.device)).cpu().numpy()
 
     @property
     def width(self) -> int:
@@ -206,12 +217,14 @@ class _Core:
 
     @torch.inference_mode()
     def observe(self, images: np.ndarray, starts: np.ndarray, rows: np.ndarray | None = None,
-                keep: np.ndarray | None = None) -> tuple[np.ndarray, list[dict]]:
+                keep: np.ndarray | None = None, terminated: np.ndarray | None = None) -> tuple[np.ndarray, list[dict]]:
         """One batched step: image row j (``images (m, S, S, 3)`` at the model's size) is a frame of
         env ``rows[j]`` (default: row j of env j), ``starts (m,)`` marks a frame that begins an
         episode. ``keep[j]`` (default all): row j's posterior becomes that env's state and its
         subgoal may be replanned; a row not kept is an episode's last frame (after it, the env
         resets): it is scored against the current subgoal and leaves the state as it was.
+        ``terminated[j]`` (default: every row not kept): that last frame ends its episode by
+        termination, not truncation (``subgoal_reward="potential"`` gives it Φ = 0).
         Returns the observations ``(m, width)`` and each row's ``info["thick"]``."""
         m = len(images)
         plain = rows is None and keep is None and m == self.n      # one frame per env, all kept: no copies
@@ -250,6 +263,7 @@ class _Core:
         memory, dt = SubgoalState(*(x.copy() for x in (old.goal_logits, old.age, old.has_goal, old.goal_action,
                                                         old.passed))), self.dt.copy()
         replan = np.zeros(m, bool)
+        sim_shown = sim.copy()                # sim(s_t, the subgoal handed out with s_t)
         if len(kept):                         # THICK PlaNet's rule for the kept rows (one row per env)
             new, planned, events = self.planner.update_subgoals(
                 {k: v[kept] for k, v in post.items()},
@@ -261,19 +275,46 @@ class _Core:
             for e in events:
                 dt[envs[e["env"]]] = min(max(e["subgoal_dt"], 0.0), self.dt_max)
             replan[kept] = planned
-            if self.require_progress and planned.any():       # only that rule reads it
-                held[envs[planned]] = self.held_where_set(post["logits"][torch.as_tensor(kept[planned])],
-                                                          new.goal_logits[planned])
+            if planned.any() and (self.require_progress or self.subgoal_reward == "potential"):
+                new_sim = self.planned_similarity(post["logits"][torch.as_tensor(kept[planned])],
+                                                  new.goal_logits[planned])
+                held[envs[planned]] = new_sim >= self.reach_threshold
+                sim_shown[kept[planned]] = new_sim
         shown = np.where(keep[:, None, None], memory.goal_logits[rows], old.goal_logits[rows])
         shown_dt = np.where(keep, dt[rows], self.dt[rows])
         onehot = np.eye(self.wm.rssm.n_cls, dtype=np.float32)[shown.argmax(-1)].reshape(m, -1)
         obs = np.concatenate([feats, onehot, shown_dt[:, None].astype(np.float32)], 1)
-        bonus = self.bonus_scale * sim * reached
+        potential = None
+        if self.subgoal_reward == "reach":
+            bonus = self.bonus_scale * sim * reached
+        else:
+            shaping, potential = self.shaping(rows, keep, starts, terminated, sim_shown, memory, old)
+            bonus = self.bonus_scale * shaping
         for j in range(m):
             infos[j].update(subgoal_age=0 if replan[j] else int(age[j]), subgoal_reached=bool(reached[j]),
                             subgoal_similarity=float(sim[j]), replanned=bool(replan[j]), bonus=float(bonus[j]))
+            if potential is not None:
+                infos[j]["potential"] = float(potential[j])
         self.memory, self.dt, self.held_at_start = memory, dt, held
         return obs, infos
+
+    def shaping(self, rows, keep, starts, terminated, sim_shown, memory, old) -> tuple[np.ndarray, np.ndarray]:
+        """``(m,)`` each row's potential-based shaping F = γ Φ(o_t) − Φ(o_{t-1}) (Ng, Harada & Russell 1999)
+        with Φ(o) = sim(s, ẑ) of the observation's state and the subgoal handed out with it (0
+        without one; 0 for a frame that ends its episode by termination). ``ẑ`` is part of the
+        observation, so F is a potential of what the policy sees: over an episode it sums to
+        γ^T Φ(o_T) − Φ(o_0) (discounted), whatever the path, so no loop pays. 0 at a start.
+        Returns F and Φ(o_t) (``info["thick"]["potential"]``); updates each kept env's Φ."""
+        m = len(rows)
+        has = np.where(keep, memory.has_goal[rows], old.has_goal[rows])
+        phi = np.where(has, sim_shown, 0.0).astype(np.float32)
+        ended = ~keep if terminated is None else (~keep & np.asarray(terminated, bool).reshape(m))
+        phi[ended] = 0.0
+        f = np.where(starts, 0.0, self.shaping_gamma * phi - self.potential[rows]).astype(np.float32)
+        potential = self.potential.copy()
+        potential[rows[keep]] = phi[keep]
+        self.potential = potential
+        return f, phi
 
 
 def _observation_space(core: _Core, image_space: spaces.Space | None) -> spaces.Space:
@@ -363,23 +404,28 @@ class ThickSubgoals(ThickFeatures):
     for reaching it (module docstring). Keywords: ``subgoal_bonus`` (default 0: rewards unchanged),
     ``reach_threshold`` (0.9), ``simulations`` (MCTS simulations per plan; the preset's
     ``mcts_simulations`` by default), ``require_progress`` (False: a subgoal that holds where it
-    is set is reached at the next step; True: never)."""
+    is set is reached at the next step; True: never), ``subgoal_reward`` (``"reach"``: the bonus
+    once per reached subgoal; ``"potential"``: potential-based shaping toward the subgoal) and
+    ``shaping_gamma`` (its γ, 0.99: SB3's default discount; set the agent's)."""
 
     SUBGOALS = True
 
     def __init__(self, env: gym.Env, model: Any, keep_image: bool = False, resize: bool = False,
                  device: str = "cpu", subgoal_bonus: float = 0.0, reach_threshold: float = 0.9,
-                 simulations: int | None = None, require_progress: bool = False):
+                 simulations: int | None = None, require_progress: bool = False,
+                 subgoal_reward: str = "reach", shaping_gamma: float = 0.99):
         super().__init__(env, model, keep_image, resize, device, subgoal_bonus=subgoal_bonus,
                          reach_threshold=reach_threshold, simulations=simulations,
-                         require_progress=require_progress)
+                         require_progress=require_progress,
+                         subgoal_reward=subgoal_reward, shaping_gamma=shaping_gamma)
 
     def step(self, action):
         self.core.take([action])
         obs, reward, terminated, truncated, info = self.env.step(action)
         frames = model_images(np.asarray(obs)[None], self.core.wm.cfg.data.image_size)
         # the episode's last frame is scored against the subgoal but plans none (the reset will)
-        flat, infos = self.core.observe(frames, np.array([False]), keep=np.array([not (terminated or truncated)]))
+        flat, infos = self.core.observe(frames, np.array([False]), keep=np.array([not (terminated or truncated)]),
+                                        terminated=np.array([bool(terminated)]))
         thick = {**infos[0], "extrinsic_reward": float(reward)}
         out = _row(_split(self.core, flat, np.asarray(obs)[None] if self.keep_image else None), 0)
         return out, float(reward) + thick["bonus"], terminated, truncated, {**info, "thick": thick}
@@ -428,9 +474,11 @@ class VecThickFeatures(VecEnvWrapper):
         # one batched call: every env's frame now (a new episode's first where done) and the
         # ended episodes' last frames
         if len(idx):
+            ended = np.array([not infos[i].get("TimeLimit.truncated", False) for i in idx], bool)
             everything, thick_all = self.core.observe(frames, np.concatenate([dones, np.zeros(len(idx), bool)]),
                                                       np.concatenate([np.arange(n), idx]),
-                                                      np.concatenate([np.ones(n, bool), np.zeros(len(idx), bool)]))
+                                                      np.concatenate([np.ones(n, bool), np.zeros(len(idx), bool)]),
+                                                      np.concatenate([np.zeros(n, bool), ended]))
         else:                                     # no episode ended: one frame per env
             everything, thick_all = self.core.observe(frames, dones)
         flat, thick, final_flat, final_thick = everything[:n], thick_all[:n], everything[n:], thick_all[n:]
@@ -460,10 +508,12 @@ class VecThickSubgoals(VecThickFeatures):
 
     def __init__(self, venv: VecEnv, model: Any, keep_image: bool = False, resize: bool = False,
                  device: str = "cpu", subgoal_bonus: float = 0.0, reach_threshold: float = 0.9,
-                 simulations: int | None = None, require_progress: bool = False):
+                 simulations: int | None = None, require_progress: bool = False,
+                 subgoal_reward: str = "reach", shaping_gamma: float = 0.99):
         super().__init__(venv, model, keep_image, resize, device, subgoal_bonus=subgoal_bonus,
                          reach_threshold=reach_threshold, simulations=simulations,
-                         require_progress=require_progress)
+                         require_progress=require_progress,
+                         subgoal_reward=subgoal_reward, shaping_gamma=shaping_gamma)
 
 
 # ------------------------------------------------------------------- saved models' requirements
