@@ -3,12 +3,14 @@ import json
 
 import pytest
 
+from thick_agents.atomic import file_sha256
 from thick_agents.cli import main
+from thick_agents.world_model.thick_world_model import ThickWorldModel
 
 SMALL = ["--set", "batch_size=4", "--set", "seq_len=10", "--preset", "cpu-small", "--seed", "0"]
 
 
-def test_collect_train_checkpoint_and_resume(tmp_path, capsys):
+def test_collect_train_checkpoint_and_resume(tmp_path, capsys, monkeypatch):
     logdir = tmp_path / "wm"
     args = ["train-world-model", "--env", "thick/PinPadThree-v0", "--collect", "60", "--logdir", str(logdir)] + SMALL
     assert main(args + ["--updates", "2"]) == 0
@@ -23,6 +25,14 @@ def test_collect_train_checkpoint_and_resume(tmp_path, capsys):
     assert main(args + ["--updates", "4"]) == 0
     assert json.loads((logdir / "progress.json").read_text())["updates"] == 4
     assert "updates 4" in capsys.readouterr().out
+    # a finished run started again writes nothing: its checkpoint stays byte for byte (a PPO trained
+    # on its features checks the sha256), even where this code would save it differently
+    before = file_sha256(logdir / "world_model.pt")
+    saves = []
+    monkeypatch.setattr(ThickWorldModel, "save", lambda self, path: saves.append(path))
+    assert main(args + ["--updates", "4"]) == 0
+    assert saves == [] and file_sha256(logdir / "world_model.pt") == before
+    assert json.loads((logdir / "progress.json").read_text())["updates"] == 4
 
 
 def test_train_from_a_saved_dataset(tmp_path):

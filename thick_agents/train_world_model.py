@@ -172,6 +172,8 @@ class WorldModelRun:
         except BaseException as exc:
             failure = exc
         def final_checkpoint():
+            if done == saved["updates"]:    # nothing new (a finished run started again): the file stays byte
+                return                      # for byte, so what was trained on it still matches its sha256
             with deferred_interrupt():
                 checkpoint()
 
