@@ -28,10 +28,12 @@ def test_collect_train_checkpoint_and_resume(tmp_path, capsys, monkeypatch):
     # a finished run started again writes nothing: its checkpoint stays byte for byte (a PPO trained
     # on its features checks the sha256), even where this code would save it differently
     before = file_sha256(logdir / "world_model.pt")
+    logs = {f.name: f.read_bytes() for f in logdir.iterdir() if f.is_file()}
     saves = []
     monkeypatch.setattr(ThickWorldModel, "save", lambda self, path: saves.append(path))
     assert main(args + ["--updates", "4"]) == 0
     assert saves == [] and file_sha256(logdir / "world_model.pt") == before
+    assert {f.name: f.read_bytes() for f in logdir.iterdir() if f.is_file()} == logs   # no log started afresh
     assert json.loads((logdir / "progress.json").read_text())["updates"] == 4
 
 

@@ -140,7 +140,9 @@ class WorldModelRun:
                   f"{len(replay)} frames)", file=sys.stderr)   # stdout stays a bench's one JSON object
         else:
             done = 0
-        logger = configure(str(self.logdir), ["stdout", "csv", "tensorboard"] if self.progress else ["csv", "tensorboard"])
+        # a finished run started again logs nothing (SB3's csv output would start progress.csv afresh)
+        logger = None if done >= self.updates else configure(
+            str(self.logdir), ["stdout", "csv", "tensorboard"] if self.progress else ["csv", "tensorboard"])
 
         saved = {"updates": done if resuming else None}        # the newest checkpoint on disk
 
@@ -183,7 +185,8 @@ class WorldModelRun:
             finish_after(failure, final_checkpoint, lambda full: self.disk_full(full, saved["updates"]))
         finally:
             try:
-                logger.close()
+                if logger is not None:
+                    logger.close()
             except Exception as exc:   # a full disk: only log lines are lost, the checkpoint is whole
                 if as_disk_full(exc) is None:
                     raise
