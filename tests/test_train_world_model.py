@@ -1,4 +1,5 @@
 """`thick train-world-model`: data in, checkpoint + logs out, resumable, clear errors."""
+import csv
 import json
 
 import pytest
@@ -6,6 +7,12 @@ import pytest
 from thick_agents.atomic import file_sha256
 from thick_agents.cli import main
 from thick_agents.world_model.thick_world_model import ThickWorldModel
+
+
+def updates_logged(csv_path):
+    with open(csv_path, newline="") as f:
+        return [int(float(row["time/updates"])) for row in csv.DictReader(f)]
+
 
 SMALL = ["--set", "batch_size=4", "--set", "seq_len=10", "--preset", "cpu-small", "--seed", "0"]
 
@@ -21,9 +28,18 @@ def test_collect_train_checkpoint_and_resume(tmp_path, capsys, monkeypatch):
     header = (logdir / "progress.csv").read_text().splitlines()[0].split(",")
     for term in ("wm/pred_image", "wm/kl_precise", "wm/kl_coarse", "wm/sparsity", "wm/change_rate", "wm/sparsity_scale"):
         assert term in header
-    # resume: the same command with more updates continues from 2, on the same replay
+    # a row logged after the checkpoint, then killed: the resumed run logs update 3 again
+    csv_path = logdir / "progress.csv"
+    late = next(csv.reader(csv_path.read_text().splitlines()[1:]))
+    late[header.index("time/updates")] = "3"
+    with open(csv_path, "a", newline="") as f:
+        csv.writer(f, lineterminator="\n").writerow(late)
+    assert updates_logged(csv_path) == [2, 3]
+    # resume: the same command with more updates continues from 2, on the same replay, and its
+    # progress.csv keeps the rows up to the checkpoint (SB3's csv output alone would empty it)
     assert main(args + ["--updates", "4"]) == 0
     assert json.loads((logdir / "progress.json").read_text())["updates"] == 4
+    assert updates_logged(csv_path) == [2, 4]
     assert "updates 4" in capsys.readouterr().out
     # a finished run started again writes nothing: its checkpoint stays byte for byte (a PPO trained
     # on its features checks the sha256), even where this code would save it differently

@@ -6,7 +6,8 @@ Data flows one way: dataset folder (or a fresh random collection) -> ``SequenceR
     logdir/replay/            with --collect: the collected episodes (npz), written once each
     logdir/world_model.pt     weights + optimiser states (``torch.load(weights_only=True)``)
     logdir/progress.json      updates done so far, and the task, preset and dataset they used
-    logdir/ (tfevents, progress.csv)   SB3 logger output: every loss term, change rate
+    logdir/ (tfevents, progress.csv)   SB3 logger output: every loss term, change rate; a resumed
+                              run continues progress.csv from its checkpoint's update
 
 A ``--dataset`` is read where it lies, at every start. A run interrupted (Ctrl-C, or
 kill -9 between checkpoints) keeps its last checkpoint (written atomically); starting the
@@ -31,6 +32,7 @@ from thick_agents.atomic import deferred_interrupt, uninterrupted, write_json
 from thick_agents.errors import as_disk_full, finish_after
 from thick_agents.config import ThickConfig, load_preset, parse_overrides  # noqa: F401 (re-exported)
 from thick_agents.data.replay import SequenceReplay
+from thick_agents.resumed_csv import ResumedCSVOutputFormat
 
 
 @dataclass
@@ -114,7 +116,7 @@ class WorldModelRun:
 
     def run(self) -> dict:
         import gymnasium as gym
-        from stable_baselines3.common.logger import configure
+        from stable_baselines3.common.logger import Logger, make_output_format
         from tqdm import tqdm
 
         import thick_envs  # noqa: F401
@@ -140,9 +142,12 @@ class WorldModelRun:
                   f"{len(replay)} frames)", file=sys.stderr)   # stdout stays a bench's one JSON object
         else:
             done = 0
-        # a finished run started again logs nothing (SB3's csv output would start progress.csv afresh)
-        logger = None if done >= self.updates else configure(
-            str(self.logdir), ["stdout", "csv", "tensorboard"] if self.progress else ["csv", "tensorboard"])
+        # a finished run started again logs nothing; a resumed one continues progress.csv up to its
+        # checkpoint (SB3's own csv output would start it afresh)
+        logger = None if done >= self.updates else Logger(str(self.logdir), [
+            *([make_output_format("stdout", str(self.logdir))] if self.progress else []),
+            ResumedCSVOutputFormat(self.logdir / "progress.csv", "time/updates", done),
+            make_output_format("tensorboard", str(self.logdir))])
 
         saved = {"updates": done if resuming else None}        # the newest checkpoint on disk
 
