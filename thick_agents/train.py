@@ -8,7 +8,7 @@ and writes into ``logdir``::
     replay/              its replay, resumable
     checkpoints/         periodic agent checkpoints
     evaluations.npz      SB3 EvalCallback results; learning_curve.png drawn from them
-    <algo>_1/            TensorBoard logs (SB3 logger) and progress.csv
+    <algo>_1/            TensorBoard logs (SB3 logger; stdout and tensorboard, no csv)
 
 Ctrl-C saves the agent and its replay before stopping; ``--resume`` continues a run.
 """
