@@ -4,6 +4,7 @@ Crash safety under real kill -9 lives in test_crash_safety.py; the CLI fuzz in
 test_cli_fuzz.py. Here: the pieces, each with the behaviour a user sees."""
 from __future__ import annotations
 
+import csv
 import io
 import json
 import os
@@ -195,7 +196,14 @@ def test_train_world_model_resumes_on_its_dataset_and_refuses_another(tmp_path, 
     assert main([*wm_args, "--dataset", str(other)]) == 2
     err = capsys.readouterr().err
     assert "another dataset" in err and "--overwrite" in err
+    logdir = tmp_path / "wm"
+    old_events = set(logdir.glob("events.out.tfevents*"))
     assert main([*wm_args, "--dataset", str(other), "--overwrite"]) == 0
+    # the old run's logs went with it: progress.csv holds the new run's rows only, and none of the
+    # old TensorBoard files is left for TensorBoard to draw beside the new one
+    with open(logdir / "progress.csv", newline="") as f:
+        assert [int(float(row["time/updates"])) for row in csv.DictReader(f)] == [4]
+    assert old_events and not old_events & set(logdir.glob("events.out.tfevents*"))
 
 
 def test_collect_refuses_to_append_another_image_size_or_task(tmp_path, capsys):

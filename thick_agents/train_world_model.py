@@ -73,8 +73,9 @@ class WorldModelRun:
         if differs and not self.overwrite:
             raise ValueError(f"{self.logdir} holds a world-model run with another " + ", ".join(differs) +
                              "; rerun that command to resume it, or pass overwrite=True to start afresh here")
-        if self.overwrite:
-            for path in (ckpt, progress_file, self.logdir / "replay"):
+        if self.overwrite:   # the old run's logs too, as `thick train --overwrite` removes its TensorBoard folders
+            logs = [self.logdir / "progress.csv", *self.logdir.glob("events.out.tfevents*")]
+            for path in (ckpt, progress_file, self.logdir / "replay", *logs):
                 shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
             return 0
         return int(saved.get("updates", 0))
